@@ -1,0 +1,57 @@
+"""Kinematics of the three point masses (closed form, SI units).
+
+Convention (``shared/notes/model.md``): foot at ``(x, y)``;
+joint = foot + l1 (-sin theta1, cos theta1);
+tip = joint + l2 (sin(theta1 + theta2), -cos(theta1 + theta2)).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .parameters import RobotParameters
+
+
+class MassPositions(NamedTuple):
+    """Positions [m] of foot, joint, tip and centre of mass, each shape (2,) or (2, N)."""
+
+    foot: np.ndarray
+    joint: np.ndarray
+    tip: np.ndarray
+    com: np.ndarray
+
+
+def positions(p: RobotParameters, q: np.ndarray) -> MassPositions:
+    """Positions of the three masses and the centre of mass.
+
+    ``q`` is ``(x, y, theta1, theta2, ...)``; trailing entries (rates) are ignored, and
+    ``q`` may be 2-D of shape (>=4, N) to evaluate many samples at once.
+    """
+    x, y, th1, th2 = q[0], q[1], q[2], q[3]
+    foot = np.array([x, y])
+    joint = foot + p.l1 * np.array([-np.sin(th1), np.cos(th1)])
+    tip = joint + p.l2 * np.array([np.sin(th1 + th2), -np.cos(th1 + th2)])
+    com = (p.m1 * foot + p.m2 * joint + p.m3 * tip) / p.total_mass
+    return MassPositions(foot, joint, tip, com)
+
+
+def velocities(p: RobotParameters, state: np.ndarray) -> MassPositions:
+    """Velocities [m/s] of the three masses and the centre of mass (same layout as `positions`)."""
+    th1, th2 = state[2], state[3]
+    w1, w2 = state[6], state[7]
+    w12 = w1 + w2
+    foot = np.array([state[4], state[5]])
+    joint = foot + p.l1 * w1 * np.array([-np.cos(th1), -np.sin(th1)])
+    tip = joint + p.l2 * w12 * np.array([np.cos(th1 + th2), np.sin(th1 + th2)])
+    com = (p.m1 * foot + p.m2 * joint + p.m3 * tip) / p.total_mass
+    return MassPositions(foot, joint, tip, com)
+
+
+def heights(p: RobotParameters, q: np.ndarray) -> tuple[float, float, float]:
+    """Heights above the ground [m] of foot, joint and tip."""
+    y, th1, th2 = q[1], q[2], q[3]
+    y_joint = y + p.l1 * np.cos(th1)
+    y_tip = y_joint - p.l2 * np.cos(th1 + th2)
+    return y, y_joint, y_tip

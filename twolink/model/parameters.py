@@ -1,0 +1,68 @@
+"""Robot parameters (SI units) and the constants of the paper's Eq. 5."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, asdict
+
+
+@dataclass(frozen=True)
+class RobotParameters:
+    """Physical parameters of the two-link robot.
+
+    Three point masses on two massless links: ``m1`` at the foot (free end of
+    link 1), ``m2`` at the actuated joint, ``m3`` at the tip (free end of
+    link 2). Defaults are the paper's Section 3 values.
+
+    Attributes
+    ----------
+    m1, m2, m3 : float
+        Masses of foot, joint and tip [kg].
+    l1, l2 : float
+        Lengths of link 1 (foot to joint) and link 2 (joint to tip) [m].
+    g : float
+        Gravitational acceleration [m/s^2].
+    mu_s, mu_d : float
+        Static and dynamic Coulomb friction coefficients of foot on ground [-].
+    """
+
+    m1: float = 2.0
+    m2: float = 7.0
+    m3: float = 7.0
+    l1: float = 0.5
+    l2: float = 0.75
+    g: float = 9.8
+    mu_s: float = 0.5
+    mu_d: float = 0.4
+
+    @property
+    def total_mass(self) -> float:
+        """m1 + m2 + m3 [kg]."""
+        return self.m1 + self.m2 + self.m3
+
+    @property
+    def c1(self) -> float:
+        """Eq. 5: c1 = m1 + m2 + m3."""
+        return self.m1 + self.m2 + self.m3
+
+    @property
+    def c2(self) -> float:
+        """Eq. 5: c2 = m1 (m2 + m3) l1^2."""
+        return self.m1 * (self.m2 + self.m3) * self.l1**2
+
+    @property
+    def c3(self) -> float:
+        """Eq. 5: c3 = m3 (m1 + m2) l2^2."""
+        return self.m3 * (self.m1 + self.m2) * self.l2**2
+
+    @property
+    def c4(self) -> float:
+        """Eq. 5: c4 = m1 m3 l1 l2."""
+        return self.m1 * self.m3 * self.l1 * self.l2
+
+    @property
+    def zero_dynamics_inertia(self) -> float:
+        """Eq. 3 denominator (m2 + m3) l1^2 - m3 l2^2 [kg m^2]; negative for the paper's values."""
+        return (self.m2 + self.m3) * self.l1**2 - self.m3 * self.l2**2
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
