@@ -1,0 +1,166 @@
+"""Stance control: zero-dynamics feedback, orbits of Eqs. 1-4, the regulator (Section 2.1)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from twolink.control.stance import (
+    StanceRegulator,
+    alpha,
+    decoupling_and_alpha,
+    design_regulator,
+    linearizing_torque,
+    orbit_ground_force,
+    pinned_dynamics,
+)
+from twolink.control.zero_dynamics import OrbitError, eq4_rhs, equilibrium, make_orbit
+from twolink.model.contact import stance_dynamics
+from twolink.model.kinematics import positions
+from twolink.model.parameters import RobotParameters
+from twolink.sim.hybrid import SimulationOptions, simulate
+
+P = RobotParameters()
+PHI = math.pi - 0.5
+RNG = np.random.default_rng(7)
+
+
+def random_pinned_states(n):
+    return np.column_stack(
+        [RNG.uniform(-1, 1, n), RNG.uniform(0.3, 2.8, n), RNG.normal(0, 2, n), RNG.normal(0, 2, n)]
+    )
+
+
+def output_acceleration(x, u):
+    dx = pinned_dynamics(P, x, u)
+    return 2 * dx[2] + dx[3]
+
+
+@pytest.mark.parametrize("x", random_pinned_states(10))
+def test_alpha_gives_zero_output_acceleration_and_beta_v(x):
+    beta, a = decoupling_and_alpha(P, x)
+    assert output_acceleration(x, a) == pytest.approx(0.0, abs=1e-9)
+    v = 3.7
+    assert output_acceleration(x, a + v) == pytest.approx(beta * v, rel=1e-9)
+    assert output_acceleration(x, linearizing_torque(P, x, v)) == pytest.approx(v, rel=1e-9)
+
+
+def test_equilibrium_has_com_over_foot_and_weight_as_ground_force():
+    eq = equilibrium(P, PHI)
+    assert 2 * eq.theta1 + eq.theta2 == pytest.approx(PHI)
+    assert eq4_rhs(P, PHI, eq.theta1) == pytest.approx(0.0, abs=1e-12)
+    s = eq.state()
+    assert positions(P, s).com[0] == pytest.approx(0.0, abs=1e-12)
+    assert positions(P, s).com[1] > 0
+    x = np.array([eq.theta1, eq.theta2, 0, 0])
+    _, F = stance_dynamics(P, s, alpha(P, x))
+    assert F[0] == pytest.approx(0.0, abs=1e-9)
+    assert F[1] == pytest.approx(P.total_mass * P.g, rel=1e-12)
+    assert eq.is_centre  # I < 0 for the paper's masses
+
+
+def test_orbit_period_matches_integrated_eqs_3_4():
+    orbit = make_orbit(P, PHI, 0.3, 0.0)
+    inertia = P.zero_dynamics_inertia
+
+    def rhs(t, z):
+        return [z[1], eq4_rhs(P, PHI, z[0]) / inertia]
+
+    def upward_crossing(t, z):
+        return z[1]
+
+    upward_crossing.direction = -1.0  # dtheta1 falls through zero at the maximum
+    w0 = orbit.state(0.0)
+    sol = solve_ivp(rhs, (0, 3 * orbit.period), [w0[0], w0[2]], events=upward_crossing,
+                    rtol=1e-12, atol=1e-12)
+    maxima = sol.t_events[0]
+    maxima = maxima[maxima > 1e-6]
+    assert np.diff(np.r_[0.0, maxima])[:2] == pytest.approx([orbit.period] * 2, rel=1e-8)
+    ts = np.linspace(0, 2 * orbit.period, 50)
+    dense = solve_ivp(rhs, (0, ts[-1]), [w0[0], w0[2]], t_eval=ts, rtol=1e-12, atol=1e-12)
+    assert dense.y[0] == pytest.approx(orbit.theta1(ts), abs=1e-8)
+
+
+def test_orbit_rejects_separatrix_and_under_ground():
+    with pytest.raises(OrbitError, match="closed orbit"):
+        make_orbit(P, PHI, math.pi)
+    with pytest.raises(OrbitError, match="under the ground"):
+        make_orbit(P, PHI, 0.6)
+    with pytest.raises(OrbitError, match="saddle"):
+        make_orbit(RobotParameters(m3=1.0), PHI, 0.1)
+
+
+def test_state_on_orbit_stays_on_it_under_alpha():
+    orbit = make_orbit(P, PHI, 0.2, 0.4)
+
+    def rhs(t, x):
+        return pinned_dynamics(P, x, alpha(P, x))
+
+    T = 5 * orbit.period
+    sol = solve_ivp(rhs, (0, T), orbit.state(0.0), method="DOP853", rtol=1e-12, atol=1e-12,
+                    t_eval=np.linspace(0, T, 200))
+    drift = np.max(np.abs(sol.y - orbit.state(sol.t)))
+    assert drift < 1e-7
+
+
+def characteristic_polynomial(M):
+    """Faddeev-LeVerrier: coefficients of det(sI - M), leading 1."""
+    n = M.shape[0]
+    coeffs = [1.0]
+    Mk = np.zeros_like(M)
+    for k in range(1, n + 1):
+        Mk = M @ Mk + coeffs[-1] * np.eye(n)
+        coeffs.append(-np.trace(M @ Mk) / k)
+    return np.array(coeffs)
+
+
+def test_closed_loop_poles_repeated_and_distinct():
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    # A 4-fold pole is too ill-conditioned for eigvals to 1e-6; compare the characteristic polynomial.
+    assert characteristic_polynomial(design.closed_loop) == pytest.approx(np.poly([-5.0] * 4), rel=1e-6)
+    N = design.closed_loop + 5 * np.eye(4)
+    assert np.linalg.norm(np.linalg.matrix_power(N, 4)) < 1e-6 * np.linalg.norm(N) ** 4
+    distinct = design_regulator(P, eq, [-3.0, -4.0, -5.0, -6.0])
+    assert np.sort(np.linalg.eigvals(distinct.closed_loop).real) == pytest.approx([-6, -5, -4, -3], abs=1e-6)
+    assert np.abs(np.linalg.eigvals(distinct.closed_loop).imag).max() < 1e-6
+
+
+def test_regulator_converges_to_orbit_on_pinned_model():
+    eq = equilibrium(P, PHI)
+    orbit = make_orbit(P, PHI, 0.1, 1.0)
+    ctrl = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), orbit)
+    x0 = orbit.state(0.0) + np.array([0.03, -0.02, 0.1, -0.1])
+
+    def rhs(t, x):
+        s = np.array([0, 0, x[0], x[1], 0, 0, x[2], x[3]])
+        return pinned_dynamics(P, x, ctrl(t, s, None))
+
+    sol = solve_ivp(rhs, (0, 6), x0, rtol=1e-10, atol=1e-10, t_eval=[0.0, 6.0])
+    e0 = np.abs(sol.y[:, 0] - orbit.state(0.0)).max()
+    e_end = np.abs(sol.y[:, -1] - orbit.state(6.0)).max()
+    assert e_end < 1e-3 * e0
+
+
+def test_small_orbit_leaves_cone_on_left_only_and_large_needs_negative_fy():
+    _, F_small = orbit_ground_force(P, make_orbit(P, PHI, 0.15))
+    margin = P.mu_s * F_small[:, 1] - np.abs(F_small[:, 0])
+    assert (margin < 0).any() and F_small[:, 1].min() > 0
+    assert (F_small[margin < 0, 0] < 0).all()  # left side of the cone (Fx < 0)
+    _, F_large = orbit_ground_force(P, make_orbit(P, PHI, 0.35))
+    assert F_large[:, 1].min() < 0
+
+
+def test_sliding_gait_slides_in_one_direction_and_stays_on_the_ground():
+    eq = equilibrium(P, PHI)
+    orbit = make_orbit(P, PHI, 0.15, 0.0)
+    ctrl = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), orbit)
+    tr = simulate(P, ctrl, orbit.full_state(0.0), SimulationOptions(t_final=4.0, max_step=0.01))
+    assert tr.outcome == "completed"
+    slides = [e for e in tr.events if e.kind == "cone_exit"]
+    assert len(slides) >= 4
+    assert {e.detail["direction"] for e in slides} == {1}
+    assert np.all(tr.state[:, 1] == 0.0)
+    assert np.all(np.diff(tr.state[:, 0]) >= -1e-12)  # never slides back
+    assert tr.state[-1, 0] > 0.02

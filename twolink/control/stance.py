@@ -1,0 +1,245 @@
+"""Stance control (Section 2.1): zero-dynamics feedback alpha(x) and the regulator.
+
+The pinned robot (the Acrobot) has state x = (theta1, theta2, dtheta1, dtheta2) and
+dynamics M_t(theta) theta'' + h_t(theta, theta') = (0, u), the angular rows of the full
+model with the foot fixed. For the output 2 theta1 + theta2 - phi,
+
+    d^2/dt^2 (2 theta1 + theta2) = c M_t^{-1} ((0, u) - h_t) = beta(x) u - beta(x) alpha(x),
+
+with c = (2, 1), beta = c M_t^{-1} e_2 (the paper's decoupling term, up to the sign of
+its bracket convention) and alpha = c M_t^{-1} h_t / beta. The paper's feedback
+u = alpha(x) + v therefore gives d^2/dt^2(2 theta1 + theta2) = beta(x) v, zero for v = 0.
+
+The regulator is v = k (x - w(t)) with w an orbit of Eqs. 1-4 and k placing the
+eigenvalues of the Jacobian linearization A + b k about the equilibrium.
+
+References
+----------
+.. [1] Paper Section 2.1; A. Isidori, Nonlinear Control Systems (regulator theory).
+.. [2] Ackermann's formula: K. Ogata, Modern Control Engineering, Sec. 10-2.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..model.dynamics import mass_matrix_and_bias
+from ..model.parameters import RobotParameters
+from ..model.state import Mode
+from ..sim.events import Guard
+from .base import ControllerFailure
+from .zero_dynamics import Equilibrium, Orbit
+
+
+def pinned_terms(p: RobotParameters, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """M_t (2x2) and h_t (2,) of the pinned model at x = (theta1, theta2, dtheta1, dtheta2)."""
+    state = np.zeros(8)
+    state[2:4] = x[0:2]
+    state[6:8] = x[2:4]
+    M, h = mass_matrix_and_bias(p, state)
+    return M[2:4, 2:4], h[2:4]
+
+
+def decoupling_and_alpha(p: RobotParameters, x: np.ndarray) -> tuple[float, float]:
+    """(beta(x), alpha(x)) of the zero-dynamics feedback on the pinned model.
+
+    beta = c M_t^{-1} e_2 with c = (2, 1); alpha = c M_t^{-1} h_t / beta, so that
+    u = alpha(x) + v gives d^2/dt^2(2 theta1 + theta2) = beta(x) v (Section 2.1).
+    """
+    Mt, ht = pinned_terms(p, x)
+    det = Mt[0, 0] * Mt[1, 1] - Mt[0, 1] * Mt[1, 0]
+    # c M^{-1} = (2, 1) adj(M) / det
+    r0 = (2.0 * Mt[1, 1] - Mt[1, 0]) / det
+    r1 = (-2.0 * Mt[0, 1] + Mt[0, 0]) / det
+    beta = r1
+    return beta, (r0 * ht[0] + r1 * ht[1]) / beta
+
+
+def alpha(p: RobotParameters, x: np.ndarray) -> float:
+    """Zero-dynamics torque alpha(x) [N m]: keeps d^2/dt^2(2 theta1 + theta2) = 0 on the pinned model."""
+    return decoupling_and_alpha(p, x)[1]
+
+
+def linearizing_torque(p: RobotParameters, x: np.ndarray, v: float) -> float:
+    """Torque giving d^2/dt^2(2 theta1 + theta2) = v exactly on the pinned model: alpha + v / beta."""
+    beta, a = decoupling_and_alpha(p, x)
+    return a + v / beta
+
+
+def pinned_dynamics(p: RobotParameters, x: np.ndarray, u: float) -> np.ndarray:
+    """dx/dt of the pinned model for torque u."""
+    Mt, ht = pinned_terms(p, x)
+    acc = np.linalg.solve(Mt, np.array([0.0, u]) - ht)
+    return np.array([x[2], x[3], acc[0], acc[1]])
+
+
+def jacobian_linearization(
+    p: RobotParameters, eq: Equilibrium, step: float = 1e-6
+) -> tuple[np.ndarray, np.ndarray]:
+    """(A, b) of the pinned model under u = alpha(x) + v about the equilibrium (central differences).
+
+    The closed loop f(x, v) = pinned_dynamics(x, alpha(x) + v) is differentiated with
+    central differences of step ``step`` (truncation error O(step^2), about 1e-12 here).
+    """
+    xe = np.array([eq.theta1, eq.theta2, 0.0, 0.0])
+
+    def f(x: np.ndarray, v: float) -> np.ndarray:
+        return pinned_dynamics(p, x, alpha(p, x) + v)
+
+    A = np.empty((4, 4))
+    for j in range(4):
+        d = np.zeros(4)
+        d[j] = step
+        A[:, j] = (f(xe + d, 0.0) - f(xe - d, 0.0)) / (2 * step)
+    b = (f(xe, step) - f(xe, -step)) / (2 * step)
+    return A, b
+
+
+def controllability_matrix(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[b, A b, A^2 b, ..., A^{n-1} b]."""
+    cols = [b]
+    for _ in range(A.shape[0] - 1):
+        cols.append(A @ cols[-1])
+    return np.column_stack(cols)
+
+
+def ackermann_gain(A: np.ndarray, b: np.ndarray, poles: Sequence[complex]) -> np.ndarray:
+    """Row vector k with eig(A + b k) = poles, by Ackermann's formula.
+
+    Exact for repeated poles (unlike `scipy.signal.place_poles`, which refuses a pole of
+    multiplicity greater than the number of inputs). Raises `np.linalg.LinAlgError`
+    when (A, b) is not controllable.
+    """
+    n = A.shape[0]
+    C = controllability_matrix(A, b)
+    if np.linalg.matrix_rank(C) < n:
+        raise np.linalg.LinAlgError("(A, b) is not controllable")
+    coeffs = np.real(np.poly(np.asarray(poles, dtype=complex)))
+    pA = np.zeros_like(A)
+    for c in coeffs:
+        pA = pA @ A + c * np.eye(n)
+    en = np.zeros(n)
+    en[-1] = 1.0
+    K = np.linalg.solve(C.T, en) @ pA  # e_n^T C^{-1} p(A)
+    return -K
+
+
+@dataclass(frozen=True)
+class RegulatorDesign:
+    """Linearization, gain and diagnostics of the stance regulator about an equilibrium."""
+
+    equilibrium: Equilibrium
+    A: np.ndarray
+    b: np.ndarray
+    k: np.ndarray
+    poles: tuple[complex, ...]
+    controllability_condition: float
+
+    @property
+    def closed_loop(self) -> np.ndarray:
+        return self.A + np.outer(self.b, self.k)
+
+
+def design_regulator(p: RobotParameters, eq: Equilibrium, poles: Sequence[complex]) -> RegulatorDesign:
+    """Linearize about ``eq`` and place the closed-loop poles (default the paper's four at -5 1/s)."""
+    A, b = jacobian_linearization(p, eq)
+    C = controllability_matrix(A, b)
+    k = ackermann_gain(A, b, poles)
+    return RegulatorDesign(eq, A, b, k, tuple(complex(z) for z in poles), float(np.linalg.cond(C)))
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angle difference wrapped to [-pi, pi)."""
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+def pinned_state(state: np.ndarray) -> np.ndarray:
+    """(theta1, theta2, dtheta1, dtheta2) of the full 8-state."""
+    return state[[2, 3, 6, 7]]
+
+
+class StanceRegulator:
+    """u = alpha(x) + k (x - w(t)), evaluated on the pinned model in every mode (Section 2.1).
+
+    Parameters
+    ----------
+    p : RobotParameters
+    design : RegulatorDesign
+        Gain k and the equilibrium it was designed about.
+    target : Orbit or Equilibrium
+        w(t): an orbit of Eqs. 1-4 or the equilibrium itself.
+    torque_limit : float or None
+        Saturation |u| <= torque_limit [N m].
+    singular_tol : float
+        |beta(x)| below this ends the run with outcome ``controller_singular``.
+    t_ref0 : float
+        Time [s] at which the reference's own clock is zero.
+    """
+
+    def __init__(
+        self,
+        p: RobotParameters,
+        design: RegulatorDesign,
+        target: Orbit | Equilibrium,
+        torque_limit: float | None = None,
+        singular_tol: float = 1e-6,
+        t_ref0: float = 0.0,
+    ) -> None:
+        self.p, self.design, self.target = p, design, target
+        self.torque_limit, self.singular_tol, self.t_ref0 = torque_limit, singular_tol, t_ref0
+        self._k = design.k
+
+    def w(self, t: float) -> np.ndarray:
+        """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
+        if isinstance(self.target, Orbit):
+            return self.target.state(t - self.t_ref0)
+        eq = self.target
+        return np.array([eq.theta1, eq.theta2, 0.0, 0.0])
+
+    def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
+        x = pinned_state(state)
+        beta, a = decoupling_and_alpha(self.p, x)
+        if abs(beta) < self.singular_tol:
+            raise ControllerFailure(
+                "controller_singular",
+                f"decoupling term {{H1,{{H0,2theta1+theta2}}}} = {beta:.3g} at t = {t:.6g} s, "
+                f"theta1 = {x[0]:.4f}, theta2 = {x[1]:.4f} rad",
+            )
+        e = x - self.w(t)
+        e[0:2] = wrap_angle(e[0:2])
+        u = a + float(self._k @ e)
+        if self.torque_limit is not None:
+            u = min(max(u, -self.torque_limit), self.torque_limit)
+        return u
+
+    def reference(self, t: float, mode: Mode) -> np.ndarray:
+        return self.w(t)
+
+    def guards(self, mode: Mode) -> list[Guard]:
+        """Located event: |beta| falling to singular_tol ends the run as ``controller_singular``."""
+        def g(t: float, s: np.ndarray) -> float:
+            return abs(decoupling_and_alpha(self.p, pinned_state(s))[0]) - self.singular_tol
+
+        return [Guard("controller_singular", g, -1.0)]
+
+
+def orbit_ground_force(p: RobotParameters, orbit: Orbit, samples: int = 400) -> tuple[np.ndarray, np.ndarray]:
+    """Ground force (Fx, Fy) [N] needed along one period of ``orbit`` on the pinned model (Figure 4).
+
+    On the orbit the regulator's v vanishes, so u = alpha(w(t)).
+    """
+    from ..model.contact import stance_dynamics
+
+    ts = np.linspace(0.0, orbit.period, samples)
+    W = orbit.state(ts)
+    F = np.empty((samples, 2))
+    for i in range(samples):
+        s = np.array([0.0, 0.0, W[0, i], W[1, i], 0.0, 0.0, W[2, i], W[3, i]])
+        F[i] = stance_dynamics(p, s, alpha(p, W[:, i]))[1]
+    return ts, F
+
+

@@ -1,0 +1,184 @@
+"""Zero dynamics of the stance controller: the pendulum of Eqs. 1-4 and its closed orbits.
+
+On the constraint 2 theta1 + theta2 = phi (Eq. 1) with its rate zero (Eq. 2), the pinned
+robot reduces to (Eqs. 3-4, with the sign of Eq. 4 corrected, see ``shared/notes/model.md``)
+
+    I theta1'' = A sin(theta1) + B sin(theta1 - phi),
+    I = (m2 + m3) l1^2 - m3 l2^2,  A = (m2 + m3) g l1,  B = m3 g l2.
+
+The right-hand side equals R sin(theta1 - theta1_e), so with I < 0 (the paper's masses)
+theta1 - theta1_e is an exact pendulum of natural frequency omega0 = sqrt(R / |I|) about
+the standing equilibrium theta1_e, whose centre of mass is straight above the foot.
+Orbits are written in closed form with Jacobi elliptic functions.
+
+Orbit parameters: ``amplitude`` is the largest deviation of theta1 from theta1_e [rad]
+(0 <= amplitude < pi; pi is the separatrix); ``phase`` is the orbit's phase at t = 0 [rad]
+with 2 pi one period and 0 the instant theta1 is at its maximum theta1_e + amplitude.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ellipj, ellipk
+
+from ..model.kinematics import heights
+from ..model.parameters import RobotParameters
+
+
+class OrbitError(ValueError):
+    """The requested orbit does not exist (unstable zero dynamics, separatrix, under ground)."""
+
+
+@dataclass(frozen=True)
+class Equilibrium:
+    """Standing equilibrium of the zero dynamics for a given phi.
+
+    Attributes
+    ----------
+    phi : float
+        Constraint constant of Eq. 1 [rad].
+    theta1, theta2 : float
+        Equilibrium angles [rad]; theta2 = phi - 2 theta1.
+    R : float
+        Amplitude of the combined sine of Eq. 4 [N m].
+    inertia : float
+        Eq. 3 denominator I [kg m^2].
+    """
+
+    phi: float
+    theta1: float
+    theta2: float
+    R: float
+    inertia: float
+
+    @property
+    def is_centre(self) -> bool:
+        """True when the zero dynamics oscillate about this equilibrium (I < 0)."""
+        return self.inertia < 0.0
+
+    @property
+    def omega0(self) -> float:
+        """Small-oscillation angular frequency sqrt(R / |I|) [rad/s]."""
+        return math.sqrt(self.R / abs(self.inertia))
+
+    def state(self, x: float = 0.0) -> np.ndarray:
+        """Full 8-state of the robot standing at this equilibrium with the foot at x."""
+        return np.array([x, 0.0, self.theta1, self.theta2, 0.0, 0.0, 0.0, 0.0])
+
+
+def eq4_rhs(p: RobotParameters, phi: float, theta1: float | np.ndarray) -> float | np.ndarray:
+    """Eq. 4 (sign corrected): dp_theta1/dt = (m2+m3) g l1 sin th1 + m3 g l2 sin(th1 - phi) [N m]."""
+    return (p.m2 + p.m3) * p.g * p.l1 * np.sin(theta1) + p.m3 * p.g * p.l2 * np.sin(theta1 - phi)
+
+
+def equilibrium(p: RobotParameters, phi: float) -> Equilibrium:
+    """Standing equilibrium of Eqs. 3-4 for ``phi``: the root of Eq. 4 with the centre of mass above the foot.
+
+    Eq. 4's right-hand side is R sin(theta1 - theta1_e); of its two roots theta1_e and
+    theta1_e + pi the one with the centre of mass higher is returned.
+    """
+    a = (p.m2 + p.m3) * p.g * p.l1
+    b = p.m3 * p.g * p.l2
+    c, s = a + b * math.cos(phi), b * math.sin(phi)
+    R = math.hypot(c, s)
+    if R == 0.0:
+        raise OrbitError(f"phi = {phi:g}: every theta1 balances (degenerate parameters)")
+    best = None
+    for th1 in (math.atan2(s, c), math.atan2(s, c) + math.pi):
+        th1 = math.remainder(th1, 2 * math.pi)
+        th2 = phi - 2 * th1
+        q = np.array([0.0, 0.0, th1, th2])
+        _, yj, yt = heights(p, q)
+        y_com = (p.m2 * yj + p.m3 * yt) / p.total_mass
+        if best is None or y_com > best[0]:
+            best = (y_com, th1, th2)
+    assert best is not None
+    return Equilibrium(phi, best[1], best[2], R, p.zero_dynamics_inertia)
+
+
+@dataclass(frozen=True)
+class Orbit:
+    """A closed orbit of the zero dynamics (Eqs. 1-4), periodic in time.
+
+    Build with `make_orbit`. ``state(t)`` returns w(t) = (theta1, theta2, dtheta1, dtheta2).
+    """
+
+    params: RobotParameters
+    equilibrium: Equilibrium
+    amplitude: float
+    phase: float
+
+    @property
+    def phi(self) -> float:
+        return self.equilibrium.phi
+
+    @property
+    def k(self) -> float:
+        """Elliptic modulus sin(amplitude / 2)."""
+        return math.sin(0.5 * self.amplitude)
+
+    @property
+    def quarter(self) -> float:
+        """Complete elliptic integral K(k^2)."""
+        return float(ellipk(self.k**2))
+
+    @property
+    def period(self) -> float:
+        """Period 4 K(k^2) / omega0 [s] (2 pi / omega0 for a vanishing amplitude)."""
+        return 4.0 * self.quarter / self.equilibrium.omega0
+
+    def _argument(self, t: np.ndarray | float) -> np.ndarray:
+        K = self.quarter
+        return self.equilibrium.omega0 * np.asarray(t, dtype=float) + K + self.phase / (2 * math.pi) * 4 * K
+
+    def theta1(self, t: np.ndarray | float) -> np.ndarray:
+        """theta1 along the orbit [rad]."""
+        sn, _, _, _ = ellipj(self._argument(t), self.k**2)
+        return self.equilibrium.theta1 + 2.0 * np.arcsin(self.k * sn)
+
+    def state(self, t: np.ndarray | float) -> np.ndarray:
+        """w(t) = (theta1, theta2, dtheta1, dtheta2) [rad, rad/s]; shape (4,) or (4, N)."""
+        sn, cn, _, _ = ellipj(self._argument(t), self.k**2)
+        th1 = self.equilibrium.theta1 + 2.0 * np.arcsin(self.k * sn)
+        w1 = 2.0 * self.k * self.equilibrium.omega0 * cn
+        return np.array([th1, self.phi - 2.0 * th1, w1, -2.0 * w1])
+
+    def full_state(self, t: float, x: float = 0.0) -> np.ndarray:
+        """8-state of the pinned robot on the orbit at t with the foot at x."""
+        w = self.state(t)
+        return np.array([x, 0.0, w[0], w[1], 0.0, 0.0, w[2], w[3]])
+
+    def min_heights(self, samples: int = 721) -> tuple[float, float]:
+        """Lowest heights of joint and tip over the orbit [m] (foot pinned at y = 0)."""
+        th1 = self.equilibrium.theta1 + np.linspace(-self.amplitude, self.amplitude, samples)
+        q = np.array([np.zeros_like(th1), np.zeros_like(th1), th1, self.phi - 2 * th1])
+        _, yj, yt = heights(self.params, q)
+        return float(np.min(yj)), float(np.min(yt))
+
+
+def make_orbit(p: RobotParameters, phi: float, amplitude: float, phase: float = 0.0) -> Orbit:
+    """The orbit of Eqs. 1-4 about the standing equilibrium of ``phi``.
+
+    Raises `OrbitError` when the zero dynamics do not oscillate (I >= 0), when the
+    amplitude is at or beyond the separatrix (no closed orbit), or when the orbit would
+    put the joint or the tip under the ground.
+    """
+    eq = equilibrium(p, phi)
+    if not eq.is_centre:
+        raise OrbitError(
+            f"zero dynamics have no closed orbits: (m2+m3) l1^2 - m3 l2^2 = {eq.inertia:.4g} kg m^2 "
+            "is not negative, so the equilibrium is a saddle"
+        )
+    if not 0.0 <= amplitude < math.pi:
+        raise OrbitError(f"amplitude {amplitude:g} rad has no closed orbit (need 0 <= amplitude < pi)")
+    orbit = Orbit(p, eq, float(amplitude), float(phase))
+    yj, yt = orbit.min_heights()
+    if min(yj, yt) <= 0.0:
+        which = "joint" if yj <= yt else "tip"
+        raise OrbitError(
+            f"amplitude {amplitude:g} rad puts the {which} under the ground (lowest height {min(yj, yt):.3g} m)"
+        )
+    return orbit
