@@ -1,0 +1,484 @@
+"""Figures of a simulated run, mirroring the paper's Figures 4-8.
+
+Every function is pure: it takes a `Trajectory` (or arrays) and `RobotParameters` and
+returns a new `matplotlib.figure.Figure` built without pyplot, so nothing here touches a
+global figure state or needs a display. `save_figure` writes the PNG.
+
+* `configuration_figure` - theta1, theta2 and foot x versus t with the controller reference
+  dashed (Figures 5 and 7; ``wrap=True`` shows the angles mod 2 pi as in Figure 7);
+* `frames_figure` - the robot drawn every 0.08 s (Figures 6 and 8);
+* `forces_figure` - Fy against Fx with the static friction cone (Figure 4);
+* `forces_time_figure` - Fx, Fy, friction-cone margin and torque versus t;
+* `sweep_figure` - outcome and a metric across a parameter sweep.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib import colormaps
+from matplotlib.cm import ScalarMappable
+from matplotlib.colors import ListedColormap, Normalize
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from ..model.kinematics import positions
+from ..model.parameters import RobotParameters
+from ..model.state import THETA1, THETA2, X, Mode
+from ..sim.trajectory import Trajectory
+
+TWO_PI = 2.0 * np.pi
+#: Largest value drawn for a wrapped angle (keeps wrapped data inside [0, 2 pi)).
+_WRAP_TOP = np.nextafter(TWO_PI, 0.0)
+
+#: Background shading per contact mode (stance is left unshaded).
+MODE_STYLE: dict[Mode, dict] = {
+    Mode.STANCE: {"facecolor": "none", "edgecolor": "0.6", "label": "stance (foot pinned)"},
+    Mode.SLIDE: {"facecolor": "#f4a261", "alpha": 0.30, "label": "slide"},
+    Mode.FLIGHT: {"facecolor": "#8ecae6", "alpha": 0.45, "label": "flight"},
+}
+#: Vertical markers at these events.
+EVENT_STYLE: dict[str, dict] = {
+    "liftoff": {"color": "#9b2226", "linestyle": (0, (5, 2, 1, 2)), "linewidth": 1.2},
+    "touchdown": {"color": "#2a6f2b", "linestyle": (0, (1, 1.5)), "linewidth": 1.5},
+}
+DPI = 120
+#: Frame colours: viridis without its pale yellow end, which vanishes on white.
+_FRAME_CMAP = ListedColormap(colormaps["viridis"](np.linspace(0.0, 0.85, 256)), name="viridis_dark")
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _mode_spans(traj: Trajectory) -> list[tuple[float, float, Mode]]:
+    """Maximal time intervals ``(t0, t1, mode)`` of constant contact mode.
+
+    Sample ``i``'s mode holds on ``[t[i], t[i+1]]``; zero-length intervals (the duplicate
+    samples either side of an event) are skipped.
+    """
+    spans: list[tuple[float, float, Mode]] = []
+    t = np.asarray(traj.t, dtype=float)
+    for i in range(len(t) - 1):
+        if t[i + 1] <= t[i]:
+            continue
+        m = traj.mode[i]
+        if spans and spans[-1][2] is m and spans[-1][1] >= t[i]:
+            spans[-1] = (spans[-1][0], float(t[i + 1]), m)
+        else:
+            spans.append((float(t[i]), float(t[i + 1]), m))
+    return spans
+
+
+def _shade_modes(ax, traj: Trajectory) -> dict[Mode, Patch]:
+    """Shade the background of ``ax`` per contact mode; return a legend patch per mode present."""
+    present: dict[Mode, Patch] = {}
+    for t0, t1, m in _mode_spans(traj):
+        style = dict(MODE_STYLE[m])
+        label = style.pop("label")
+        if m is not Mode.STANCE:
+            ax.axvspan(t0, t1, linewidth=0, zorder=0, **style)
+        present.setdefault(m, Patch(label=label, linewidth=0.8, **style))
+    return {m: present[m] for m in Mode if m in present}
+
+
+def _mark_events(ax, traj: Trajectory) -> dict[str, Line2D]:
+    """Vertical lines at liftoff/touchdown events; return a legend handle per kind present."""
+    handles: dict[str, Line2D] = {}
+    for e in traj.events:
+        style = EVENT_STYLE.get(e.kind)
+        if style is None:
+            continue
+        ax.axvline(e.t, zorder=1, **style)
+        handles.setdefault(e.kind, Line2D([], [], label=e.kind, **style))
+    return handles
+
+
+def _wrap(t: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``angle`` mod 2 pi in [0, 2 pi) with the line broken at every wrap.
+
+    Where consecutive samples lie in different 2 pi windings the curve is carried to the
+    window edge (linear interpolation of the crossing time), a NaN is inserted so no vertical
+    line is drawn, and it resumes from the opposite edge. Returns new ``(t, wrapped)`` arrays.
+    """
+    t = np.asarray(t, dtype=float)
+    a = np.asarray(angle, dtype=float)
+    wrapped = np.mod(a, TWO_PI)
+    if len(a) < 2:
+        return t.copy(), wrapped
+    k = np.floor(a / TWO_PI)
+    with np.errstate(invalid="ignore"):
+        jumps = np.flatnonzero(np.diff(k) != 0)
+    jumps = [i for i in jumps if np.isfinite(k[i]) and np.isfinite(k[i + 1])]
+    if not jumps:
+        return t.copy(), wrapped
+    ts: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    start = 0
+    for i in jumps:
+        ts.append(t[start : i + 1])
+        ys.append(wrapped[start : i + 1])
+        up = k[i + 1] > k[i]
+        if abs(k[i + 1] - k[i]) == 1 and a[i + 1] != a[i]:
+            edge = (k[i + 1] if up else k[i]) * TWO_PI
+            tc = t[i] + (edge - a[i]) / (a[i + 1] - a[i]) * (t[i + 1] - t[i])
+            ts.append(np.array([tc, tc, tc]))
+            ys.append(np.array([_WRAP_TOP, np.nan, 0.0]) if up else np.array([0.0, np.nan, _WRAP_TOP]))
+        else:
+            ts.append(np.array([0.5 * (t[i] + t[i + 1])]))
+            ys.append(np.array([np.nan]))
+        start = i + 1
+    ts.append(t[start:])
+    ys.append(wrapped[start:])
+    return np.concatenate(ts), np.concatenate(ys)
+
+
+def _landing_time(traj: Trajectory) -> float | None:
+    """Time of the first touchdown that follows a liftoff (else the first touchdown)."""
+    lifted = False
+    first_td = None
+    for e in traj.events:
+        if e.kind == "liftoff":
+            lifted = True
+        elif e.kind == "touchdown":
+            if lifted:
+                return float(e.t)
+            if first_td is None:
+                first_td = float(e.t)
+    return first_td
+
+
+def _angle_ticks(ax) -> None:
+    ticks = np.arange(5) * np.pi / 2
+    ax.set_yticks(ticks, ["0", r"$\pi/2$", r"$\pi$", r"$3\pi/2$", r"$2\pi$"])
+    ax.set_ylim(-0.15, TWO_PI + 0.15)
+
+
+def _time_legend(fig: Figure, handles: Sequence) -> None:
+    """One legend for a stack of time series, below the panels (clear of any suptitle)."""
+    if handles:
+        fig.legend(
+            handles=list(handles),
+            loc="outside lower center",
+            ncols=min(len(handles), 4),
+            fontsize="small",
+            frameon=False,
+        )
+
+
+def _new_figure(figsize: tuple[float, float]) -> Figure:
+    return Figure(figsize=figsize, layout="constrained")
+
+
+# --------------------------------------------------------------------------- figures
+
+
+def configuration_figure(
+    traj: Trajectory,
+    *,
+    wrap: bool = False,
+    title: str | None = None,
+    reference_label: str = "desired orbit",
+    reference_after: str | None = None,
+) -> Figure:
+    """theta1, theta2 [rad] and foot x [m] versus t [s] (the paper's Figures 5 and 7).
+
+    The simulated values are solid; the controller reference ``traj.reference[:, 0:2]`` is
+    dashed wherever it is defined. With ``wrap=True`` the angles (and their reference) are
+    drawn mod 2 pi in [0, 2 pi), broken at each wrap (Figure 7). The background is shaded per
+    contact mode and liftoff/touchdown events are marked.
+
+    ``reference_after``: when given, the reference after the landing (first touchdown after a
+    liftoff) is drawn in another colour with this legend label, e.g. ``"equilibrium"``; the
+    paper's Figure 7 shows the orbit before take-off and the equilibrium after landing.
+    """
+    fig = _new_figure((7.5, 7.0))
+    axes = fig.subplots(3, 1, sharex=True)
+    t = np.asarray(traj.t, dtype=float)
+    ref = np.asarray(traj.reference, dtype=float)
+    t_split = _landing_time(traj) if reference_after is not None else None
+
+    mode_handles: dict[Mode, Patch] = {}
+    event_handles: dict[str, Line2D] = {}
+    line_handles: dict[str, Line2D] = {}
+    names = [r"$\theta_1$ [rad]", r"$\theta_2$ [rad]", r"foot $x$ [m]"]
+    for row, (ax, col, name) in enumerate(zip(axes, (THETA1, THETA2, X), names)):
+        mode_handles.update(_shade_modes(ax, traj))
+        event_handles.update(_mark_events(ax, traj))
+        y = traj.state[:, col]
+        if wrap and row < 2:
+            tt, yy = _wrap(t, y)
+        else:
+            tt, yy = t, y
+        (h,) = ax.plot(tt, yy, color="k", linewidth=1.5, label="simulated", zorder=3)
+        line_handles.setdefault("simulated", h)
+        if row < 2:
+            r = ref[:, row]
+            parts = [(reference_label, np.ones(len(t), bool), "C0")]
+            if t_split is not None:
+                after = t >= t_split
+                parts = [(reference_label, ~after, "C0"), (reference_after, after, "C3")]
+            for label, mask, colour in parts:
+                rr = np.where(mask, r, np.nan)
+                if not np.isfinite(rr).any():
+                    continue
+                tr_, rr_ = _wrap(t, rr) if wrap else (t, rr)
+                (hr,) = ax.plot(tr_, rr_, color=colour, linestyle="--", linewidth=1.4, label=label, zorder=4)
+                line_handles.setdefault(label, hr)
+            if wrap:
+                _angle_ticks(ax)
+        ax.set_ylabel(name)
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    axes[-1].set_xlabel("t [s]")
+    if len(t):
+        axes[-1].set_xlim(t[0], t[-1])
+    _time_legend(fig, [*line_handles.values(), *mode_handles.values(), *event_handles.values()])
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def _interpolate_states(traj: Trajectory, times: np.ndarray) -> np.ndarray:
+    """States at ``times`` by linear interpolation between samples, shape (len(times), 8).
+
+    At an event (two samples with equal time) the later sample is used.
+    """
+    t = np.asarray(traj.t, dtype=float)
+    s = np.asarray(traj.state, dtype=float)
+    i = np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)
+    j = np.minimum(i + 1, len(t) - 1)
+    dt = t[j] - t[i]
+    w = np.where(dt > 0, (times - t[i]) / np.where(dt > 0, dt, 1.0), 0.0)
+    w = np.clip(w, 0.0, 1.0)[:, None]
+    return (1.0 - w) * s[i] + w * s[j]
+
+
+def frames_figure(
+    traj: Trajectory,
+    p: RobotParameters,
+    *,
+    spacing: float = 0.08,
+    t_start: float | None = None,
+    t_end: float | None = None,
+    title: str | None = None,
+) -> Figure:
+    """The robot drawn every ``spacing`` seconds in one axes (the paper's Figures 6 and 8).
+
+    Links are lines, the three masses dots with area proportional to mass; frames are
+    coloured by time (colorbar ``t [s]``); the foot path is drawn thin and the ground at y = 0.
+    """
+    if spacing <= 0:
+        raise ValueError("spacing must be positive")
+    t = np.asarray(traj.t, dtype=float)
+    t0 = float(t[0]) if t_start is None else float(t_start)
+    t1 = float(t[-1]) if t_end is None else float(t_end)
+    times = t0 + spacing * np.arange(int(np.floor((t1 - t0) / spacing + 1e-9)) + 1)
+    states = _interpolate_states(traj, times)
+    pos = positions(p, states.T)
+
+    window = (t >= t0) & (t <= t1)
+    path = positions(p, traj.state[window].T)
+
+    pts = np.concatenate([pos.foot, pos.joint, pos.tip, path.foot], axis=1)
+    xmin, xmax = float(np.min(pts[0])), float(np.max(pts[0]))
+    ymin, ymax = min(float(np.min(pts[1])), 0.0), float(np.max(pts[1]))
+    pad = 0.08 * max(xmax - xmin, ymax - ymin, 0.5)
+    xlo, xhi, ylo, yhi = xmin - pad, xmax + pad, ymin - 0.6 * pad, ymax + pad
+    aspect = (xhi - xlo) / (yhi - ylo)
+    height = 5.0
+    width = float(np.clip(height * aspect + 1.6, 5.0, 13.0))
+    fig = _new_figure((width, height))
+    ax = fig.subplots()
+
+    ax.axhspan(ylo, 0.0, facecolor="0.85", edgecolor="none", zorder=0)
+    ax.axhline(0.0, color="k", linewidth=1.2, zorder=1)
+    ax.plot(path.foot[0], path.foot[1], color="0.35", linewidth=0.9, linestyle="--", label="foot path", zorder=2)
+
+    cmap = _FRAME_CMAP
+    norm = Normalize(vmin=times[0], vmax=max(times[-1], times[0] + 1e-9))
+    masses = (p.m1, p.m2, p.m3)
+    scale = 90.0 / max(masses)
+    for k, tk in enumerate(times):
+        c = cmap(norm(tk))
+        xs = [pos.foot[0, k], pos.joint[0, k], pos.tip[0, k]]
+        ys = [pos.foot[1, k], pos.joint[1, k], pos.tip[1, k]]
+        ax.plot(xs, ys, color=c, linewidth=1.6, alpha=0.9, zorder=3, solid_capstyle="round")
+        ax.scatter(xs, ys, s=[m * scale for m in masses], color=c, edgecolors="k", linewidths=0.4, zorder=4)
+
+    ax.set_xlim(xlo, xhi)
+    ax.set_ylim(ylo, yhi)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, linewidth=0.4, alpha=0.4)
+    handles = [
+        Line2D([], [], color="0.35", linewidth=0.9, linestyle="--", label="foot path"),
+        Line2D([], [], marker="o", color="w", markerfacecolor="0.5", markeredgecolor="k",
+               markersize=np.sqrt(p.m1 * scale), label=f"foot m1 = {p.m1:g} kg"),
+        Line2D([], [], marker="o", color="w", markerfacecolor="0.5", markeredgecolor="k",
+               markersize=np.sqrt(max(p.m2, p.m3) * scale), label=f"joint/tip {p.m2:g}/{p.m3:g} kg"),
+    ]
+    ax.legend(handles=handles, loc="best", fontsize="small", framealpha=0.85)
+    cb = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.85)
+    cb.set_label("t [s]")
+    ax.set_title(title if title else f"frames every {spacing:g} s", fontsize="medium")
+    return fig
+
+
+def forces_figure(
+    curves: Sequence[tuple[str, np.ndarray, np.ndarray]],
+    p: RobotParameters,
+    *,
+    title: str | None = None,
+) -> Figure:
+    """Fy against Fx for each ``(label, Fx, Fy)`` curve with the static friction cone (Figure 4).
+
+    The cone boundary Fy = |Fx| / mu_s is dot-dashed; the line Fy = 0 (below which the
+    foot would need to be pulled down) is drawn solid grey.
+    """
+    fig = _new_figure((6.5, 5.0))
+    ax = fig.subplots()
+    styles = ["--", "-", ":", (0, (6, 2, 1, 2, 1, 2))]
+    fx_all, fy_all = [], []
+    for k, (label, fx, fy) in enumerate(curves):
+        fx = np.asarray(fx, dtype=float)
+        fy = np.asarray(fy, dtype=float)
+        ax.plot(fx, fy, linestyle=styles[k % len(styles)], color=f"C{k}", linewidth=1.5, label=label, zorder=3)
+        fx_all.append(fx)
+        fy_all.append(fy)
+    fx_cat = np.concatenate(fx_all) if fx_all else np.array([-1.0, 1.0])
+    fy_cat = np.concatenate(fy_all) if fy_all else np.array([0.0, 1.0])
+    fx_cat, fy_cat = fx_cat[np.isfinite(fx_cat)], fy_cat[np.isfinite(fy_cat)]
+    half = max(float(np.max(np.abs(fx_cat))) if fx_cat.size else 1.0, 1e-9) * 1.15
+    ylo = min(float(np.min(fy_cat)) if fy_cat.size else 0.0, 0.0)
+    yhi = max(float(np.max(fy_cat)) if fy_cat.size else 1.0, 0.0)
+    ypad = 0.08 * max(yhi - ylo, 1e-9)
+    ylo, yhi = ylo - ypad, yhi + ypad
+
+    if p.mu_s > 0:
+        fx_line = np.linspace(-half, half, 201)
+        cone = np.abs(fx_line) / p.mu_s
+        ax.fill_between(fx_line, cone, max(yhi, float(cone.max())), color="#d8f3dc", zorder=0,
+                        label="inside static cone")
+        ax.plot(fx_line, cone, color="k", linestyle="-.", linewidth=1.2,
+                label=rf"cone $F_y = |F_x|/\mu_s$ ($\mu_s$ = {p.mu_s:g})", zorder=2)
+    else:
+        ax.axvline(0.0, color="k", linestyle="-.", linewidth=1.2, label=r"cone ($\mu_s$ = 0)")
+    ax.axhline(0.0, color="0.4", linewidth=1.0, label=r"$F_y = 0$", zorder=1)
+    ax.set_xlim(-half, half)
+    ax.set_ylim(ylo, yhi)
+    ax.set_xlabel(r"$F_x$ [N]")
+    ax.set_ylabel(r"$F_y$ [N]")
+    ax.grid(True, linewidth=0.4, alpha=0.5)
+    handles, _ = ax.get_legend_handles_labels()
+    fig.legend(handles=handles, loc="outside lower center", ncols=min(len(handles), 3),
+               fontsize="small", frameon=False)
+    ax.set_title(title if title else "Constraint force on the foot", fontsize="medium")
+    return fig
+
+
+def forces_time_figure(traj: Trajectory, p: RobotParameters, *, title: str | None = None) -> Figure:
+    """Fx, Fy [N], cone margin mu_s Fy - |Fx| [N] and torque u [N m] versus t, mode-shaded.
+
+    A negative cone margin means the static friction cone is violated (the foot must slide);
+    Fy is zero in flight.
+    """
+    fig = _new_figure((7.5, 7.5))
+    axes = fig.subplots(4, 1, sharex=True)
+    t = np.asarray(traj.t, dtype=float)
+    fx, fy = traj.force[:, 0], traj.force[:, 1]
+    margin = p.mu_s * fy - np.abs(fx)
+    series = [
+        (fx, r"$F_x$ [N]", "C0"),
+        (fy, r"$F_y$ [N]", "C1"),
+        (margin, r"$\mu_s F_y - |F_x|$ [N]", "C2"),
+        (np.asarray(traj.u, dtype=float), r"$u$ [N m]", "C4"),
+    ]
+    mode_handles: dict[Mode, Patch] = {}
+    event_handles: dict[str, Line2D] = {}
+    for ax, (y, name, colour) in zip(axes, series):
+        mode_handles.update(_shade_modes(ax, traj))
+        event_handles.update(_mark_events(ax, traj))
+        ax.axhline(0.0, color="0.5", linewidth=0.7, zorder=1)
+        ax.plot(t, y, color=colour, linewidth=1.4, zorder=3)
+        ax.set_ylabel(name)
+        ax.grid(True, linewidth=0.4, alpha=0.5)
+    axes[-1].set_xlabel("t [s]")
+    if len(t):
+        axes[-1].set_xlim(t[0], t[-1])
+    _time_legend(fig, [*mode_handles.values(), *event_handles.values()])
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def sweep_figure(
+    values: Sequence[float],
+    outcomes: Sequence[str],
+    metric_values: Sequence[float | None] | None,
+    *,
+    parameter_label: str,
+    metric_label: str,
+    title: str | None = None,
+) -> Figure:
+    """Outcome category (top) and a metric (bottom) versus the swept parameter.
+
+    Points are coloured by outcome category; missing metrics (None/NaN, e.g. no take-off)
+    are left out of the bottom panel. With ``metric_values=None`` only the top panel is drawn.
+    """
+    v = np.asarray(values, dtype=float)
+    outcomes = [str(o) for o in outcomes]
+    if len(outcomes) != len(v):
+        raise ValueError("values and outcomes differ in length")
+    order = np.argsort(v, kind="stable")
+    v = v[order]
+    outcomes = [outcomes[i] for i in order]
+    categories = list(dict.fromkeys(outcomes))
+    colour = {c: f"C{k % 10}" for k, c in enumerate(categories)}
+    code = np.array([categories.index(o) for o in outcomes], dtype=float)
+
+    has_metric = metric_values is not None
+    fig = _new_figure((7.0, 5.5 if has_metric else 3.0))
+    axes = fig.subplots(2 if has_metric else 1, 1, sharex=True, squeeze=False)[:, 0]
+
+    ax = axes[0]
+    ax.step(v, code, where="mid", color="0.7", linewidth=0.8, zorder=1)
+    for c in categories:
+        sel = np.array([o == c for o in outcomes])
+        ax.scatter(v[sel], code[sel], color=colour[c], s=36, zorder=3, label=c, edgecolors="k", linewidths=0.4)
+    ax.set_yticks(range(len(categories)), categories)
+    ax.set_ylim(-0.6, len(categories) - 0.4)
+    ax.set_ylabel("outcome")
+    ax.grid(True, axis="x", linewidth=0.4, alpha=0.5)
+
+    if has_metric:
+        m = np.array([np.nan if x is None else float(x) for x in metric_values], dtype=float)
+        if len(m) != len(order):
+            raise ValueError("values and metric_values differ in length")
+        m = m[order]
+        ax2 = axes[1]
+        ok = np.isfinite(m)
+        ax2.plot(v[ok], m[ok], color="0.6", linewidth=0.9, zorder=1)
+        for c in categories:
+            sel = np.array([o == c for o in outcomes]) & ok
+            if sel.any():
+                ax2.scatter(v[sel], m[sel], color=colour[c], s=36, zorder=3, label=c, edgecolors="k",
+                            linewidths=0.4)
+        ax2.set_ylabel(metric_label)
+        ax2.grid(True, linewidth=0.4, alpha=0.5)
+        ax2.legend(fontsize="small", title="outcome", title_fontsize="small", framealpha=0.9)
+    axes[-1].set_xlabel(parameter_label)
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def save_figure(fig: Figure, path: str | Path) -> Path:
+    """Write ``fig`` as PNG at 120 dpi (creating parent directories) and release it."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI, format="png")
+    fig.clear()
+    return path
