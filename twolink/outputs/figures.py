@@ -93,7 +93,7 @@ def _mark_events(ax, traj: Trajectory) -> dict[str, Line2D]:
             continue
         ax.axvline(e.t, zorder=1, **style)
         handles.setdefault(e.kind, Line2D([], [], label=e.kind, **style))
-    return handles
+    return {k: handles[k] for k in EVENT_STYLE if k in handles}
 
 
 def _wrap(t: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -299,13 +299,16 @@ def frames_figure(
     cmap = _FRAME_CMAP
     norm = Normalize(vmin=times[0], vmax=max(times[-1], times[0] + 1e-9))
     masses = (p.m1, p.m2, p.m3)
-    scale = 90.0 / max(masses)
+    crowded = len(times) > 20  # many frames: thinner, smaller, translucent so they stay legible
+    scale = (45.0 if crowded else 90.0) / max(masses)
+    lw, alpha = (1.0, 0.7) if crowded else (1.6, 0.9)
     for k, tk in enumerate(times):
         c = cmap(norm(tk))
         xs = [pos.foot[0, k], pos.joint[0, k], pos.tip[0, k]]
         ys = [pos.foot[1, k], pos.joint[1, k], pos.tip[1, k]]
-        ax.plot(xs, ys, color=c, linewidth=1.6, alpha=0.9, zorder=3, solid_capstyle="round")
-        ax.scatter(xs, ys, s=[m * scale for m in masses], color=c, edgecolors="k", linewidths=0.4, zorder=4)
+        ax.plot(xs, ys, color=c, linewidth=lw, alpha=alpha, zorder=3, solid_capstyle="round")
+        ax.scatter(xs, ys, s=[m * scale for m in masses], color=c, edgecolors="k", linewidths=0.3,
+                   alpha=min(1.0, alpha + 0.1), zorder=4)
 
     ax.set_xlim(xlo, xhi)
     ax.set_ylim(ylo, yhi)
