@@ -1,0 +1,593 @@
+"""Pydantic models of the YAML experiment spec (format: ``docs/spec-format.md``).
+
+Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m.
+Angle fields accept a number or a small arithmetic expression in ``pi``
+(``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` without ``eval``.
+
+Checks that involve several fields raise `FieldProblems`, a ``ValueError`` that
+carries the key path of each problem relative to the model that raised it, so the
+loader can report ``initial.theta1`` rather than just ``initial``.
+"""
+
+from __future__ import annotations
+
+import ast
+import hashlib
+import json
+import math
+import operator
+from typing import Annotated, Any, Literal, Union
+
+import numpy as np
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    model_validator,
+)
+
+from ..model.kinematics import heights
+from ..model.parameters import RobotParameters
+from ..model.state import make_state
+
+__all__ = [
+    "AnalysisSpec",
+    "Angle",
+    "ConstantControllerSpec",
+    "ControllerSpec",
+    "Expectation",
+    "ExperimentSpec",
+    "FieldProblems",
+    "FlightSpec",
+    "HopControllerSpec",
+    "InitialSpec",
+    "OrbitSpec",
+    "OutputsSpec",
+    "RegulatorControllerSpec",
+    "RobotSpec",
+    "ScanSpec",
+    "SimulationSpec",
+    "SweepSpec",
+    "ZeroControllerSpec",
+    "parse_angle",
+    "CONTROLLER_TYPES",
+    "SWEEP_FORBIDDEN_ROOTS",
+]
+
+
+class FieldProblems(ValueError):
+    """Validation problems found by a model validator, each with a relative key path.
+
+    Parameters
+    ----------
+    problems : list of (str, str)
+        ``(key_path, message)`` pairs; ``key_path`` is dotted and relative to the model
+        that raised (``""`` for the model itself).
+    """
+
+    def __init__(self, problems: list[tuple[str, str]]) -> None:
+        self.problems = list(problems)
+        super().__init__("; ".join(f"{k}: {m}" if k else m for k, m in self.problems))
+
+
+# --------------------------------------------------------------------------- angles
+
+_MAX_EXPRESSION_LENGTH = 200
+_BINARY_OPS = {
+    ast.Add: operator.add,
+    ast.Sub: operator.sub,
+    ast.Mult: operator.mul,
+    ast.Div: operator.truediv,
+    ast.Pow: operator.pow,
+}
+_UNARY_OPS = {ast.USub: operator.neg, ast.UAdd: operator.pos}
+_ALLOWED = "numbers, pi, + - * / ** and parentheses"
+
+
+def _eval_node(node: ast.AST) -> float:
+    if isinstance(node, ast.Expression):
+        return _eval_node(node.body)
+    if isinstance(node, ast.Constant):
+        if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
+            raise ValueError(f"{node.value!r} is not a number")
+        return float(node.value)
+    if isinstance(node, ast.Name):
+        if node.id == "pi":
+            return math.pi
+        raise ValueError(f"unknown name {node.id!r} (only 'pi' is allowed)")
+    if isinstance(node, ast.BinOp) and type(node.op) in _BINARY_OPS:
+        result = _BINARY_OPS[type(node.op)](_eval_node(node.left), _eval_node(node.right))
+        if isinstance(result, complex):
+            raise ValueError("the result is not a real number")
+        return result
+    if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY_OPS:
+        return _UNARY_OPS[type(node.op)](_eval_node(node.operand))
+    raise ValueError(f"{type(node).__name__} is not allowed; use only {_ALLOWED}")
+
+
+def parse_angle(value: Any) -> float:
+    """Evaluate an angle given as a number or an expression in ``pi`` [rad].
+
+    Parameters
+    ----------
+    value : float, int or str
+        A number, or an expression made of numbers, ``pi``, ``+ - * / **``, unary
+        minus and parentheses, e.g. ``"pi - 0.5"``. Nothing else is accepted; the
+        expression is evaluated by walking its AST, never with ``eval``.
+
+    Returns
+    -------
+    float
+        The finite value [rad].
+
+    Raises
+    ------
+    ValueError
+        For any other input, a malformed expression, or a non-finite result.
+    """
+    if isinstance(value, bool):
+        raise ValueError(f"must be an angle (number or expression in pi), got {value!r}")
+    if isinstance(value, (int, float)):
+        result = float(value)
+    elif isinstance(value, str):
+        text = value.strip()
+        if not text:
+            raise ValueError("empty angle expression")
+        if len(text) > _MAX_EXPRESSION_LENGTH:
+            raise ValueError(f"angle expression longer than {_MAX_EXPRESSION_LENGTH} characters")
+        try:
+            tree = ast.parse(text, mode="eval")
+        except SyntaxError:
+            raise ValueError(f"invalid angle expression {text!r}: use only {_ALLOWED}") from None
+        try:
+            result = _eval_node(tree)
+        except ValueError as exc:
+            raise ValueError(f"invalid angle expression {text!r}: {exc}") from None
+        except ZeroDivisionError:
+            raise ValueError(f"invalid angle expression {text!r}: division by zero") from None
+        except (OverflowError, RecursionError, MemoryError):
+            raise ValueError(f"invalid angle expression {text!r}: too large or too deep") from None
+    else:
+        raise ValueError(
+            f"must be an angle (number or expression in pi), got {type(value).__name__}"
+        )
+    if not math.isfinite(result):
+        raise ValueError(f"angle must be finite (got {result})")
+    return result
+
+
+def _not_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError(f"must be a number, not a boolean ({str(value).lower()})")
+    return value
+
+
+def _amplitude_range(value: float) -> float:
+    if not 0.0 <= value < math.pi:
+        raise ValueError(f"must be in [0, pi) (got {value:g})")
+    return value
+
+
+Angle = Annotated[float, BeforeValidator(parse_angle)]
+"""An angle [rad]: a number or an expression in ``pi``."""
+Amplitude = Annotated[Angle, AfterValidator(_amplitude_range)]
+Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
+Positive = Annotated[Real, Field(gt=0)]
+NonNegative = Annotated[Real, Field(ge=0)]
+Negative = Annotated[Real, Field(lt=0)]
+Count = Annotated[int, BeforeValidator(_not_bool), Field(ge=1)]
+Flag = Annotated[bool, Field(strict=True)]
+
+
+class _Spec(BaseModel):
+    """Base of all spec models: unknown keys rejected, instances frozen."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# --------------------------------------------------------------------------- robot
+
+
+class RobotSpec(_Spec):
+    """Physical parameters; defaults are the paper's Section 3 values.
+
+    Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-].
+    """
+
+    m1: Positive = 2.0
+    m2: Positive = 7.0
+    m3: Positive = 7.0
+    l1: Positive = 0.5
+    l2: Positive = 0.75
+    g: Positive = 9.8
+    mu_s: NonNegative = 0.5
+    mu_d: NonNegative = 0.4
+
+    @model_validator(mode="after")
+    def _friction_order(self) -> RobotSpec:
+        if self.mu_d > self.mu_s:
+            raise FieldProblems(
+                [("mu_d", f"must be <= mu_s (got mu_d={self.mu_d:g} > mu_s={self.mu_s:g})")]
+            )
+        return self
+
+    def to_parameters(self) -> RobotParameters:
+        """Return the model's `RobotParameters`."""
+        return RobotParameters(**self.model_dump())
+
+
+# --------------------------------------------------------------------------- initial state
+
+
+class InitialSpec(_Spec):
+    """Initial state: foot position [m], angles [rad] and rates [m/s, rad/s].
+
+    Either ``equilibrium: true`` (the standing equilibrium of ``controller.phi``; no
+    ``theta1``/``theta2``) or both ``theta1`` and ``theta2``.
+    """
+
+    equilibrium: Flag = False
+    x: Real = 0.0
+    y: NonNegative = 0.0
+    theta1: Angle | None = None
+    theta2: Angle | None = None
+    dx: Real = 0.0
+    dy: Real = 0.0
+    dtheta1: Real = 0.0
+    dtheta2: Real = 0.0
+
+    @model_validator(mode="after")
+    def _angles_or_equilibrium(self) -> InitialSpec:
+        given = [k for k in ("theta1", "theta2") if getattr(self, k) is not None]
+        if self.equilibrium and given:
+            raise FieldProblems(
+                [(k, "must not be given with equilibrium: true") for k in given]
+            )
+        if not self.equilibrium and len(given) < 2:
+            missing = [k for k in ("theta1", "theta2") if k not in given]
+            raise FieldProblems(
+                [(k, "required unless equilibrium: true") for k in missing]
+            )
+        return self
+
+    def state(self) -> np.ndarray | None:
+        """The 8-vector state for explicit angles (``None`` for ``equilibrium: true``)."""
+        if self.equilibrium:
+            return None
+        return make_state(
+            self.x, self.y, self.theta1, self.theta2,
+            self.dx, self.dy, self.dtheta1, self.dtheta2,
+        )
+
+
+# --------------------------------------------------------------------------- controllers
+
+
+class OrbitSpec(_Spec):
+    """Reference orbit of the zero dynamics [rad]."""
+
+    amplitude: Amplitude = 0.2
+    phase: Angle = 0.0
+
+
+class FlightSpec(_Spec):
+    """Flight planner (Eq. 6) and computed-torque tracker settings."""
+
+    n_max: Count = 3
+    alpha1: Positive = 10.0
+    alpha2: Positive = 25.0
+    free_coefficients: Count = 1
+
+
+class ZeroControllerSpec(_Spec):
+    """u = 0: the passive robot."""
+
+    type: Literal["zero"]
+
+
+class ConstantControllerSpec(_Spec):
+    """u = ``torque`` [N m] at all times."""
+
+    type: Literal["constant"]
+    torque: Real = 0.0
+
+
+def _four_poles(poles: list[float]) -> list[float]:
+    if len(poles) != 4:
+        raise ValueError(f"must be exactly 4 poles (got {len(poles)})")
+    return poles
+
+
+def _default_poles() -> list[float]:
+    return [-5.0, -5.0, -5.0, -5.0]
+
+
+class RegulatorControllerSpec(_Spec):
+    """Stance regulator of Section 2.1 on the constraint 2 theta1 + theta2 = phi."""
+
+    type: Literal["regulator"]
+    phi: Angle = math.pi - 0.5
+    orbit: OrbitSpec = Field(default_factory=OrbitSpec)
+    poles: Annotated[list[Negative], AfterValidator(_four_poles)] = Field(
+        default_factory=_default_poles
+    )
+    torque_limit: Positive | None = None
+    singular_tol: Positive = 1.0e-6
+
+
+class HopControllerSpec(RegulatorControllerSpec):
+    """Stance regulator plus the flight planner and tracker of Section 2.2."""
+
+    type: Literal["hop"]  # type: ignore[assignment]
+    flight: FlightSpec = Field(default_factory=FlightSpec)
+
+
+ControllerSpec = Annotated[
+    Union[ZeroControllerSpec, ConstantControllerSpec, RegulatorControllerSpec, HopControllerSpec],
+    Field(discriminator="type"),
+]
+CONTROLLER_TYPES: dict[str, type[_Spec]] = {
+    "zero": ZeroControllerSpec,
+    "constant": ConstantControllerSpec,
+    "regulator": RegulatorControllerSpec,
+    "hop": HopControllerSpec,
+}
+
+
+# --------------------------------------------------------------------------- simulation
+
+
+class SimulationSpec(_Spec):
+    """Integrator settings: times [s], tolerances, output ``sample_rate`` [Hz]."""
+
+    t_final: Positive = 5.0
+    rtol: Positive = 1.0e-9
+    atol: Positive = 1.0e-10
+    max_step: Positive | None = 0.01
+    sample_rate: Positive = 200.0
+    method: Literal["RK45", "DOP853", "RK23"] = "RK45"
+
+
+class ScanSpec(_Spec):
+    """Amplitudes scanned [rad]: ``steps`` values from ``min`` to ``max``."""
+
+    min: Amplitude = 0.01
+    max: Amplitude = 1.0
+    steps: Annotated[int, BeforeValidator(_not_bool), Field(ge=2)] = 100
+
+    @model_validator(mode="after")
+    def _ordered(self) -> ScanSpec:
+        if self.min >= self.max:
+            raise FieldProblems([("max", f"must be > min (got {self.max:g} <= {self.min:g})")])
+        return self
+
+
+def _default_amplitudes() -> list[float]:
+    return [0.15, 0.35]
+
+
+class AnalysisSpec(_Spec):
+    """Orbit / ground-force analysis (Figure 4); ``kind: orbit_forces`` only."""
+
+    amplitudes: Annotated[list[Amplitude], Field(min_length=1)] = Field(
+        default_factory=_default_amplitudes
+    )
+    scan: ScanSpec = Field(default_factory=ScanSpec)
+
+
+SWEEP_FORBIDDEN_ROOTS = ("name", "description", "kind", "sweep")
+
+
+class SweepSpec(_Spec):
+    """One spec parameter (dotted key path) run at each of ``values``."""
+
+    parameter: Annotated[str, Field(min_length=1)]
+    values: Annotated[list[Any], Field(min_length=1)]
+
+
+class OutputsSpec(_Spec):
+    """Which artefacts to write; ``frame_spacing`` [s] between drawn robot frames."""
+
+    recording: Flag = True
+    dataset: Flag = True
+    report: Flag = True
+    frame_spacing: Positive = 0.08
+
+
+# --------------------------------------------------------------------------- expectations
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, bool) or value is None:
+        return str(value).lower() if value is not None else "null"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def _as_number(value: Any) -> float | None:
+    if isinstance(value, bool) or value is None:
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number
+
+
+class Expectation(_Spec):
+    """A check on one summary metric: ``equals``, ``approx`` + ``tol``, or ``min``/``max``."""
+
+    metric: Annotated[str, Field(min_length=1)]
+    equals: Any = None
+    approx: Real | None = None
+    tol: Positive | None = None
+    min: Real | None = None
+    max: Real | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> Expectation:
+        forms = []
+        if self.equals is not None:
+            forms.append("equals")
+        if self.approx is not None or self.tol is not None:
+            forms.append("approx")
+        if self.min is not None or self.max is not None:
+            forms.append("min/max")
+        problems: list[tuple[str, str]] = []
+        if not forms:
+            problems.append(("", "needs one of equals, approx + tol, or min/max"))
+        elif len(forms) > 1:
+            problems.append(("", f"use only one of equals, approx + tol, min/max (got {', '.join(forms)})"))
+        if self.equals is not None and not isinstance(self.equals, (str, int, float, bool)):
+            problems.append(("equals", f"must be a string, number or boolean (got {type(self.equals).__name__})"))
+        if (self.approx is None) != (self.tol is None):
+            key = "tol" if self.tol is None else "approx"
+            problems.append((key, "approx and tol must be given together"))
+        if self.min is not None and self.max is not None and self.min > self.max:
+            problems.append(("max", f"must be >= min (got {self.max:g} < {self.min:g})"))
+        if problems:
+            raise FieldProblems(problems)
+        return self
+
+    def check(self, value: Any) -> str | None:
+        """Check a metric value.
+
+        Parameters
+        ----------
+        value : Any
+            The measured value of ``metric`` (``None`` if the run did not produce it).
+
+        Returns
+        -------
+        str or None
+            ``None`` if the expectation holds, else a message naming the metric, the
+            value and the bound.
+        """
+        name = self.metric
+        if value is None:
+            return f"{name}: no value (metric missing)"
+        if self.equals is not None:
+            if isinstance(self.equals, str) or isinstance(value, str):
+                ok = isinstance(value, str) and isinstance(self.equals, str) and value == self.equals
+            else:
+                ok = bool(value == self.equals)
+            return None if ok else f"{name} = {_fmt(value)}, expected {_fmt(self.equals)}"
+        number = _as_number(value)
+        if number is None:
+            return f"{name} = {_fmt(value)} is not a number"
+        if self.approx is not None and self.tol is not None:
+            if abs(number - self.approx) <= self.tol:
+                return None
+            return f"{name} = {_fmt(number)}, expected {_fmt(self.approx)} ± {_fmt(self.tol)}"
+        if self.min is not None and not number >= self.min:
+            return f"{name} = {_fmt(number)}, expected >= {_fmt(self.min)}"
+        if self.max is not None and not number <= self.max:
+            return f"{name} = {_fmt(number)}, expected <= {_fmt(self.max)}"
+        return None
+
+
+# --------------------------------------------------------------------------- experiment
+
+
+def _field_walk(spec: BaseModel, parts: list[str]) -> str | None:
+    """Follow ``parts`` through the spec's fields; return a problem message or None."""
+    node: Any = spec
+    for depth, part in enumerate(parts):
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, BaseModel):
+            fields = type(node).model_fields
+            if part not in fields:
+                return f"{where!r} is not a spec key (valid here: {', '.join(fields)})"
+            node = getattr(node, part)
+        elif isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                return f"{where!r}: index out of range for a list of {len(node)}"
+            node = node[int(part)]
+        elif node is None:
+            return f"{'.'.join(parts[:depth])!r} is not set in this spec"
+        else:
+            return f"{'.'.join(parts[:depth])!r} has no sub-keys"
+    return None
+
+
+class ExperimentSpec(_Spec):
+    """A complete experiment: robot, initial state, controller, integration, outputs."""
+
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$")]
+    description: str = ""
+    kind: Literal["simulate", "orbit_forces", "sweep"] = "simulate"
+    robot: RobotSpec = Field(default_factory=RobotSpec)
+    initial: InitialSpec
+    controller: ControllerSpec
+    simulation: SimulationSpec = Field(default_factory=SimulationSpec)
+    analysis: AnalysisSpec | None = None
+    sweep: SweepSpec | None = None
+    outputs: OutputsSpec = Field(default_factory=OutputsSpec)
+    expect: list[Expectation] = Field(default_factory=list)
+
+    @property
+    def has_phi(self) -> bool:
+        """True if the controller defines the constraint angle ``phi``."""
+        return isinstance(self.controller, RegulatorControllerSpec)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ExperimentSpec:
+        problems: list[tuple[str, str]] = []
+        ctype = self.controller.type
+        if self.initial.equilibrium and not self.has_phi:
+            problems.append(
+                ("initial.equilibrium",
+                 f"needs a controller with phi (regulator or hop), not {ctype!r}")
+            )
+        if not self.initial.equilibrium:
+            foot, joint, tip = heights(self.robot.to_parameters(), self.initial.state())
+            for label, h in (("joint (m2)", joint), ("tip (m3)", tip)):
+                if h < -1e-12:
+                    problems.append(
+                        ("initial", f"{label} starts below the ground (height {float(h):.4g} m)")
+                    )
+        if self.kind == "orbit_forces":
+            if self.analysis is None:
+                problems.append(("analysis", "required for kind: orbit_forces"))
+            if not self.has_phi:
+                problems.append(
+                    ("controller.type",
+                     f"kind: orbit_forces needs a regulator or hop controller, not {ctype!r}")
+                )
+        elif self.analysis is not None:
+            problems.append(("analysis", "only used with kind: orbit_forces"))
+        if self.kind == "sweep":
+            if self.sweep is None:
+                problems.append(("sweep", "required for kind: sweep"))
+            else:
+                parts = self.sweep.parameter.split(".")
+                if parts[0] in SWEEP_FORBIDDEN_ROOTS:
+                    problems.append(("sweep.parameter", f"cannot sweep {parts[0]!r}"))
+                elif any(not p for p in parts):
+                    problems.append(("sweep.parameter", f"malformed key path {self.sweep.parameter!r}"))
+                else:
+                    message = _field_walk(self, parts)
+                    if message:
+                        problems.append(("sweep.parameter", message))
+        elif self.sweep is not None:
+            problems.append(("sweep", "only used with kind: sweep"))
+        if problems:
+            raise FieldProblems(problems)
+        return self
+
+    def resolved_dict(self) -> dict[str, Any]:
+        """All fields with defaults filled, as plain JSON/YAML-safe data (angles as floats)."""
+        return self.model_dump(mode="json")
+
+    def spec_hash(self) -> str:
+        """SHA-256 (hex) of the canonical JSON of `resolved_dict`."""
+        canonical = json.dumps(
+            self.resolved_dict(), sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+            allow_nan=False,
+        )
+        return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
