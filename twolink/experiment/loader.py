@@ -1,0 +1,552 @@
+"""Loading experiment specs from YAML, with command-line overrides and readable errors.
+
+Every problem a user can make in a spec file (missing file, YAML syntax, wrong type,
+unknown key, physically invalid value, ...) is reported as a `Problem` with the file,
+the dotted key path and a one-line message, collected in a `SpecError`.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import typing
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from os import PathLike
+from pathlib import Path
+from types import NoneType, UnionType
+from typing import Any
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from .spec import CONTROLLER_TYPES, ExperimentSpec, FieldProblems
+
+__all__ = [
+    "OVERRIDE_FILE",
+    "OverrideError",
+    "Problem",
+    "SpecError",
+    "apply_override",
+    "dump_resolved_yaml",
+    "load_spec",
+    "parse_override",
+    "read_spec_mapping",
+    "sweep_points",
+    "validate_mapping",
+]
+
+OVERRIDE_FILE = "<override>"
+"""`Problem.file` of problems in a command-line override itself."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One thing wrong with a spec.
+
+    Attributes
+    ----------
+    file : str
+        The spec file as given by the user, or ``<override>``.
+    key_path : str
+        Dotted key path (``robot.m1``, ``controller.poles[2]``); ``""`` for the file itself.
+    message : str
+        What is wrong, in one line.
+    """
+
+    file: str
+    key_path: str
+    message: str
+
+    def __str__(self) -> str:
+        if self.key_path:
+            return f"{self.file}: {self.key_path}: {self.message}"
+        return f"{self.file}: {self.message}"
+
+
+class SpecError(Exception):
+    """A spec could not be loaded; ``problems`` lists every problem found."""
+
+    def __init__(self, problems: Sequence[Problem]) -> None:
+        self.problems: list[Problem] = list(problems)
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        return "\n".join(str(p) for p in self.problems)
+
+
+class OverrideError(ValueError):
+    """An override key path cannot be applied to the mapping."""
+
+
+# --------------------------------------------------------------------------- overrides
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``dotted.key=value`` and parse the value as YAML.
+
+    Parameters
+    ----------
+    text : str
+        The override as typed, e.g. ``controller.poles=[-4,-4,-4,-4]``.
+
+    Returns
+    -------
+    (str, Any)
+        The dotted key and the value (``yaml.safe_load`` of the text after ``=``).
+
+    Raises
+    ------
+    OverrideError
+        If there is no ``=``, the key is empty or has an empty part, or the value is
+        not valid YAML.
+    """
+    key, sep, raw = text.partition("=")
+    key = key.strip()
+    if not sep:
+        raise OverrideError(f"malformed override {text!r}: expected dotted.key=value")
+    if not key or any(not part.strip() for part in key.split(".")):
+        raise OverrideError(f"malformed override {text!r}: empty key (expected dotted.key=value)")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as exc:
+        detail = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise OverrideError(f"override {text!r}: value is not valid YAML ({detail})") from None
+    return key, value
+
+
+def apply_override(mapping: Mapping[str, Any], key: str, value: Any) -> dict[str, Any]:
+    """Return a deep copy of ``mapping`` with the dotted ``key`` set to ``value``.
+
+    Missing (or null) intermediate mappings are created; a numeric part indexes into a
+    list (``controller.poles.0``). The input is not modified.
+
+    Raises
+    ------
+    OverrideError
+        If a part of the path goes through something that is neither a mapping nor a
+        list, or a list index is out of range.
+    """
+    parts = [part.strip() for part in key.split(".")]
+    if not parts or any(not part for part in parts):
+        raise OverrideError(f"malformed key path {key!r}")
+    result = copy.deepcopy(dict(mapping))
+    node: Any = result
+    for depth, part in enumerate(parts):
+        last = depth == len(parts) - 1
+        where = ".".join(parts[: depth + 1])
+        if isinstance(node, dict):
+            if last:
+                node[part] = copy.deepcopy(value)
+            else:
+                if node.get(part) is None:
+                    node[part] = {}
+                node = node[part]
+        elif isinstance(node, list):
+            if not part.isdigit() or int(part) >= len(node):
+                raise OverrideError(
+                    f"cannot set {key!r}: {where!r} is not an index of a list of {len(node)}"
+                )
+            if last:
+                node[int(part)] = copy.deepcopy(value)
+            else:
+                node = node[int(part)]
+        else:
+            parent = ".".join(parts[:depth])
+            raise OverrideError(
+                f"cannot set {key!r}: {parent!r} is {_describe(node)}, not a mapping"
+            )
+    return result
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def _mark(exc: yaml.MarkedYAMLError) -> str:
+    mark = exc.problem_mark or exc.context_mark
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    what = exc.problem or exc.context or "invalid YAML"
+    message = f"YAML syntax error{where}: {what}"
+    context = exc.context_mark
+    if exc.problem and exc.context and context is not None and context is not mark:
+        message += f" ({exc.context} at line {context.line + 1}, column {context.column + 1})"
+    return message
+
+
+def _duplicate_keys(text: str, file: str) -> list[Problem]:
+    """Keys given twice in one mapping (``yaml.safe_load`` silently keeps the last)."""
+    problems: list[Problem] = []
+
+    def walk(node: yaml.Node, path: list[str]) -> None:
+        if isinstance(node, yaml.MappingNode):
+            seen: dict[str, int] = {}
+            for key_node, value_node in node.value:
+                if isinstance(key_node, yaml.ScalarNode) and key_node.value != "<<":
+                    key = key_node.value
+                    line = key_node.start_mark.line + 1
+                    if key in seen:
+                        problems.append(Problem(
+                            file, ".".join([*path, key]),
+                            f"duplicate key (line {line}; first given at line {seen[key]})",
+                        ))
+                    else:
+                        seen[key] = line
+                    walk(value_node, [*path, key])
+        elif isinstance(node, yaml.SequenceNode):
+            for i, item in enumerate(node.value):
+                walk(item, [*path[:-1], f"{path[-1]}[{i}]"] if path else [f"[{i}]"])
+
+    try:
+        root = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.YAMLError:
+        return []
+    if root is not None:
+        walk(root, [])
+    return problems
+
+
+def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
+    """Read a spec file into a plain mapping (``yaml.safe_load``), without validating it.
+
+    Raises
+    ------
+    SpecError
+        If the file is missing or unreadable, is not valid YAML, has duplicate keys, or
+        its top level is not a mapping.
+    """
+    file = str(path)
+    p = Path(path)
+    if not p.exists():
+        raise SpecError([Problem(file, "", "file not found")])
+    if p.is_dir():
+        raise SpecError([Problem(file, "", "is a directory, not a spec file")])
+    try:
+        text = p.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise SpecError([Problem(file, "", "cannot read file: not UTF-8 text")]) from None
+    except OSError as exc:
+        raise SpecError([Problem(file, "", f"cannot read file: {exc.strerror or exc}")]) from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.MarkedYAMLError as exc:
+        raise SpecError([Problem(file, "", _mark(exc))]) from None
+    except yaml.YAMLError as exc:
+        raise SpecError([Problem(file, "", f"YAML error: {exc}")]) from None
+    if data is None:
+        raise SpecError([Problem(file, "", "file is empty; expected a mapping of spec keys")])
+    if not isinstance(data, dict):
+        raise SpecError([Problem(
+            file, "", f"top level must be a mapping of spec keys (got {_describe(data)})"
+        )])
+    duplicates = _duplicate_keys(text, file)
+    if duplicates:
+        raise SpecError(duplicates)
+    return data
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, Mapping):
+        return "a mapping"
+    if isinstance(value, (list, tuple)):
+        return "a list"
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, str):
+        return repr(value) if len(value) <= 60 else repr(value[:57] + "...")
+    if isinstance(value, float):
+        return f"{value:g}"
+    return str(value)
+
+
+def _unwrap(annotation: Any) -> Any:
+    """Strip ``Annotated`` and ``Optional``; a union of models is returned as a tuple."""
+    while True:
+        origin = typing.get_origin(annotation)
+        if origin is typing.Annotated:
+            annotation = typing.get_args(annotation)[0]
+        elif origin is typing.Union or origin is UnionType:
+            args = [a for a in typing.get_args(annotation) if a is not NoneType]
+            if len(args) == 1:
+                annotation = args[0]
+            else:
+                return tuple(args)
+        else:
+            return annotation
+
+
+def _is_model(t: Any) -> bool:
+    return isinstance(t, type) and issubclass(t, BaseModel)
+
+
+def _clean_loc(loc: tuple[Any, ...]) -> tuple[list[str | int], type[BaseModel] | None]:
+    """Drop discriminated-union tags from a pydantic ``loc``.
+
+    Returns the key path and the model in which the last key was looked up.
+    """
+    parts: list[str | int] = []
+    current: Any = ExperimentSpec
+    parent: type[BaseModel] | None = None
+    for elem in loc:
+        t = _unwrap(current) if current is not None else None
+        if isinstance(t, tuple) and all(_is_model(a) for a in t) and isinstance(elem, str):
+            tagged = {typing.get_args(a.model_fields["type"].annotation)[0]: a
+                      for a in t if "type" in a.model_fields}
+            if elem in tagged:
+                current = tagged[elem]
+                continue
+        if _is_model(t):
+            parent = t
+            parts.append(elem)
+            field = t.model_fields.get(elem) if isinstance(elem, str) else None
+            current = field.annotation if field is not None else None
+        elif typing.get_origin(t) is list and isinstance(elem, int):
+            parts.append(elem)
+            current = typing.get_args(t)[0]
+        else:
+            parts.append(elem)
+            current = None
+    return parts, parent
+
+
+def _join(parts: Sequence[str | int]) -> str:
+    out = ""
+    for part in parts:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += f".{part}" if out else str(part)
+    return out
+
+
+def _unknown_key(key: Any, model: type[BaseModel] | None) -> str:
+    if model is None:
+        return "unknown key"
+    valid = list(model.model_fields)
+    if "type" in valid and model in CONTROLLER_TYPES.values():
+        ctype = typing.get_args(model.model_fields["type"].annotation)[0]
+        owners = [t for t, cls in CONTROLLER_TYPES.items() if key in cls.model_fields]
+        if owners:
+            return (f"unknown key for controller type {ctype!r}; "
+                    f"it belongs to type {' or '.join(repr(o) for o in owners)}")
+    match = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.5)
+    if match:
+        return f"unknown key; did you mean {match[0]!r}?"
+    return f"unknown key; valid keys: {', '.join(valid)}"
+
+
+def _num(value: Any) -> str:
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _message(err: Mapping[str, Any], model: type[BaseModel] | None) -> str:
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    got = f"(got {_describe(err.get('input'))})"
+    if kind == "missing":
+        return "required key missing"
+    if kind == "extra_forbidden":
+        return _unknown_key(err["loc"][-1], model)
+    bounds = {"greater_than": (">", "gt"), "greater_than_equal": (">=", "ge"),
+              "less_than": ("<", "lt"), "less_than_equal": ("<=", "le")}
+    if kind in bounds:
+        op, name = bounds[kind]
+        return f"must be {op} {_num(ctx.get(name))} {got}"
+    if kind in ("float_parsing", "float_type"):
+        return f"must be a number {got}"
+    if kind == "finite_number":
+        return f"must be a finite number {got}"
+    if kind in ("int_parsing", "int_type", "int_from_float"):
+        return f"must be an integer {got}"
+    if kind in ("bool_type", "bool_parsing"):
+        return f"must be true or false {got}"
+    if kind == "string_type":
+        return f"must be a string {got}"
+    if kind == "string_too_short":
+        return "must not be empty"
+    if kind == "string_pattern_mismatch":
+        if ctx.get("pattern") == r"^[A-Za-z0-9_-]+$":
+            return f"must contain only letters, digits, '_' and '-' {got}"
+        return f"must match {ctx.get('pattern')} {got}"
+    if kind == "literal_error":
+        return f"must be one of {ctx.get('expected')} {got}"
+    if kind == "union_tag_invalid":
+        return f"must be one of {ctx.get('expected_tags')} (got {ctx.get('tag')!r})"
+    if kind == "union_tag_not_found":
+        return f"required key missing (one of {', '.join(repr(t) for t in CONTROLLER_TYPES)})"
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        return f"must be a mapping {got}"
+    if kind in ("list_type", "tuple_type"):
+        return f"must be a list {got}"
+    if kind == "too_short":
+        return f"must have at least {ctx.get('min_length')} item(s) (got {ctx.get('actual_length')})"
+    if kind == "too_long":
+        return f"must have at most {ctx.get('max_length')} item(s) (got {ctx.get('actual_length')})"
+    if kind == "invalid_key":
+        return f"keys must be strings {got}"
+    if kind in ("value_error", "assertion_error"):
+        error = ctx.get("error")
+        return str(error) if error is not None else err["msg"]
+    return err["msg"]
+
+
+def _problems(exc: ValidationError, file: str) -> list[Problem]:
+    problems: list[Problem] = []
+    for err in exc.errors():
+        parts, model = _clean_loc(tuple(err["loc"]))
+        if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
+            parts = [*parts, "type"]
+        error = (err.get("ctx") or {}).get("error")
+        if err["type"] == "value_error" and isinstance(error, FieldProblems):
+            for rel, message in error.problems:
+                problems.append(Problem(file, _join([*parts, *(rel.split(".") if rel else [])]), message))
+        else:
+            problems.append(Problem(file, _join(parts), _message(err, model)))
+    return problems
+
+
+def _from_override(problem: Problem, overrides: Sequence[tuple[str, str]]) -> Problem:
+    """Note on a problem which override set the offending value."""
+    path = problem.key_path.replace("[", ".").replace("]", "")
+    for key, text in overrides:
+        if path and (path == key or path.startswith(key + ".") or key.startswith(path + ".")):
+            return Problem(problem.file, problem.key_path,
+                           f"{problem.message} (from override {text!r})")
+    return problem
+
+
+def validate_mapping(
+    data: Mapping[str, Any],
+    file: str = "<spec>",
+    overrides: Sequence[str] = (),
+) -> ExperimentSpec:
+    """Apply overrides to a raw spec mapping and validate it.
+
+    Parameters
+    ----------
+    data : Mapping
+        The spec as read from YAML (not modified).
+    file : str
+        Name used in problems.
+    overrides : sequence of str
+        ``dotted.key=value`` strings, applied in order before validation.
+
+    Raises
+    ------
+    SpecError
+        With every problem found.
+    """
+    problems: list[Problem] = []
+    applied: list[tuple[str, str]] = []
+    merged: dict[str, Any] = dict(data)
+    for text in overrides:
+        try:
+            key, value = parse_override(text)
+            merged = apply_override(merged, key, value)
+        except OverrideError as exc:
+            problems.append(Problem(OVERRIDE_FILE, "", str(exc)))
+            continue
+        applied.append((".".join(p.strip() for p in key.split(".")), text))
+    if problems:
+        raise SpecError(problems)
+    try:
+        spec = ExperimentSpec.model_validate(merged)
+    except ValidationError as exc:
+        raise SpecError([_from_override(p, applied) for p in _problems(exc, file)]) from None
+    if spec.kind == "sweep":
+        sweep_points(spec, file)
+    return spec
+
+
+def load_spec(path: str | PathLike[str], overrides: Sequence[str] = ()) -> ExperimentSpec:
+    """Load, override and validate a YAML experiment spec.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The spec file.
+    overrides : sequence of str
+        ``dotted.key=value`` strings; values are parsed as YAML and validated exactly
+        like the file's own values.
+
+    Returns
+    -------
+    ExperimentSpec
+
+    Raises
+    ------
+    SpecError
+        With every problem found (one `Problem` each).
+    """
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    return validate_mapping(read_spec_mapping(path), str(path), overrides)
+
+
+def sweep_points(spec: ExperimentSpec, file: str = "<spec>") -> list[ExperimentSpec]:
+    """The specs of a sweep: one per value, with ``kind: simulate`` and no ``sweep``.
+
+    Each point is the resolved spec with ``sweep.parameter`` set to the value (as by
+    `apply_override`); names are unchanged.
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is not a sweep.
+    SpecError
+        If some value makes an invalid spec (key path ``sweep.values[i]``).
+    """
+    if spec.kind != "sweep" or spec.sweep is None:
+        raise ValueError("not a sweep spec")
+    base = spec.resolved_dict()
+    base["kind"] = "simulate"
+    base["sweep"] = None
+    points: list[ExperimentSpec] = []
+    problems: list[Problem] = []
+    parameter = spec.sweep.parameter
+    for i, value in enumerate(spec.sweep.values):
+        try:
+            points.append(ExperimentSpec.model_validate(apply_override(base, parameter, value)))
+        except OverrideError as exc:
+            problems.append(Problem(file, f"sweep.values[{i}]", str(exc)))
+        except ValidationError as exc:
+            for p in _problems(exc, file):
+                where = f"{p.key_path}: " if p.key_path else ""
+                problems.append(Problem(
+                    file, f"sweep.values[{i}]",
+                    f"with {parameter} = {_describe(value)}: {where}{p.message}",
+                ))
+    if problems:
+        raise SpecError(problems)
+    return points
+
+
+# --------------------------------------------------------------------------- dumping
+
+
+class _Dumper(yaml.SafeDumper):
+    """Safe dumper writing lists of scalars in flow style (``[-5.0, -5.0]``)."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
+    flow = all(not isinstance(item, (dict, list)) for item in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _represent_list)
+
+
+def dump_resolved_yaml(spec: ExperimentSpec) -> str:
+    """The resolved spec (all defaults filled, angles as floats) as YAML text.
+
+    The text loads back (`load_spec`) to an equal spec with the same `spec_hash`.
+    """
+    body = yaml.dump(
+        spec.resolved_dict(), Dumper=_Dumper, sort_keys=False, allow_unicode=True,
+        default_flow_style=False,
+    )
+    return f"# resolved twolink spec; spec_hash: {spec.spec_hash()}\n{body}"
