@@ -167,6 +167,15 @@ class _Recorder:
             r = self._reference(float(t), phase.mode) if self._reference else None
             self.ref.append(nan4 if r is None else np.asarray(r, dtype=float))
 
+    def add_unevaluated(self, t: float, state: np.ndarray, mode: Mode) -> None:
+        """A row whose torque and force could not be evaluated (the controller failed)."""
+        self.t.append(float(t))
+        self.states.append(state.copy())
+        self.modes.append(mode)
+        self.u.append(float("nan"))
+        self.force.append((float("nan"), float("nan")))
+        self.ref.append(np.full(4, np.nan))
+
     def trajectory(self, events: list[Event], outcome: str, message: str) -> Trajectory:
         n = len(self.t)
         return Trajectory(
@@ -207,6 +216,7 @@ def simulate(
         return rec.trajectory(events, "fell", "a mass starts below the ground")
     on_transition = getattr(controller, "on_transition", None)
 
+    mode = Mode.FLIGHT
     try:
         mode, direction, state, start_events = _initial_mode(p, controller, t, state)
         events.extend(start_events)
@@ -214,6 +224,7 @@ def simulate(
         if on_transition is not None:
             on_transition(t, state, None, mode)
     except ControllerFailure as failure:
+        rec.add_unevaluated(t, state, mode)
         return rec.trajectory(events, failure.outcome, failure.message)
 
     grid = np.arange(0.0, options.t_final + 0.5 / options.sample_rate, 1.0 / options.sample_rate)

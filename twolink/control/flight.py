@@ -1,0 +1,280 @@
+"""Flight control (Section 2.2): drift cancellation by holonomy and computed-torque tracking.
+
+In flight the angular momentum about the centre of mass, the paper's p_theta1, is
+conserved, and Eq. 5 splits the change of theta1 into a dynamic phase (depends on how
+theta2 moves in time) and a geometric phase (depends only on the change of theta2).
+Rotating theta2 by -2 pi n adds -n psi_g; the drift is cancelled when the dynamic phase
+D equals n psi_g modulo 2 pi (Eq. 6), and then theta1 changes by a multiple of 2 pi.
+
+The planned joint motion on [0, T], s = tau / T, T = 2 v_y / g:
+
+    theta2_d(s) = Hermite cubic(theta2_0, dtheta2_0 -> theta2_0 - 2 pi n, dtheta2_0)
+                  + c s^2 (1 - s)^2   (a bump: zero value and slope at both ends)
+
+Boundary conditions imposed: theta2 and its rate at take-off are matched, and at the
+landing time theta2 = theta2(take-off) - 2 pi n with the take-off rate again. With
+theta1 changing by a multiple of 2 pi, Eq. 5 then gives theta1's rate back too, so the
+robot lands in its take-off configuration *and* with its take-off angular rates; its
+centre of mass is back at the take-off height exactly at T.
+
+References
+----------
+.. [1] Paper Section 2.2, Eqs. 5 and 6.
+.. [2] J. E. Marsden, R. Montgomery, T. Ratiu, "Reduction, symmetry and phases in
+       mechanics" (geometric and dynamic phases).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.polynomial import Polynomial
+from scipy.optimize import brentq
+
+from ..model.contact import flight_dynamics
+from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase
+from ..model.kinematics import positions, velocities
+from ..model.parameters import RobotParameters
+from .base import ControllerFailure
+
+TWO_PI = 2.0 * math.pi
+_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(160)
+
+
+def time_of_flight(p: RobotParameters, vy_com: float) -> float:
+    """T = 2 v_y / g [s]: the centre of mass back at its take-off height (Section 2.2)."""
+    return 2.0 * vy_com / p.g
+
+
+def dynamic_phase_bounds(p: RobotParameters, p_theta1: float, T: float) -> tuple[float, float]:
+    """(p_min, p_max): bounds of the dynamic phase, cos theta2 replaced by -1 and +1 in Eq. 5, times T."""
+    lo = p.c1 * p_theta1 * T / (p.c2 + p.c3 + 2.0 * p.c4)
+    hi = p.c1 * p_theta1 * T / (p.c2 + p.c3 - 2.0 * p.c4)
+    return (min(lo, hi), max(lo, hi))
+
+
+@dataclass(frozen=True)
+class DriftCancellation:
+    """A solution of Eq. 6: rotate theta2 by -2 pi n; the dynamic phase must equal ``target``."""
+
+    n: int
+    j: int  # theta1 changes by 2 pi j
+
+    def dynamic_phase(self, psi_g: float) -> float:
+        """D = n psi_g + 2 pi j, the dynamic phase that cancels the drift."""
+        return self.n * psi_g + TWO_PI * self.j
+
+
+def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> list[DriftCancellation]:
+    """All (n, j) with |n| <= n_max and n psi_g + 2 pi j in the open set U (Eq. 6), smallest |n| first.
+
+    For each n the values j are ordered by distance of the target from the middle of U.
+    """
+    lo, hi = U
+    mid = 0.5 * (lo + hi)
+    out: list[DriftCancellation] = []
+    for n in sorted(range(-n_max, n_max + 1), key=lambda k: (abs(k), -k)):
+        base = n * psi_g
+        j_lo = math.floor((lo - base) / TWO_PI) + 1
+        j_hi = math.ceil((hi - base) / TWO_PI) - 1
+        js = [j for j in range(j_lo, j_hi + 1) if lo < base + TWO_PI * j < hi]
+        js.sort(key=lambda j: abs(base + TWO_PI * j - mid))
+        out.extend(DriftCancellation(n, j) for j in js)
+    return out
+
+
+def _hermite(theta0: float, omega0: float, theta_end: float, omega_end: float, T: float) -> Polynomial:
+    """Cubic in s = tau/T with the given values and tau-rates at s = 0 and s = 1."""
+    h00 = Polynomial([1, 0, -3, 2])
+    h10 = Polynomial([0, 1, -2, 1])
+    h01 = Polynomial([0, 0, 3, -2])
+    h11 = Polynomial([0, 0, -1, 1])
+    return theta0 * h00 + T * omega0 * h10 + theta_end * h01 + T * omega_end * h11
+
+
+def _bump(k: int) -> Polynomial:
+    """s^2 (1 - s)^2 s^k: zero value and slope at s = 0 and s = 1."""
+    return Polynomial([0, 0, 1]) * Polynomial([1, -1]) ** 2 * Polynomial([0, 1]) ** k
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """The planned flight: when it started, how long it lasts and theta2_d(t).
+
+    All angles in rad, times in s, p_theta1 in kg m^2/s.
+    """
+
+    t_takeoff: float
+    T: float
+    p_theta1: float
+    psi_g: float
+    U: tuple[float, float]
+    n: int
+    j: int
+    theta1_0: float
+    theta2_0: float
+    dtheta2_0: float
+    coefficients: tuple[float, ...]
+    com0: tuple[float, float]
+    vcom0: tuple[float, float]
+    predicted_clearance: float
+    poly: Polynomial = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+
+    @property
+    def t_landing(self) -> float:
+        return self.t_takeoff + self.T
+
+    @property
+    def leg_rotation(self) -> float:
+        """Planned change of theta2 [rad] (-2 pi n)."""
+        return -TWO_PI * self.n
+
+    @property
+    def delta_theta1(self) -> float:
+        """Planned change of theta1 [rad] (2 pi j)."""
+        return TWO_PI * self.j
+
+    def theta2_d(self, t: float) -> tuple[float, float, float]:
+        """(theta2_d, dtheta2_d, ddtheta2_d) at time t; held at the landing values after T."""
+        s = min(max((t - self.t_takeoff) / self.T, 0.0), 1.0)
+        d1 = self.poly.deriv()
+        d2 = d1.deriv()
+        return float(self.poly(s)), float(d1(s)) / self.T, float(d2(s)) / self.T**2
+
+    def as_dict(self) -> dict:
+        return {
+            "t_takeoff": self.t_takeoff, "time_of_flight": self.T, "t_landing": self.t_landing,
+            "p_theta1": self.p_theta1, "geometric_phase": self.psi_g, "U": list(self.U),
+            "n": self.n, "j": self.j, "leg_rotation": self.leg_rotation,
+            "delta_theta1": self.delta_theta1, "coefficients": list(self.coefficients),
+            "predicted_clearance": self.predicted_clearance,
+        }
+
+
+def _theta2_polynomial(theta2_0: float, dtheta2_0: float, n: int, T: float, coeffs: np.ndarray) -> Polynomial:
+    poly = _hermite(theta2_0, dtheta2_0, theta2_0 - TWO_PI * n, dtheta2_0, T)
+    for k, c in enumerate(coeffs):
+        poly = poly + c * _bump(k)
+    return poly
+
+
+def _dynamic_phase(p: RobotParameters, p_theta1: float, T: float, poly: Polynomial) -> float:
+    """D = int_0^T c1 p / (c2 + c3 - 2 c4 cos theta2_d) dt by Gauss-Legendre quadrature."""
+    s = 0.5 * (_GL_NODES + 1.0)
+    den = p.c2 + p.c3 - 2.0 * p.c4 * np.cos(poly(s))
+    return 0.5 * T * float(np.sum(_GL_WEIGHTS * p.c1 * p_theta1 / den))
+
+
+def predicted_motion(
+    p: RobotParameters, plan_poly: Polynomial, plan_T: float, p_theta1: float, theta1_0: float,
+    com0: tuple[float, float], vcom0: tuple[float, float], samples: int = 401,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(tau, theta1, heights (3, N)) predicted along a theta2 plan: Eq. 5 and the ballistic COM."""
+    s = np.linspace(0.0, 1.0, samples)
+    tau = s * plan_T
+    th2 = plan_poly(s)
+    dth2 = plan_poly.deriv()(s) / plan_T
+    rate = eq5_rates(p, p_theta1, th2, dth2)
+    th1 = theta1_0 + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(tau))])
+    q = np.array([np.zeros_like(s), np.zeros_like(s), th1, th2])
+    r = positions(p, q)
+    y_com = com0[1] + vcom0[1] * tau - 0.5 * p.g * tau**2
+    hts = np.array([y_com + (m[1] - r.com[1]) for m in (r.foot, r.joint, r.tip)])
+    return tau, th1, hts
+
+
+def _clearance(hts: np.ndarray) -> float:
+    """Lowest height over the flight, the foot excluded near its take-off and landing instants."""
+    n = hts.shape[1]
+    inner = slice(n // 20, n - n // 20)
+    return float(min(hts[0, inner].min(), hts[1:].min()))
+
+
+def plan_flight(p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3) -> FlightPlan:
+    """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
+
+    For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c is found
+    with D(c) = n psi_g + 2 pi j by scanning c and refining each sign change with brentq;
+    of the roots the one whose predicted motion keeps the masses highest off the ground is
+    taken.
+
+    Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
+    mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
+    of the family reaches the needed dynamic phase with the masses above the ground.
+    """
+    r = positions(p, state)
+    v = velocities(p, state)
+    vy = float(v.com[1])
+    if vy <= 0.0:
+        raise ControllerFailure(
+            "no_drift_cancellation", f"take-off at t = {t:.6g} s with the centre of mass not rising (v_y = {vy:.3g} m/s)"
+        )
+    T = time_of_flight(p, vy)
+    p_theta1 = float(angular_momentum_com(p, state))
+    psi_g = geometric_phase(p)
+    U = dynamic_phase_bounds(p, p_theta1, T)
+    candidates = drift_cancellations(psi_g, U, n_max)
+    if not candidates:
+        raise ControllerFailure(
+            "no_drift_cancellation",
+            f"Eq. 6 has no solution with |n| <= {n_max}: U = ({U[0]:.4f}, {U[1]:.4f}) rad, "
+            f"psi_g = {psi_g:.4f} rad, p_theta1 = {p_theta1:.4g} kg m^2/s, T = {T:.4f} s",
+        )
+    th1_0, th2_0, w2_0 = float(state[2]), float(state[3]), float(state[7])
+    com0 = (float(r.com[0]), float(r.com[1]))
+    vcom0 = (float(v.com[0]), vy)
+    tried = []
+    for cand in candidates:
+        target = cand.dynamic_phase(psi_g)
+
+        def residual(c: float) -> float:
+            poly = _theta2_polynomial(th2_0, w2_0, cand.n, T, np.array([c]))
+            return _dynamic_phase(p, p_theta1, T, poly) - target
+
+        grid = np.linspace(-600.0, 600.0, 1201)
+        vals = np.array([residual(c) for c in grid])
+        roots = [
+            brentq(residual, grid[i], grid[i + 1], xtol=1e-13, rtol=1e-14)
+            for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
+        ]
+        best = None
+        for c in roots:
+            poly = _theta2_polynomial(th2_0, w2_0, cand.n, T, np.array([c]))
+            _, _, hts = predicted_motion(p, poly, T, p_theta1, th1_0, com0, vcom0)
+            clearance = _clearance(hts)
+            if best is None or clearance > best[0]:
+                best = (clearance, c, poly)
+        tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
+                     + (f", best clearance {best[0]:.3g} m" if best else ""))
+        if best is not None and best[0] > 0.0:
+            return FlightPlan(
+                t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
+                tuple(float(c) for c in np.array([best[1]])), com0, vcom0, best[0], best[2],
+            )
+    raise ControllerFailure(
+        "no_drift_cancellation",
+        f"no theta2_d keeps the masses off the ground ({'; '.join(tried)}); "
+        f"U = ({U[0]:.4f}, {U[1]:.4f}) rad, T = {T:.4f} s",
+    )
+
+
+@dataclass(frozen=True)
+class ComputedTorque:
+    """Computed-torque tracking of theta2_d in flight: e'' + alpha1 e' + alpha2 e = 0 (Section 2.2).
+
+    The flight dynamics are affine in u, theta2'' = f(x) + g(x) u; the torque
+    u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g linearizes the joint's error dynamics.
+    Defaults alpha1 = 10, alpha2 = 25 put both error poles at -5 1/s.
+    """
+
+    alpha1: float = 10.0
+    alpha2: float = 25.0
+
+    def torque(self, p: RobotParameters, plan: FlightPlan, t: float, state: np.ndarray) -> float:
+        f = flight_dynamics(p, state, 0.0)[0][7]
+        g = flight_dynamics(p, state, 1.0)[0][7] - f
+        th, dth, ddth = plan.theta2_d(t)
+        e, de = state[3] - th, state[7] - dth
+        return (ddth - self.alpha1 * de - self.alpha2 * e - f) / g

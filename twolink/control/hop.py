@@ -1,0 +1,74 @@
+"""The hopping controller: excite on an orbit, plan and track the flight, recover at the equilibrium.
+
+Phases (Section 3.2): before the first take-off the stance regulator follows an orbit of
+Eqs. 1-4; at every take-off a `FlightPlan` is made (Eqs. 5-6) and tracked by computed
+torque; after touchdown the regulator steers to the equilibrium (w = the equilibrium
+point, as in the paper's Figure 7).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.state import Mode
+from ..sim.events import Guard
+from .base import ControllerFailure
+from .flight import ComputedTorque, FlightPlan, plan_flight
+from .stance import StanceRegulator
+
+#: A touchdown this long before the planned landing counts as a mass reaching the ground [s].
+EARLY_TOUCHDOWN_TOL = 1e-6
+
+
+class HopController:
+    """u(t, state, mode) for one or more hops.
+
+    Parameters
+    ----------
+    excite : StanceRegulator
+        Regulator following the exciting orbit until the first take-off.
+    recover : StanceRegulator
+        Regulator toward the equilibrium after a landing.
+    tracker : ComputedTorque
+        Flight tracker gains.
+    n_max : int
+        Largest |n| searched in Eq. 6.
+    """
+
+    def __init__(self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque, n_max: int = 3):
+        self.p = excite.p
+        self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
+        self.plans: list[FlightPlan] = []
+        self.landings: list[float] = []
+        self._plan: FlightPlan | None = None
+
+    @property
+    def stance(self) -> StanceRegulator:
+        return self.recover if self.landings else self.excite
+
+    def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
+        if mode is Mode.FLIGHT and self._plan is not None:
+            return self.tracker.torque(self.p, self._plan, t, state)
+        return self.stance(t, state, mode)
+
+    def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
+        if after is Mode.FLIGHT and before is not Mode.FLIGHT:
+            self._plan = plan_flight(self.p, t, state, self.n_max)
+            self.plans.append(self._plan)
+        elif before is Mode.FLIGHT and after is not Mode.FLIGHT and self._plan is not None:
+            early = self._plan.t_landing - t
+            if early > EARLY_TOUCHDOWN_TOL:
+                raise ControllerFailure(
+                    "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing"
+                )
+            self.landings.append(t)
+            self._plan = None
+
+    def reference(self, t: float, mode: Mode) -> np.ndarray | None:
+        if mode is Mode.FLIGHT and self._plan is not None:
+            th2, dth2, _ = self._plan.theta2_d(t)
+            return np.array([np.nan, th2, np.nan, dth2])
+        return self.stance.reference(t, mode)
+
+    def guards(self, mode: Mode) -> list[Guard]:
+        return [] if mode is Mode.FLIGHT else self.stance.guards(mode)
