@@ -44,7 +44,8 @@ class HopController:
 
     @property
     def stance(self) -> StanceRegulator:
-        return self.recover if self.landings else self.excite
+        """The excitation regulator until the first take-off, the recovery regulator after it."""
+        return self.recover if self.plans else self.excite
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         if mode is Mode.FLIGHT and self._plan is not None:
@@ -52,17 +53,18 @@ class HopController:
         return self.stance(t, state, mode)
 
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
-        if after is Mode.FLIGHT and before is not Mode.FLIGHT:
+        if before is Mode.FLIGHT:  # a touchdown (possibly bouncing straight back into flight)
+            if self._plan is not None:
+                early = self._plan.t_landing - t
+                if early > EARLY_TOUCHDOWN_TOL:
+                    raise ControllerFailure(
+                        "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing"
+                    )
+                self.landings.append(t)
+                self._plan = None
+        elif after is Mode.FLIGHT:  # a take-off from the ground
             self._plan = plan_flight(self.p, t, state, self.n_max)
             self.plans.append(self._plan)
-        elif before is Mode.FLIGHT and after is not Mode.FLIGHT and self._plan is not None:
-            early = self._plan.t_landing - t
-            if early > EARLY_TOUCHDOWN_TOL:
-                raise ControllerFailure(
-                    "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing"
-                )
-            self.landings.append(t)
-            self._plan = None
 
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:
         if mode is Mode.FLIGHT and self._plan is not None:

@@ -278,7 +278,6 @@ class FlightSpec(_Spec):
     n_max: Count = 3
     alpha1: Positive = 10.0
     alpha2: Positive = 25.0
-    free_coefficients: Count = 1
 
 
 class ZeroControllerSpec(_Spec):

@@ -1,0 +1,100 @@
+"""From a validated spec to the objects the simulator needs: parameters, controller, state, options.
+
+This is the only place where spec models are turned into model and controller objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..control.base import ConstantTorque, Controller, ZeroTorque
+from ..control.flight import ComputedTorque
+from ..control.hop import HopController
+from ..control.stance import RegulatorDesign, StanceRegulator, design_regulator
+from ..control.zero_dynamics import Equilibrium, Orbit, OrbitError, equilibrium, make_orbit
+from ..model.kinematics import heights
+from ..model.parameters import RobotParameters
+from ..sim.hybrid import SimulationOptions
+from .spec import ExperimentSpec, HopControllerSpec, RegulatorControllerSpec
+
+
+class BuildError(ValueError):
+    """The spec is valid but describes something that cannot be built (e.g. no such orbit).
+
+    ``key`` is the dotted spec key at fault.
+    """
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(f"{key}: {message}")
+        self.key = key
+        self.message = message
+
+
+@dataclass
+class Setup:
+    """Everything one simulation run needs, built from a spec."""
+
+    params: RobotParameters
+    controller: Controller
+    initial_state: np.ndarray
+    options: SimulationOptions
+    equilibrium: Equilibrium | None = None
+    orbit: Orbit | None = None
+    design: RegulatorDesign | None = None
+
+
+def build_orbit(p: RobotParameters, c: RegulatorControllerSpec) -> tuple[Equilibrium, Orbit]:
+    """Equilibrium and orbit of a regulator/hop controller spec."""
+    try:
+        eq = equilibrium(p, c.phi)
+        return eq, make_orbit(p, c.phi, c.orbit.amplitude, c.orbit.phase)
+    except OrbitError as err:
+        raise BuildError("controller.orbit.amplitude", str(err)) from None
+
+
+def build_controller(
+    p: RobotParameters, c
+) -> tuple[Controller, Equilibrium | None, Orbit | None, RegulatorDesign | None]:
+    """The controller of a spec's ``controller`` section."""
+    if c.type == "zero":
+        return ZeroTorque(), None, None, None
+    if c.type == "constant":
+        return ConstantTorque(c.torque), None, None, None
+    eq, orbit = build_orbit(p, c)
+    try:
+        design = design_regulator(p, eq, c.poles)
+    except np.linalg.LinAlgError as err:
+        raise BuildError("controller.poles", f"cannot place the poles: {err}") from None
+    kw = dict(torque_limit=c.torque_limit, singular_tol=c.singular_tol)
+    excite = StanceRegulator(p, design, orbit, **kw)
+    if isinstance(c, HopControllerSpec):
+        recover = StanceRegulator(p, design, eq, **kw)
+        tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2)
+        return HopController(excite, recover, tracker, c.flight.n_max), eq, orbit, design
+    return excite, eq, orbit, design
+
+
+def build(spec: ExperimentSpec) -> Setup:
+    """Parameters, controller, initial state and integration options of a ``simulate`` spec."""
+    p = spec.robot.to_parameters()
+    controller, eq, orbit, design = build_controller(p, spec.controller)
+    if spec.initial.equilibrium:
+        if eq is None:
+            raise BuildError("initial.equilibrium", "needs a controller with phi (regulator or hop)")
+        state = eq.state(spec.initial.x)
+        state[4:8] = [spec.initial.dx, spec.initial.dy, spec.initial.dtheta1, spec.initial.dtheta2]
+        state[1] = spec.initial.y
+    else:
+        state = spec.initial.state()
+    _, yj, yt = heights(p, state)
+    if min(yj, yt) < 0.0:
+        raise BuildError("initial", f"a mass starts below the ground (joint {yj:.3g} m, tip {yt:.3g} m)")
+    s = spec.simulation
+    options = SimulationOptions(
+        t_final=s.t_final, rtol=s.rtol, atol=s.atol,
+        max_step=np.inf if s.max_step is None else s.max_step,
+        sample_rate=s.sample_rate, method=s.method,
+    )
+    return Setup(p, controller, state, options, eq, orbit, design)

@@ -1,0 +1,162 @@
+"""Summary metrics of a run, computed from the trajectory (and the controller's own records).
+
+Units: m, s, rad, m/s, J. Angles compared "mod 2 pi" use the wrapped difference in [-pi, pi).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from ..control.flight import FlightPlan
+from ..control.hop import HopController
+from ..control.stance import wrap_angle
+from ..control.zero_dynamics import Equilibrium
+from ..model.dynamics import angular_momentum_com, energy
+from ..model.kinematics import heights
+from ..model.parameters import RobotParameters
+from ..model.state import Mode
+from ..sim.trajectory import Trajectory
+
+#: Distance from the equilibrium (max of wrapped angle errors [rad]) below which a hop has recovered.
+RECOVERED_TOL = 0.05
+
+
+def _f(x: Any) -> float | None:
+    x = float(x)
+    return None if math.isnan(x) else x
+
+
+def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
+    """Facts of any run: duration, event counts, time per mode, travel, energy, clearances."""
+    s = traj.state
+    _, yj, yt = heights(p, s.T)
+    counts: dict[str, int] = {}
+    for e in traj.events:
+        counts[e.kind] = counts.get(e.kind, 0) + 1
+    return {
+        "sim_outcome": traj.outcome,
+        "message": traj.message,
+        "t_end": _f(traj.t[-1]),
+        "event_counts": counts,
+        "time_in_mode": {m.value: traj.time_in_mode(m) for m in Mode},
+        "x_initial": _f(s[0, 0]),
+        "x_final": _f(s[-1, 0]),
+        "max_foot_height": _f(s[:, 1].max()),
+        "min_joint_height": _f(yj.min()),
+        "min_tip_height": _f(yt.min()),
+        "energy_initial": _f(energy(p, s[0])),
+        "energy_final": _f(energy(p, s[-1])),
+        "left_ground": bool(any(m is Mode.FLIGHT for m in traj.mode)),
+    }
+
+
+def tracking_metrics(traj: Trajectory, settle: float) -> dict[str, Any]:
+    """Max and RMS tracking error of theta1, theta2 against the reference after ``settle`` seconds."""
+    ref = traj.reference
+    mask = (traj.t >= settle) & ~np.isnan(ref[:, 0]) & np.array([m is not Mode.FLIGHT for m in traj.mode])
+    out: dict[str, Any] = {"tracking_window_start": settle}
+    for i, name in ((0, "theta1"), (1, "theta2")):
+        e = wrap_angle(traj.state[mask, 2 + i] - ref[mask, i]) if mask.any() else np.array([np.nan])
+        out[f"max_tracking_error_{name}"] = _f(np.max(np.abs(e)))
+        out[f"rms_tracking_error_{name}"] = _f(np.sqrt(np.mean(np.square(e))))
+    return out
+
+
+def slide_metrics(traj: Trajectory, period: float) -> dict[str, Any]:
+    """Slide direction(s), distance per orbit period and average speed of the foot."""
+    starts = [e for e in traj.events if e.mode_after is Mode.SLIDE]
+    directions = sorted({int(e.detail.get("direction", 0)) for e in starts if e.detail.get("direction")})
+    x = traj.state[:, 0]
+    duration = float(traj.t[-1] - traj.t[0])
+    if len(starts) >= 2:
+        t0 = starts[0].t
+        i0 = int(np.searchsorted(traj.t, t0))
+        span = traj.t[-1] - t0
+        per_cycle = (x[-1] - x[i0]) / span * period if span > 0 else float("nan")
+    else:
+        per_cycle = float("nan")
+    return {
+        "slide_count": len(starts),
+        "slide_directions": directions,
+        "slide_direction": ("+x" if directions == [1] else "-x" if directions == [-1] else
+                            "both" if directions else "none"),
+        "distance_per_cycle": _f(per_cycle),
+        "average_speed": _f((x[-1] - x[0]) / duration) if duration > 0 else None,
+        "orbit_period": period,
+    }
+
+
+def _state_at(traj: Trajectory, t: float, after: bool) -> np.ndarray:
+    """The row at time t on the given side of an event."""
+    idx = np.nonzero(np.isclose(traj.t, t, rtol=0, atol=1e-12))[0]
+    return traj.state[idx[-1] if after else idx[0]]
+
+
+def hop_metrics(
+    traj: Trajectory, p: RobotParameters, controller: HopController, eq: Equilibrium
+) -> dict[str, Any]:
+    """Take-off, plan, flight, landing and recovery facts of the hop experiment (Section 3.2)."""
+    out: dict[str, Any] = {"hops": len(controller.plans), "landings": len(controller.landings)}
+    takeoffs = [e for e in traj.events if e.mode_after is Mode.FLIGHT and e.mode_before is not Mode.FLIGHT]
+    if not takeoffs:
+        out["outcome"] = "slid" if traj.outcome == "completed" and any(
+            e.mode_after is Mode.SLIDE for e in traj.events) else (
+            "stood" if traj.outcome == "completed" else traj.outcome)
+        return out
+    to = takeoffs[0]
+    s_to = to.state
+    out.update({
+        "takeoff_time": _f(to.t),
+        "takeoff_state": [float(v) for v in s_to],
+        "takeoff_from": to.mode_before.value if to.mode_before else None,
+        "takeoff_L_com": _f(angular_momentum_com(p, s_to)),
+    })
+    if controller.plans:
+        plan: FlightPlan = controller.plans[0]
+        out["plan"] = plan.as_dict()
+        out.update({"n": plan.n, "leg_rotation": plan.leg_rotation, "planned_time_of_flight": plan.T,
+                    "planned_delta_theta1": plan.delta_theta1})
+    landing = next((e for e in traj.events if e.kind == "touchdown" and e.t > to.t), None)
+    in_flight = (traj.t >= to.t) & (traj.t <= (landing.t if landing else traj.t[-1])) & np.array(
+        [m is Mode.FLIGHT for m in traj.mode])
+    fl = traj.state[in_flight]
+    if fl.size:
+        yf, yj, yt = heights(p, fl.T)
+        n = len(yf)
+        inner = slice(n // 20, max(n - n // 20, n // 20 + 1))
+        L = angular_momentum_com(p, fl.T)
+        out.update({
+            "min_clearance_foot": _f(yf[inner].min()),
+            "min_clearance_joint": _f(yj.min()),
+            "min_clearance_tip": _f(yt.min()),
+            "L_com_drift": _f(np.max(np.abs(L - L[0]))),
+        })
+    if landing is None:
+        out["outcome"] = traj.outcome if traj.outcome != "completed" else "in_flight"
+        return out
+    s_land = _state_at(traj, landing.t, after=False)
+    d1, d2 = s_land[2] - s_to[2], s_land[3] - s_to[3]
+    out.update({
+        "landing_time": _f(landing.t),
+        "time_of_flight": _f(landing.t - to.t),
+        "delta_theta1": _f(d1),
+        "delta_theta2": _f(d2),
+        "landing_error_theta1": _f(abs(wrap_angle(d1))),
+        "landing_error_theta2": _f(abs(wrap_angle(d2))),
+        "landing_mode": landing.mode_after.value if landing.mode_after else None,
+        "advance": _f(traj.state[-1, 0] - traj.state[0, 0]),
+    })
+    final = traj.state[-1]
+    err = np.r_[wrap_angle(final[2:4] - [eq.theta1, eq.theta2]), final[6:8]]
+    out["final_distance_from_equilibrium"] = _f(np.max(np.abs(err[:2])))
+    out["final_rate_norm"] = _f(np.linalg.norm(err[2:]))
+    if traj.outcome != "completed":
+        out["outcome"] = traj.outcome
+    elif out["final_distance_from_equilibrium"] < RECOVERED_TOL and len(controller.plans) == 1:
+        out["outcome"] = "hopped"
+    else:
+        out["outcome"] = "landed_not_recovered" if len(controller.plans) == 1 else "hopped_repeatedly"
+    return out
