@@ -9,7 +9,7 @@ D equals n psi_g modulo 2 pi (Eq. 6), and then theta1 changes by a multiple of 2
 The planned joint motion on [0, T], s = tau / T, T = 2 v_y / g:
 
     theta2_d(s) = Hermite cubic(theta2_0, dtheta2_0 -> theta2_0 - 2 pi n, dtheta2_0)
-                  + c s^2 (1 - s)^2   (a bump: zero value and slope at both ends)
+                  + sum_k c_k s^k s^2 (1 - s)^2   (bumps: zero value and slope at both ends)
 
 Boundary conditions imposed: theta2 and its rate at take-off are matched, and at the
 landing time theta2 = theta2(take-off) - 2 pi n with the take-off rate again. With
@@ -185,20 +185,58 @@ def predicted_motion(
     return tau, th1, hts
 
 
-def _clearance(hts: np.ndarray) -> float:
-    """Lowest height over the flight, the foot excluded near its take-off and landing instants."""
+def _heights_along(
+    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float,
+    com0: tuple[float, float], vcom0: tuple[float, float],
+) -> np.ndarray:
+    """Predicted heights of the masses, the foot's first and last 5 % excluded, flattened."""
+    _, _, hts = predicted_motion(p, poly, T, p_theta1, theta1_0, com0, vcom0, samples=201)
     n = hts.shape[1]
-    inner = slice(n // 20, n - n // 20)
-    return float(min(hts[0, inner].min(), hts[1:].min()))
+    return np.concatenate([hts[0, n // 20: n - n // 20], hts[1], hts[2]])
 
 
-def plan_flight(p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3) -> FlightPlan:
+def _maximise_clearance(
+    p: RobotParameters, make_poly, c0: np.ndarray, target: float, T: float, p_theta1: float,
+    theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float],
+) -> tuple[float, np.ndarray] | None:
+    """Maximise the lowest predicted height over the bump coefficients, keeping D(c) = target.
+
+    Epigraph form solved by SLSQP: maximise z subject to h_i(c) >= z and D(c) = target.
+    Returns (clearance, c) or None when the solver does not meet the constraint.
+    """
+    from scipy.optimize import minimize
+
+    def heights_of(c: np.ndarray) -> np.ndarray:
+        return _heights_along(p, make_poly(c), T, p_theta1, theta1_0, com0, vcom0)
+
+    z0 = float(heights_of(c0).min())
+    x0 = np.r_[c0, z0]
+    res = minimize(
+        lambda x: -x[-1], x0, method="SLSQP",
+        constraints=[
+            {"type": "eq", "fun": lambda x: _dynamic_phase(p, p_theta1, T, make_poly(x[:-1])) - target},
+            {"type": "ineq", "fun": lambda x: heights_of(x[:-1]) - x[-1]},
+        ],
+        options={"maxiter": 200, "ftol": 1e-10},
+    )
+    c = res.x[:-1]
+    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9:
+        return None
+    return float(heights_of(c).min()), c
+
+
+def plan_flight(
+    p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1
+) -> FlightPlan:
     """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
 
-    For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c is found
-    with D(c) = n psi_g + 2 pi j by scanning c and refining each sign change with brentq;
-    of the roots the one whose predicted motion keeps the masses highest off the ground is
-    taken.
+    For each solution (n, j) of Eq. 6, smallest |n| first, the first bump coefficient c
+    with D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change
+    with brentq; of the roots the one whose predicted motion keeps the masses highest off
+    the ground is taken. With ``coefficients`` > 1 further bumps s^k s^2 (1 - s)^2 are
+    added and all coefficients are chosen by SLSQP to maximise the lowest predicted
+    height while D(c) = n psi_g + 2 pi j holds (the paper notes its clearance "probably
+    could be improved by some different function").
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
@@ -225,13 +263,16 @@ def plan_flight(p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3)
     th1_0, th2_0, w2_0 = float(state[2]), float(state[3]), float(state[7])
     com0 = (float(r.com[0]), float(r.com[1]))
     vcom0 = (float(v.com[0]), vy)
+    extra = np.zeros(coefficients - 1)
     tried = []
     for cand in candidates:
         target = cand.dynamic_phase(psi_g)
 
+        def make_poly(c: np.ndarray, n: int = cand.n) -> Polynomial:
+            return _theta2_polynomial(th2_0, w2_0, n, T, c)
+
         def residual(c: float) -> float:
-            poly = _theta2_polynomial(th2_0, w2_0, cand.n, T, np.array([c]))
-            return _dynamic_phase(p, p_theta1, T, poly) - target
+            return _dynamic_phase(p, p_theta1, T, make_poly(np.r_[c, extra])) - target
 
         grid = np.linspace(-600.0, 600.0, 1201)
         vals = np.array([residual(c) for c in grid])
@@ -239,19 +280,24 @@ def plan_flight(p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3)
             brentq(residual, grid[i], grid[i + 1], xtol=1e-13, rtol=1e-14)
             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
         ]
-        best = None
-        for c in roots:
-            poly = _theta2_polynomial(th2_0, w2_0, cand.n, T, np.array([c]))
-            _, _, hts = predicted_motion(p, poly, T, p_theta1, th1_0, com0, vcom0)
-            clearance = _clearance(hts)
-            if best is None or clearance > best[0]:
-                best = (clearance, c, poly)
+        starts = [np.r_[c, extra] for c in roots]
+        scored = [(float(_heights_along(p, make_poly(c), T, p_theta1, th1_0, com0, vcom0).min()), c)
+                  for c in starts]
+        if coefficients > 1:
+            if not starts:
+                starts = [np.zeros(coefficients)]
+            for c0 in starts:
+                opt = _maximise_clearance(p, make_poly, c0, target, T, p_theta1, th1_0, com0, vcom0)
+                if opt is not None:
+                    scored.append(opt)
+        best = max(scored, key=lambda sc: sc[0], default=None)
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
                      + (f", best clearance {best[0]:.3g} m" if best else ""))
         if best is not None and best[0] > 0.0:
+            c = best[1]
             return FlightPlan(
                 t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
-                tuple(float(c) for c in np.array([best[1]])), com0, vcom0, best[0], best[2],
+                tuple(float(x) for x in c), com0, vcom0, best[0], make_poly(c),
             )
     raise ControllerFailure(
         "no_drift_cancellation",

@@ -278,6 +278,7 @@ class FlightSpec(_Spec):
     n_max: Count = 3
     alpha1: Positive = 10.0
     alpha2: Positive = 25.0
+    coefficients: Annotated[int, BeforeValidator(_not_bool), Field(ge=1, le=4)] = 1
 
 
 class ZeroControllerSpec(_Spec):

@@ -1,0 +1,156 @@
+"""Flight control and the hopping gait (Section 2.2, Eqs. 5-6, Section 3.2)."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from twolink.control.base import ControllerFailure
+from twolink.control.flight import (
+    ComputedTorque,
+    DriftCancellation,
+    drift_cancellations,
+    dynamic_phase_bounds,
+    plan_flight,
+    time_of_flight,
+)
+from twolink.control.hop import HopController
+from twolink.control.stance import StanceRegulator, design_regulator
+from twolink.control.zero_dynamics import equilibrium, make_orbit
+from twolink.experiment.metrics import hop_metrics
+from twolink.model.contact import flight_dynamics
+from twolink.model.dynamics import angular_momentum_com, geometric_phase
+from twolink.model.kinematics import velocities
+from twolink.model.parameters import RobotParameters
+from twolink.model.state import Mode
+from twolink.sim.hybrid import SimulationOptions, simulate
+
+P = RobotParameters()
+PHI = math.pi - 0.5
+TWO_PI = 2 * math.pi
+
+
+def takeoff_like_state(vy_com=1.7, dtheta1=9.0, dtheta2=-5.0):
+    """A state at ground level with the COM rising at vy_com and a strong CCW spin."""
+    s = np.array([0.0, 0.0, 1.15, 0.35, 0.0, 0.0, dtheta1, dtheta2])
+    v = velocities(P, s).com  # COM velocity for a foot at rest
+    s[4] = 0.4 - v[0]
+    s[5] = vy_com - v[1]
+    return s
+
+
+@pytest.fixture(scope="module")
+def hop_run():
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-4.0] * 4)
+    orbit = make_orbit(P, PHI, 0.45, 3.2)
+    ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque())
+    tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=4.0, max_step=0.01))
+    return tr, ctrl, eq
+
+
+def test_time_of_flight_and_bounds():
+    assert time_of_flight(P, 1.96) == pytest.approx(0.4)
+    lo, hi = dynamic_phase_bounds(P, 2.0, 0.4)
+    assert lo == pytest.approx(P.c1 * 2.0 * 0.4 / (P.c2 + P.c3 + 2 * P.c4))
+    assert hi == pytest.approx(P.c1 * 2.0 * 0.4 / (P.c2 + P.c3 - 2 * P.c4))
+    assert dynamic_phase_bounds(P, -2.0, 0.4) == pytest.approx((-hi, -lo))
+
+
+def brute_force_eq6(psi_g, U, n_max):
+    """Grid check of P(n psi_g) in P(U): sample U finely and compare angles on the circle."""
+    found = set()
+    grid = np.linspace(U[0], U[1], 200001)[1:-1]
+    for n in range(-n_max, n_max + 1):
+        d = np.abs(np.angle(np.exp(1j * (grid - n * psi_g))))
+        if d.min() < 1e-4:
+            k = grid[np.argmin(d)]
+            found.add((n, round((k - n * psi_g) / TWO_PI)))
+    return found
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_eq6_search_agrees_with_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    psi_g = rng.uniform(-6, 6)
+    lo = rng.uniform(-3, 3)
+    U = (lo, lo + rng.uniform(0.05, 2.5))
+    got = drift_cancellations(psi_g, U, 3)
+    expected = brute_force_eq6(psi_g, U, 3)
+    # Targets within the grid's resolution of an end of U may be missed by the brute force.
+    core = {(c.n, c.j) for c in got if U[0] + 1e-3 < c.dynamic_phase(psi_g) < U[1] - 1e-3}
+    assert core <= expected <= {(c.n, c.j) for c in got}
+    assert [abs(c.n) for c in got] == sorted(abs(c.n) for c in got)
+    for c in got:
+        assert U[0] < c.dynamic_phase(psi_g) < U[1]
+
+
+def test_eq6_reports_none_when_none_exists():
+    psi_g = geometric_phase(P)  # -5.314: n psi_g mod 2 pi for |n| <= 1 is 0.969 or 5.314
+    assert drift_cancellations(psi_g, (0.3, 0.6), 1) == []
+    assert drift_cancellations(psi_g, (0.9, 1.0), 1) == [DriftCancellation(1, 1)]
+
+
+def test_planner_reports_no_drift_cancellation():
+    slow = takeoff_like_state(vy_com=0.8, dtheta1=3.0)
+    with pytest.raises(ControllerFailure) as info:
+        plan_flight(P, 0.0, slow, n_max=1)
+    assert info.value.outcome == "no_drift_cancellation"
+    falling = takeoff_like_state(vy_com=-0.1)
+    with pytest.raises(ControllerFailure, match="not rising"):
+        plan_flight(P, 0.0, falling)
+
+
+def test_tracked_plan_changes_theta1_by_planned_multiple_of_2pi(hop_run):
+    tr, _, _ = hop_run
+    s0 = next(e for e in tr.events if e.mode_after is Mode.FLIGHT).state
+    plan = plan_flight(P, 0.0, s0, n_max=3)
+    assert plan.T == pytest.approx(2 * velocities(P, s0).com[1] / P.g)
+    tracker = ComputedTorque()
+
+    def rhs(t, s):
+        return flight_dynamics(P, s, tracker.torque(P, plan, t, s))[0]
+
+    sol = solve_ivp(rhs, (0, plan.T), s0, method="DOP853", rtol=1e-12, atol=1e-12)
+    end = sol.y[:, -1]
+    assert end[2] - s0[2] == pytest.approx(plan.delta_theta1, abs=1e-6)
+    assert end[3] - s0[3] == pytest.approx(plan.leg_rotation, abs=1e-6)
+    assert plan.delta_theta1 != 0.0
+    # back at the take-off height with the take-off angular rates
+    assert velocities(P, end).com[1] == pytest.approx(-velocities(P, s0).com[1], rel=1e-6)
+    assert end[6:8] == pytest.approx(s0[6:8], abs=1e-5)
+    L = [angular_momentum_com(P, y) for y in sol.y.T]
+    assert np.ptp(L) < 1e-8 * abs(L[0])
+
+
+def test_hop_momentum_constant_and_flight_time(hop_run):
+    tr, ctrl, _ = hop_run
+    plan = ctrl.plans[0]
+    flight = np.array([m is Mode.FLIGHT for m in tr.mode])
+    L = angular_momentum_com(P, tr.state[flight].T)
+    assert np.ptp(L) < 1e-7 * abs(L[0])
+    assert L[0] == pytest.approx(plan.p_theta1, rel=1e-12)
+    landing = next(e for e in tr.events if e.kind == "touchdown")
+    assert landing.t - plan.t_takeoff == pytest.approx(plan.T, abs=1e-8)
+
+
+def test_hop_lands_in_takeoff_configuration_and_recovers(hop_run):
+    tr, ctrl, eq = hop_run
+    m = hop_metrics(tr, P, ctrl, eq)
+    assert m["outcome"] == "hopped"
+    assert m["n"] == 1 and m["leg_rotation"] == pytest.approx(-TWO_PI)
+    assert m["delta_theta1"] == pytest.approx(TWO_PI, abs=1e-3)
+    assert m["landing_error_theta1"] < 1e-3 and m["landing_error_theta2"] < 1e-3
+    assert m["final_distance_from_equilibrium"] < 0.01
+    assert m["min_clearance_foot"] > 0 and m["min_clearance_joint"] > 0 and m["min_clearance_tip"] > 0
+    assert m["advance"] > 0
+
+
+def test_more_coefficients_never_lower_the_clearance(hop_run):
+    tr, _, _ = hop_run
+    s0 = next(e for e in tr.events if e.mode_after is Mode.FLIGHT).state
+    one = plan_flight(P, 0.0, s0, coefficients=1)
+    two = plan_flight(P, 0.0, s0, coefficients=2)
+    assert len(two.coefficients) == 2
+    assert two.predicted_clearance >= one.predicted_clearance - 1e-9
