@@ -87,6 +87,8 @@ def test_orbit_rejects_separatrix_and_under_ground():
         make_orbit(P, PHI, math.pi)
     with pytest.raises(OrbitError, match="under the ground"):
         make_orbit(P, PHI, 0.6)
+    deep = make_orbit(P, PHI, 0.6, allow_under_ground=True)
+    assert min(deep.min_heights()) < 0
     with pytest.raises(OrbitError, match="saddle"):
         make_orbit(RobotParameters(m3=1.0), PHI, 0.1)
 

@@ -159,12 +159,16 @@ class Orbit:
         return float(np.min(yj)), float(np.min(yt))
 
 
-def make_orbit(p: RobotParameters, phi: float, amplitude: float, phase: float = 0.0) -> Orbit:
+def make_orbit(
+    p: RobotParameters, phi: float, amplitude: float, phase: float = 0.0, allow_under_ground: bool = False
+) -> Orbit:
     """The orbit of Eqs. 1-4 about the standing equilibrium of ``phi``.
 
     Raises `OrbitError` when the zero dynamics do not oscillate (I >= 0), when the
-    amplitude is at or beyond the separatrix (no closed orbit), or when the orbit would
-    put the joint or the tip under the ground.
+    amplitude is at or beyond the separatrix (no closed orbit), or, unless
+    ``allow_under_ground``, when following the whole orbit with the foot pinned would put
+    the joint or the tip under the ground. A hopping reference may be such an orbit: the
+    robot takes off before it reaches the low part (check `Orbit.min_heights`).
     """
     eq = equilibrium(p, phi)
     if not eq.is_centre:
@@ -176,7 +180,7 @@ def make_orbit(p: RobotParameters, phi: float, amplitude: float, phase: float = 
         raise OrbitError(f"amplitude {amplitude:g} rad has no closed orbit (need 0 <= amplitude < pi)")
     orbit = Orbit(p, eq, float(amplitude), float(phase))
     yj, yt = orbit.min_heights()
-    if min(yj, yt) <= 0.0:
+    if min(yj, yt) <= 0.0 and not allow_under_ground:
         which = "joint" if yj <= yt else "tip"
         raise OrbitError(
             f"amplitude {amplitude:g} rad puts the {which} under the ground (lowest height {min(yj, yt):.3g} m)"

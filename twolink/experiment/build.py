@@ -49,9 +49,13 @@ def build_orbit(p: RobotParameters, c: RegulatorControllerSpec) -> tuple[Equilib
     """Equilibrium and orbit of a regulator/hop controller spec."""
     try:
         eq = equilibrium(p, c.phi)
-        return eq, make_orbit(p, c.phi, c.orbit.amplitude, c.orbit.phase)
+        return eq, make_orbit(p, c.phi, c.orbit.amplitude, c.orbit.phase, c.orbit.allow_under_ground)
     except OrbitError as err:
-        raise BuildError("controller.orbit.amplitude", str(err)) from None
+        hint = (
+            "; set controller.orbit.allow_under_ground: true if the robot is meant to leave the "
+            "orbit (take off) before it gets there" if "under the ground" in str(err) else ""
+        )
+        raise BuildError("controller.orbit.amplitude", f"{err}{hint}") from None
 
 
 def build_controller(

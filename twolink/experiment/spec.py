@@ -270,6 +270,7 @@ class OrbitSpec(_Spec):
 
     amplitude: Amplitude = 0.2
     phase: Angle = 0.0
+    allow_under_ground: Flag = False
 
 
 class FlightSpec(_Spec):
