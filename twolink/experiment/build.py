@@ -84,11 +84,12 @@ def build(spec: ExperimentSpec) -> Setup:
     """Parameters, controller, initial state and integration options of a ``simulate`` spec."""
     p = spec.robot.to_parameters()
     controller, eq, orbit, design = build_controller(p, spec.controller)
-    if spec.initial.equilibrium:
-        if eq is None:
-            raise BuildError("initial.equilibrium", "needs a controller with phi (regulator or hop)")
-        state = eq.state(spec.initial.x)
-        state[4:8] = [spec.initial.dx, spec.initial.dy, spec.initial.dtheta1, spec.initial.dtheta2]
+    if spec.initial.preset:
+        if eq is None or orbit is None:
+            raise BuildError("initial", "equilibrium/on_orbit need a controller with phi (regulator or hop)")
+        state = eq.state(spec.initial.x) if spec.initial.equilibrium else orbit.full_state(0.0, spec.initial.x)
+        if spec.initial.equilibrium:
+            state[4:8] = [spec.initial.dx, spec.initial.dy, spec.initial.dtheta1, spec.initial.dtheta2]
         state[1] = spec.initial.y
     else:
         state = spec.initial.state()

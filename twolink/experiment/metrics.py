@@ -89,10 +89,10 @@ def slide_metrics(traj: Trajectory, period: float) -> dict[str, Any]:
     }
 
 
-def _state_at(traj: Trajectory, t: float, after: bool) -> np.ndarray:
-    """The row at time t on the given side of an event."""
-    idx = np.nonzero(np.isclose(traj.t, t, rtol=0, atol=1e-12))[0]
-    return traj.state[idx[-1] if after else idx[0]]
+def _row(traj: Trajectory, t: float, after: bool) -> int:
+    """Index of the row at event time t, on its far side (``after``) or near side."""
+    idx = np.nonzero(traj.t == t)[0]
+    return int(idx[-1] if after else idx[0])
 
 
 def hop_metrics(
@@ -120,9 +120,9 @@ def hop_metrics(
         out.update({"n": plan.n, "leg_rotation": plan.leg_rotation, "planned_time_of_flight": plan.T,
                     "planned_delta_theta1": plan.delta_theta1})
     landing = next((e for e in traj.events if e.kind == "touchdown" and e.t > to.t), None)
-    in_flight = (traj.t >= to.t) & (traj.t <= (landing.t if landing else traj.t[-1])) & np.array(
-        [m is Mode.FLIGHT for m in traj.mode])
-    fl = traj.state[in_flight]
+    i0 = _row(traj, to.t, after=True)
+    i1 = _row(traj, landing.t, after=False) if landing else len(traj.t) - 1
+    fl = traj.state[i0:i1 + 1]
     if fl.size:
         yf, yj, yt = heights(p, fl.T)
         n = len(yf)
@@ -133,11 +133,19 @@ def hop_metrics(
             "min_clearance_joint": _f(yj.min()),
             "min_clearance_tip": _f(yt.min()),
             "L_com_drift": _f(np.max(np.abs(L - L[0]))),
+            "max_torque_flight": _f(np.max(np.abs(traj.u[i0:i1 + 1]))),
         })
     if landing is None:
         out["outcome"] = traj.outcome if traj.outcome != "completed" else "in_flight"
         return out
-    s_land = _state_at(traj, landing.t, after=False)
+    s_land = traj.state[i1]
+    later = [e for e in traj.events if e.t >= landing.t and e.mode_after is Mode.FLIGHT]
+    post = traj.t >= landing.t
+    post_modes = [m for m, keep in zip(traj.mode, post) if keep]
+    post_t = traj.t[post]
+    out["bounces_after_landing"] = len(later)
+    out["flight_time_after_landing"] = float(sum(
+        b - a for a, b, m in zip(post_t[:-1], post_t[1:], post_modes[:-1]) if m is Mode.FLIGHT))
     d1, d2 = s_land[2] - s_to[2], s_land[3] - s_to[3]
     out.update({
         "landing_time": _f(landing.t),
@@ -147,6 +155,7 @@ def hop_metrics(
         "landing_error_theta1": _f(abs(wrap_angle(d1))),
         "landing_error_theta2": _f(abs(wrap_angle(d2))),
         "landing_mode": landing.mode_after.value if landing.mode_after else None,
+        "landing_impulse": landing.detail.get("impulse"),
         "advance": _f(traj.state[-1, 0] - traj.state[0, 0]),
     })
     final = traj.state[-1]

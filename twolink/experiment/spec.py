@@ -224,11 +224,13 @@ class RobotSpec(_Spec):
 class InitialSpec(_Spec):
     """Initial state: foot position [m], angles [rad] and rates [m/s, rad/s].
 
+    ``on_orbit: true`` starts on the controller's reference orbit at t = 0 (foot at x, y = 0).
     Either ``equilibrium: true`` (the standing equilibrium of ``controller.phi``; no
     ``theta1``/``theta2``) or both ``theta1`` and ``theta2``.
     """
 
     equilibrium: Flag = False
+    on_orbit: Flag = False
     x: Real = 0.0
     y: NonNegative = 0.0
     theta1: Angle | None = None
@@ -241,20 +243,28 @@ class InitialSpec(_Spec):
     @model_validator(mode="after")
     def _angles_or_equilibrium(self) -> InitialSpec:
         given = [k for k in ("theta1", "theta2") if getattr(self, k) is not None]
-        if self.equilibrium and given:
+        if self.equilibrium and self.on_orbit:
+            raise FieldProblems([("on_orbit", "must not be true together with equilibrium: true")])
+        preset = "equilibrium" if self.equilibrium else "on_orbit" if self.on_orbit else None
+        if preset and given:
             raise FieldProblems(
-                [(k, "must not be given with equilibrium: true") for k in given]
+                [(k, f"must not be given with {preset}: true") for k in given]
             )
-        if not self.equilibrium and len(given) < 2:
+        if not preset and len(given) < 2:
             missing = [k for k in ("theta1", "theta2") if k not in given]
             raise FieldProblems(
-                [(k, "required unless equilibrium: true") for k in missing]
+                [(k, "required unless equilibrium: true or on_orbit: true") for k in missing]
             )
         return self
 
+    @property
+    def preset(self) -> bool:
+        """True when the state comes from the controller (equilibrium or orbit)."""
+        return self.equilibrium or self.on_orbit
+
     def state(self) -> np.ndarray | None:
-        """The 8-vector state for explicit angles (``None`` for ``equilibrium: true``)."""
-        if self.equilibrium:
+        """The 8-vector state for explicit angles (``None`` for ``equilibrium``/``on_orbit``)."""
+        if self.preset:
             return None
         return make_state(
             self.x, self.y, self.theta1, self.theta2,
@@ -540,12 +550,13 @@ class ExperimentSpec(_Spec):
     def _consistent(self) -> ExperimentSpec:
         problems: list[tuple[str, str]] = []
         ctype = self.controller.type
-        if self.initial.equilibrium and not self.has_phi:
-            problems.append(
-                ("initial.equilibrium",
-                 f"needs a controller with phi (regulator or hop), not {ctype!r}")
-            )
-        if not self.initial.equilibrium:
+        for flag in ("equilibrium", "on_orbit"):
+            if getattr(self.initial, flag) and not self.has_phi:
+                problems.append(
+                    (f"initial.{flag}",
+                     f"needs a controller with phi (regulator or hop), not {ctype!r}")
+                )
+        if not self.initial.preset:
             foot, joint, tip = heights(self.robot.to_parameters(), self.initial.state())
             for label, h in (("joint (m2)", joint), ("tip (m3)", tip)):
                 if h < -1e-12:
