@@ -28,6 +28,18 @@ def _solve2(a: float, b: float, c: float, d: float, r0: float, r1: float) -> tup
     return (d * r0 - b * r1) / det, (a * r1 - c * r0) / det
 
 
+def _solve3(A: tuple, r: tuple) -> tuple[float, float, float]:
+    """Solve the 3x3 system A z = r (A as nested tuples) by Cramer's rule."""
+    (a, b, c), (d, e, f), (g, h, i) = A
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    r0, r1, r2 = r
+    z0 = (r0 * co0 + b * (f * r2 - r1 * i) + c * (r1 * h - e * r2)) / det
+    z1 = (a * (r1 * i - f * r2) + r0 * co1 + c * (d * r2 - r1 * g)) / det
+    z2 = (a * (e * r2 - r1 * h) + b * (r1 * g - d * r2) + r0 * co2) / det
+    return z0, z1, z2
+
+
 def stance_dynamics(
     p: RobotParameters, state: np.ndarray, u: float
 ) -> tuple[np.ndarray, tuple[float, float]]:
@@ -58,15 +70,12 @@ def slide_dynamics(
     M, h = mass_matrix_and_bias(p, state)
     k = -p.mu_d * direction
     # row x minus k * row y, then the two angular rows; unknowns (x'', th1'', th2'').
-    A = np.array(
-        [
-            [M[0, 0], M[0, 2] - k * M[1, 2], M[0, 3] - k * M[1, 3]],
-            [M[2, 0], M[2, 2], M[2, 3]],
-            [M[3, 0], M[3, 2], M[3, 3]],
-        ]
+    A = (
+        (M[0, 0], M[0, 2] - k * M[1, 2], M[0, 3] - k * M[1, 3]),
+        (M[2, 0], M[2, 2], M[2, 3]),
+        (M[3, 0], M[3, 2], M[3, 3]),
     )
-    rhs = np.array([-h[0] + k * h[1], -h[2], u - h[3]])
-    ax, a1, a2 = np.linalg.solve(A, rhs)
+    ax, a1, a2 = _solve3(A, (-h[0] + k * h[1], -h[2], u - h[3]))
     fy = M[1, 0] * ax + M[1, 2] * a1 + M[1, 3] * a2 + h[1]
     dstate = np.zeros(8)
     dstate[0] = state[4]
@@ -141,9 +150,11 @@ def consistent_ground_mode(
     if allow_stance and fy >= 0.0 and abs(fx) <= p.mu_s * fy:
         return Mode.STANCE, 0
     first = -1 if fx > 0 else 1
+    # At the cone boundary with mu_d = mu_s the consistent slip acceleration is zero; allow rounding.
+    acc_tol = 1e-9 * p.g
     for s in (first, -first):
         dstate, (_, fy_slide) = slide_dynamics(p, state, u, s)
-        if fy_slide > 0.0 and s * dstate[4] >= 0.0:
+        if fy_slide > 0.0 and s * dstate[4] >= -acc_tol:
             return Mode.SLIDE, s
     return Mode.FLIGHT, 0
 
