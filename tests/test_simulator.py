@@ -341,3 +341,28 @@ def test_start_on_ground_moving_down_goes_through_impact() -> None:
     assert td.mode_after is res.mode
     np.testing.assert_allclose(td.detail["impulse"], res.impulse)
     np.testing.assert_array_equal(traj.state[0], res.state)  # the run starts post-impact
+
+
+def test_start_on_the_ground_moving_down_keeps_the_event_chain():
+    """A run starting with the foot at ground level moving down goes start -> touchdown."""
+    import numpy as np
+
+    from twolink.control.base import ZeroTorque
+    from twolink.model.parameters import RobotParameters
+    from twolink.model.state import Mode, make_state
+    from twolink.sim.hybrid import SimulationOptions, simulate
+
+    p = RobotParameters()
+    tr = simulate(p, ZeroTorque(), make_state(y=0.0, theta1=0.81, theta2=1.02, dy=-1.0),
+                  SimulationOptions(t_final=0.05))
+    start, touchdown = tr.events[0], tr.events[1]
+    assert (start.kind, start.mode_after) == ("start", Mode.FLIGHT)
+    assert (touchdown.kind, touchdown.mode_before) == ("touchdown", Mode.FLIGHT)
+    assert start.state[5] == -1.0 and touchdown.state[5] == 0.0
+    for a, b in zip(tr.events[1:], tr.events[2:]):
+        if b.mode_before is not None and a.mode_after is not None:
+            assert b.mode_before is a.mode_after
+    import pytest
+    with pytest.raises(ValueError, match="below the ground"):
+        simulate(p, ZeroTorque(), make_state(y=-0.01, theta1=0.81, theta2=1.02), SimulationOptions(t_final=0.1))
+    assert np.isfinite(tr.state).all()

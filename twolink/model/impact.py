@@ -52,6 +52,11 @@ def impact_map(p: RobotParameters, state: np.ndarray) -> ImpactResult:
     parameters), the foot sticks instead: dynamic friction could then have stopped it.
 
     Kinetic energy never increases: both impulses do non-positive work.
+
+    This is an algebraic impact law with one friction direction for the whole collision,
+    as the paper describes; it does not resolve slip that stops or reverses *during* the
+    collision (Routh's or Stronge's incremental treatment), which matters only for a foot
+    landing with a large sideways velocity.
     """
     M, _ = mass_matrix_and_bias(p, state)
     Minv = np.linalg.inv(M)

@@ -208,6 +208,8 @@ def simulate(
     state = np.asarray(initial_state, dtype=float).copy()
     if state.shape != (8,):
         raise ValueError(f"initial state must have 8 entries, got shape {state.shape}")
+    if state[Y] < -GROUND_TOL:
+        raise ValueError(f"the foot starts below the ground (y = {state[Y]:.3g} m)")
     t = float(t0)
     events: list[Event] = [Event(t, "start", None, None, state.copy())]
     rec = _Recorder(controller)
@@ -220,7 +222,9 @@ def simulate(
     try:
         mode, direction, state, start_events = _initial_mode(p, controller, t, state)
         events.extend(start_events)
-        events[0] = Event(t, "start", None, mode, state.copy(), {"direction": direction} if direction else {})
+        first_mode = Mode.FLIGHT if start_events else mode  # an impact at t0 follows the start
+        events[0] = Event(t, "start", None, first_mode, events[0].state,
+                          {"direction": direction} if direction and not start_events else {})
         if on_transition is not None:
             on_transition(t, state, None, mode)
     except ControllerFailure as failure:
