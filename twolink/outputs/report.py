@@ -1,0 +1,512 @@
+"""Markdown report of a run, rendered only from saved data (summary, resolved spec, events).
+
+`render_report` is a pure function of its arguments: the same summary, spec and events give
+the same bytes, so ``twolink report RUN_DIR`` reproduces a run's ``report.md`` exactly. The
+report therefore shows no wall time or timestamp (those stay in ``summary.json``).
+
+Every number in the report comes from the summary (or the events); the "Compared with the
+paper" section states the paper's claims (Section 3) as text and judges them against the
+measured values with the criteria of `PAPER_CRITERIA`, which are printed with each verdict.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import yaml
+
+__all__ = [
+    "PAPER_CRITERIA",
+    "METRIC_UNITS",
+    "paper_comparison",
+    "flatten_metrics",
+    "format_value",
+    "render_report",
+]
+
+AGREES, DIFFERS, NA = "agrees", "differs", "n.a."
+
+#: Tolerances used to judge the paper's statements (shown in the report next to each verdict).
+PAPER_CRITERIA: dict[str, float] = {
+    "slide_period_rel_tol": 0.15,  # median interval between slide starts vs orbit period
+    "tracking_max_error": 0.1,  # [rad] max tracking error after settling
+    "landing_error": 0.05,  # [rad] |landing - take-off angle| mod 2 pi
+    "rotation_tol": 0.05,  # [rad] |delta theta - (+-2 pi n)|
+    "advance_expected": 0.4,  # [m] the paper's "around 0.4 m"
+    "advance_tol": 0.1,  # [m]
+    "recovered_tol": 0.05,  # [rad] final distance from the equilibrium
+    "takeoff_tracking_error": 0.1,  # [rad] state "quite close to the desired state" at take-off
+    "foot_clearance_close": 0.05,  # [m] "the foot comes close to touching the ground"
+}
+
+#: Units of known summary metrics (leaf names); unknown metrics get no unit.
+METRIC_UNITS: dict[str, str] = {
+    "t_end": "s", "x_initial": "m", "x_final": "m", "max_foot_height": "m",
+    "min_joint_height": "m", "min_tip_height": "m", "energy_initial": "J", "energy_final": "J",
+    "energy_change": "J",
+    "tracking_window_start": "s", "tracking_window_end": "s",
+    "max_tracking_error_theta1": "rad", "rms_tracking_error_theta1": "rad",
+    "max_tracking_error_theta2": "rad", "rms_tracking_error_theta2": "rad",
+    "distance_per_cycle": "m", "average_speed": "m/s", "orbit_period": "s", "slide_interval": "s",
+    "takeoff_time": "s", "takeoff_L_com": "kg m^2/s", "planned_time_of_flight": "s",
+    "planned_delta_theta1": "rad", "min_clearance_foot": "m", "min_clearance_joint": "m",
+    "min_clearance_tip": "m", "L_com_drift": "kg m^2/s", "landing_time": "s", "time_of_flight": "s",
+    "delta_theta1": "rad", "delta_theta2": "rad", "landing_error_theta1": "rad",
+    "landing_error_theta2": "rad", "advance": "m", "final_distance_from_equilibrium": "rad",
+    "final_rate_norm": "rad/s", "takeoff_tracking_error": "rad", "leg_rotation": "rad",
+    "t_takeoff": "s", "t_landing": "s", "p_theta1": "kg m^2/s", "geometric_phase": "rad",
+    "predicted_clearance": "m",
+    "cone_exit_amplitude": "rad", "negative_fy_amplitude": "rad", "largest_valid_amplitude": "rad",
+    "scan_min": "rad", "scan_max": "rad", "amplitude": "rad", "period": "s", "min_cone_margin": "N",
+    "min_Fy": "N", "max_Fy": "N", "min_Fx": "N", "max_Fx": "N",
+}
+
+_ROBOT_UNITS = {"m1": "kg", "m2": "kg", "m3": "kg", "l1": "m", "l2": "m", "g": "m/s^2", "mu_s": "", "mu_d": ""}
+
+
+# --------------------------------------------------------------------------- formatting
+
+
+def format_value(value: Any, digits: int = 6) -> str:
+    """Deterministic short text of a summary value (floats with ``digits`` significant digits)."""
+    if value is None:
+        return "—"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            return str(value)
+        text = f"{value:.{digits}g}"
+        return "0" if text == "-0" else text
+    if isinstance(value, str):
+        return value
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{k}: {format_value(v, digits)}" for k, v in value.items()) + "}"
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(format_value(v, digits) for v in value) + "]"
+    return str(value)
+
+
+def _cell(text: Any) -> str:
+    """Text safe inside a markdown table cell."""
+    s = text if isinstance(text, str) else format_value(text)
+    return s.replace("|", "\\|").replace("\n", " ")
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return lines
+
+
+def _with_unit(value: Any, unit: str) -> str:
+    text = format_value(value)
+    return f"{text} {unit}" if unit and value is not None else text
+
+
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    """Dotted ``(name, value)`` pairs of a nested metrics dict, in key order.
+
+    Nested mappings are expanded (``plan.n``); lists are kept as one value, except lists of
+    mappings, which are expanded by index (``orbits.0.min_Fy``).
+    """
+    out: list[tuple[str, Any]] = []
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping) and value:
+            out += flatten_metrics(value, name + ".")
+        elif isinstance(value, list) and value and all(isinstance(v, Mapping) for v in value):
+            for i, v in enumerate(value):
+                out += flatten_metrics(v, f"{name}.{i}.")
+        else:
+            out.append((name, value))
+    return out
+
+
+def _unit_of(name: str) -> str:
+    leaf = name.rsplit(".", 1)[-1]
+    if name.startswith("time_in_mode."):
+        return "s"
+    return METRIC_UNITS.get(leaf, "")
+
+
+class _Dumper(yaml.SafeDumper):
+    """Safe dumper writing lists of scalars in flow style, like the resolved spec.yaml."""
+
+
+def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
+    flow = all(not isinstance(item, (dict, list)) for item in data)
+    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
+
+
+_Dumper.add_representer(list, _represent_list)
+
+
+def _yaml(data: Any) -> str:
+    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, allow_unicode=True, default_flow_style=False)
+
+
+# --------------------------------------------------------------------------- paper comparison
+
+
+def _num(value: Any) -> float | None:
+    if isinstance(value, bool) or value is None:
+        return None
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return None
+    return f if math.isfinite(f) else None
+
+
+def _row(statement: str, measured: str, verdict: str, criterion: str = "") -> tuple[str, str, str, str]:
+    return statement, measured, verdict, criterion
+
+
+def _sliding_rows(m: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
+    c = PAPER_CRITERIA
+    rows = []
+    count = m.get("slide_count")
+    interval, period = _num(m.get("slide_interval")), _num(m.get("orbit_period"))
+    if count is None:
+        rows.append(_row("The robot slides periodically (the small orbit leaves the friction cone "
+                         "once per oscillation)", "no slide data", NA))
+    else:
+        if interval is not None and period:
+            rel = abs(interval - period) / period
+            measured = (f"{count} slides; median interval {format_value(interval, 4)} s vs orbit period "
+                        f"{format_value(period, 4)} s")
+            verdict = AGREES if rel <= c["slide_period_rel_tol"] else DIFFERS
+        else:
+            measured = f"{count} slide(s)"
+            verdict = DIFFERS if count == 0 else NA
+        rows.append(_row("The robot slides periodically (the small orbit leaves the friction cone "
+                         "once per oscillation)", measured, verdict,
+                         f"≥ 2 slides, interval within {c['slide_period_rel_tol']:.0%} of the period"))
+    direction = m.get("slide_direction")
+    rows.append(_row("It slides in one direction only, +x", f"slide direction: {format_value(direction)}",
+                     NA if direction in (None, "none") else AGREES if direction == "+x" else DIFFERS,
+                     "all slides in +x"))
+    left = m.get("left_ground")
+    rows.append(_row("The foot stays on the ground (sliding gait, no flight)",
+                     "left the ground" if left else "never left the ground" if left is False else "—",
+                     NA if left is None else DIFFERS if left else AGREES, "no flight phase"))
+    e1, e2 = _num(m.get("max_tracking_error_theta1")), _num(m.get("max_tracking_error_theta2"))
+    start = m.get("tracking_window_start")
+    tol = c["tracking_max_error"]
+    rows.append(_row(
+        "The regulator keeps θ1 and θ2 on track despite the sliding (Fig. 5)",
+        f"max error θ1 {format_value(e1, 4)} rad, θ2 {format_value(e2, 4)} rad (t ≥ {format_value(start, 4)} s)",
+        NA if e1 is None or e2 is None else AGREES if max(e1, e2) <= tol else DIFFERS,
+        f"max error ≤ {tol:g} rad after settling",
+    ))
+    return rows
+
+
+def _hopping_rows(m: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
+    c = PAPER_CRITERIA
+    rows = []
+    if m.get("takeoff_time") is None:
+        return [_row("The robot, excited by the regulator, takes off and hops once",
+                     "no take-off", DIFFERS)]
+    before = m.get("slides_before_takeoff")
+    rows.append(_row("Some sliding takes place before take-off", f"{format_value(before)} slide(s) before take-off",
+                     NA if before is None else AGREES if before > 0 else DIFFERS, "≥ 1 slide before take-off"))
+    err = _num(m.get("takeoff_tracking_error"))
+    rows.append(_row("At take-off the state is quite close to the desired state",
+                     f"max |θ − θ_ref| at take-off {format_value(err, 4)} rad",
+                     NA if err is None else AGREES if err <= c["takeoff_tracking_error"] else DIFFERS,
+                     f"≤ {c['takeoff_tracking_error']:g} rad"))
+    n = m.get("n")
+    d2, d1 = _num(m.get("delta_theta2")), _num(m.get("delta_theta1"))
+    tol = c["rotation_tol"]
+    rows.append(_row("θ2 changes by −2π in flight (one leg rotation, n = 1)",
+                     f"n = {format_value(n)}, Δθ2 = {format_value(d2, 5)} rad (−2π = {-2 * math.pi:.5g})",
+                     NA if d2 is None else AGREES if n == 1 and abs(d2 + 2 * math.pi) <= tol else DIFFERS,
+                     f"n = 1 and |Δθ2 + 2π| ≤ {tol:g} rad"))
+    rows.append(_row("θ1 changes by exactly +2π in flight",
+                     f"Δθ1 = {format_value(d1, 5)} rad (2π = {2 * math.pi:.5g})",
+                     NA if d1 is None else AGREES if abs(d1 - 2 * math.pi) <= tol else DIFFERS,
+                     f"|Δθ1 − 2π| ≤ {tol:g} rad"))
+    l1, l2 = _num(m.get("landing_error_theta1")), _num(m.get("landing_error_theta2"))
+    rows.append(_row("It lands in the configuration in which it took off",
+                     f"landing − take-off (mod 2π): θ1 {format_value(l1, 4)} rad, θ2 {format_value(l2, 4)} rad",
+                     NA if l1 is None or l2 is None else AGREES if max(l1, l2) <= c["landing_error"] else DIFFERS,
+                     f"both ≤ {c['landing_error']:g} rad"))
+    clear = _num(m.get("min_clearance_foot"))
+    rows.append(_row("The foot comes close to the ground in flight before the desired orientation is reached",
+                     f"lowest foot height in flight {format_value(clear, 4)} m",
+                     NA if clear is None else AGREES if clear <= c["foot_clearance_close"] else DIFFERS,
+                     f"≤ {c['foot_clearance_close']:g} m"))
+    adv = _num(m.get("advance"))
+    rows.append(_row("x1 advances a total of around 0.4 m during the cycle",
+                     f"advance {format_value(adv, 4)} m",
+                     NA if adv is None else
+                     AGREES if abs(adv - c["advance_expected"]) <= c["advance_tol"] else DIFFERS,
+                     f"{c['advance_expected']:g} ± {c['advance_tol']:g} m"))
+    dist = _num(m.get("final_distance_from_equilibrium"))
+    rows.append(_row("It returns to the equilibrium at which it started",
+                     f"final distance from the equilibrium {format_value(dist, 4)} rad",
+                     NA if dist is None else AGREES if dist <= c["recovered_tol"] else DIFFERS,
+                     f"≤ {c['recovered_tol']:g} rad at the end of the run"))
+    return rows
+
+
+def _orbit_rows(m: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
+    orbits = [o for o in (m.get("orbits") or []) if isinstance(o, Mapping)]
+    if not orbits:
+        return [_row("Figure 4", "no orbits", NA)]
+    small = min(orbits, key=lambda o: o.get("amplitude", 0.0))
+    large = max(orbits, key=lambda o: o.get("amplitude", 0.0))
+    rows = []
+    sides = small.get("leaves_cone_sides") or []
+    a_s = format_value(small.get("amplitude"), 4)
+    rows.append(_row("The small orbit (dashed) leaves the friction cone on the left side (Fx < 0), periodically",
+                     f"amplitude {a_s} rad leaves on: {', '.join(sides) if sides else 'no side (stays inside)'}",
+                     AGREES if sides == ["left"] else DIFFERS, "leaves the cone, only where Fx < 0"))
+    fy = _num(small.get("min_Fy"))
+    rows.append(_row("The small orbit only makes the foot slide: Fy stays positive",
+                     f"min Fy {format_value(fy, 4)} N at amplitude {a_s} rad",
+                     NA if fy is None else AGREES if fy > 0 else DIFFERS, "min Fy > 0"))
+    if large is small:
+        rows.append(_row("The large orbit (solid) needs Fy < 0 to hold the foot on the ground",
+                         "only one amplitude listed", NA))
+    else:
+        fy = _num(large.get("min_Fy"))
+        rows.append(_row("The large orbit (solid) needs Fy < 0 to hold the foot on the ground",
+                         f"min Fy {format_value(fy, 4)} N at amplitude {format_value(large.get('amplitude'), 4)} rad",
+                         NA if fy is None else AGREES if fy < 0 else DIFFERS, "min Fy < 0"))
+    exit_a, neg_a = _num(m.get("cone_exit_amplitude")), _num(m.get("negative_fy_amplitude"))
+    rows.append(_row("Between them: the cone is left at a smaller amplitude than Fy turns negative",
+                     f"cone exit from {format_value(exit_a, 5)} rad, Fy < 0 from {format_value(neg_a, 5)} rad",
+                     NA if exit_a is None or neg_a is None else AGREES if exit_a < neg_a else DIFFERS,
+                     "cone_exit_amplitude < negative_fy_amplitude (scan)"))
+    return rows
+
+
+def paper_comparison(summary: Mapping[str, Any]) -> tuple[str, list[tuple[str, str, str, str]]]:
+    """The paper's statements for this kind of experiment and this run's verdicts.
+
+    Returns ``(section, rows)`` with rows ``(statement, measured, verdict, criterion)``;
+    verdict is ``agrees``, ``differs`` or ``n.a.``. Empty rows when the paper has no
+    statement for the experiment.
+    """
+    m = summary.get("metrics") or {}
+    kind, ctype = summary.get("kind"), summary.get("controller")
+    if kind == "orbit_forces":
+        return "Section 3.1-3.2, Figure 4 (constraint forces along orbits)", _orbit_rows(m)
+    if kind == "simulate" and ctype == "regulator":
+        return "Section 3.1, Figures 5-6 (sliding gait)", _sliding_rows(m)
+    if kind == "simulate" and ctype == "hop":
+        return "Section 3.2, Figures 7-8 (hopping gait)", _hopping_rows(m)
+    return "", []
+
+
+# --------------------------------------------------------------------------- sections
+
+
+def _run_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tuple[str, str]]:
+    rows: list[tuple[str, str]] = [("kind", str(spec.get("kind", summary.get("kind"))))]
+    c = spec.get("controller") or {}
+    ctype = c.get("type", summary.get("controller"))
+    rows.append(("controller", str(ctype)))
+    if ctype == "constant":
+        rows.append(("torque", _with_unit(c.get("torque"), "N m")))
+    if ctype in ("regulator", "hop"):
+        orbit = c.get("orbit") or {}
+        rows.append(("phi (2θ1 + θ2)", _with_unit(c.get("phi"), "rad")))
+        if spec.get("kind") != "orbit_forces":
+            rows.append(("orbit", f"amplitude {format_value(orbit.get('amplitude'))} rad, "
+                                  f"phase {format_value(orbit.get('phase'))} rad"))
+            rows.append(("regulator poles", _with_unit(c.get("poles"), "1/s")))
+            if c.get("torque_limit") is not None:
+                rows.append(("torque limit", _with_unit(c.get("torque_limit"), "N m")))
+    if ctype == "hop":
+        f = c.get("flight") or {}
+        rows.append(("flight", f"n_max {format_value(f.get('n_max'))}, tracker alpha1 "
+                               f"{format_value(f.get('alpha1'))}, alpha2 {format_value(f.get('alpha2'))}"))
+    robot = dict(summary.get("robot") or spec.get("robot") or {})
+    robot = {k: robot[k] for k in [*_ROBOT_UNITS, *sorted(robot)] if k in robot}
+    rows.append(("robot", ", ".join(f"{k} = {_with_unit(v, _ROBOT_UNITS.get(k, ''))}" for k, v in robot.items())))
+    kind = spec.get("kind")
+    if kind in ("simulate", "sweep"):
+        init = spec.get("initial") or {}
+        if init.get("equilibrium"):
+            start = f"standing equilibrium at x = {format_value(init.get('x'))} m"
+        else:
+            start = ", ".join(f"{k} = {format_value(init.get(k))}" for k in ("x", "y", "theta1", "theta2"))
+        rates = {k: init.get(k) for k in ("dx", "dy", "dtheta1", "dtheta2") if init.get(k)}
+        if rates:
+            start += "; " + ", ".join(f"{k} = {format_value(v)}" for k, v in rates.items())
+        rows.append(("initial state", start))
+        s = spec.get("simulation") or {}
+        rows.append(("simulation", f"t_final {format_value(s.get('t_final'))} s, {s.get('method')}, rtol "
+                                   f"{format_value(s.get('rtol'))}, atol {format_value(s.get('atol'))}, max_step "
+                                   f"{format_value(s.get('max_step'))} s, {format_value(s.get('sample_rate'))} Hz"))
+    if kind == "orbit_forces":
+        a = spec.get("analysis") or {}
+        scan = a.get("scan") or {}
+        rows.append(("amplitudes", _with_unit(a.get("amplitudes"), "rad")))
+        rows.append(("scan", f"{format_value(scan.get('steps'))} amplitudes from {format_value(scan.get('min'))} "
+                             f"to {format_value(scan.get('max'))} rad"))
+    if kind == "sweep":
+        sw = spec.get("sweep") or {}
+        rows.append(("sweep", f"{sw.get('parameter')} over {format_value(sw.get('values'))}"))
+    overrides = summary.get("overrides") or []
+    rows.append(("overrides", ", ".join(f"`{o}`" for o in overrides) if overrides else "none"))
+    if summary.get("spec_path"):
+        rows.append(("spec file", f"`{summary['spec_path']}`"))
+    rows.append(("spec_hash", f"`{summary.get('spec_hash', '')}`"))
+    return rows
+
+
+def _event_details(detail: Mapping[str, Any]) -> str:
+    parts = []
+    for key, value in detail.items():
+        if key == "direction":
+            parts.append(f"slides {'+x' if value == 1 else '-x' if value == -1 else format_value(value)}")
+        elif key == "side":
+            parts.append(f"cone edge {value}")
+        elif key == "impulse":
+            parts.append(f"impulse {format_value(value, 4)} N s")
+        else:
+            parts.append(f"{key} {format_value(value, 4)}")
+    return ", ".join(parts)
+
+
+def _events_section(events: Sequence[Mapping[str, Any]]) -> list[str]:
+    rows = []
+    for e in events:
+        before = e.get("mode_before") or "—"
+        after = e.get("mode_after") or "end"
+        rows.append((format_value(e.get("t"), 6), e.get("kind", ""), f"{before} → {after}",
+                     _event_details(e.get("detail") or {})))
+    return _table(["t [s]", "event", "mode before → after", "details"], rows)
+
+
+def _sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
+    points = m.get("points") or []
+    if not points:
+        return ["No points."]
+    keys = [k for k in points[0] if k not in ("index", "value", "outcome", "dir", "message")]
+    header = ["#", "value", "outcome", *[f"{k} [{_unit_of(k)}]" if _unit_of(k) else k for k in keys], "run"]
+    rows = []
+    for p in points:
+        d = p.get("dir") or ""
+        link = f"[{d}]({d}/report.md)" if d and with_reports and p.get("outcome") != "build_error" else d
+        rows.append([p.get("index"), format_value(p.get("value")), p.get("outcome"),
+                     *[format_value(p.get(k), 4) for k in keys], link])
+    return _table(header, rows)
+
+
+# --------------------------------------------------------------------------- report
+
+
+def render_report(
+    summary: Mapping[str, Any],
+    spec_dict: Mapping[str, Any],
+    events: Sequence[Mapping[str, Any]],
+    figures: Sequence[tuple[str, str]],
+) -> str:
+    """The run's ``report.md`` as text.
+
+    Parameters
+    ----------
+    summary : mapping
+        The run summary as saved in ``summary.json`` (outcome, message, metrics, robot,
+        spec_hash, overrides, expectations, provenance, ...).
+    spec_dict : mapping
+        The resolved spec (``ExperimentSpec.resolved_dict()`` or spec.yaml loaded).
+    events : sequence of mapping
+        ``events.json`` records (empty for analyses and sweeps).
+    figures : sequence of (caption, filename)
+        PNGs next to the report, in display order.
+
+    Returns
+    -------
+    str
+        Deterministic markdown (ends with a newline).
+    """
+    name = spec_dict.get("name") or summary.get("name", "run")
+    out: list[str] = [f"# {name}", ""]
+    description = spec_dict.get("description") or summary.get("description")
+    if description and str(description).strip():
+        out += [str(description).strip(), ""]
+
+    out += ["## What was run", ""]
+    out += _table(["", ""], _run_rows(summary, spec_dict))
+    out.append("")
+
+    out += ["## Outcome", ""]
+    line = f"**{summary.get('outcome', 'unknown')}**"
+    message = summary.get("message") or (summary.get("metrics") or {}).get("message")
+    if message:
+        line += f" — {message}"
+    out += [line, ""]
+    expectations = summary.get("expectations") or []
+    failed = [e for e in expectations if not e.get("passed")]
+    if expectations:
+        out += [f"Expectations: {len(expectations) - len(failed)} of {len(expectations)} passed"
+                + ("." if not failed else f"; **{len(failed)} failed**."), ""]
+
+    metrics = summary.get("metrics") or {}
+    section, comparison = paper_comparison(summary)
+    out += ["## Compared with the paper", ""]
+    if comparison:
+        out += [f"Paper: {section}. Criteria in the last column are this report's tolerances.", ""]
+        out += _table(["paper", "this run", "verdict", "criterion"], comparison)
+        counts = {v: sum(1 for r in comparison if r[2] == v) for v in (AGREES, DIFFERS, NA)}
+        out += ["", f"{counts[AGREES]} agree, {counts[DIFFERS]} differ, {counts[NA]} not applicable."]
+    else:
+        out.append("The paper makes no statement about this experiment.")
+    out.append("")
+
+    if summary.get("kind") == "sweep":
+        out += ["## Sweep points", ""]
+        out += _sweep_section(metrics, bool((spec_dict.get("outputs") or {}).get("report", True)))
+        out.append("")
+
+    if events:
+        out += ["## Events", ""]
+        out += _events_section(events)
+        out.append("")
+
+    out += ["## Metrics", ""]
+    skip = {"points"} if summary.get("kind") == "sweep" else set()
+    rows = [(n, format_value(v), _unit_of(n)) for n, v in flatten_metrics(
+        {k: v for k, v in metrics.items() if k not in skip and k != "message"})]
+    out += _table(["metric", "value", "unit"], rows) if rows else ["No metrics."]
+    out.append("")
+
+    if figures:
+        out += ["## Figures", ""]
+        for i, (caption, filename) in enumerate(figures, 1):
+            out += [f"![{caption}]({filename})", "", f"*Figure {i}: {caption}*", ""]
+
+    out += ["## Expectations", ""]
+    if expectations:
+        rows = [(e.get("metric"), e.get("condition"), format_value(e.get("value")),
+                 "pass" if e.get("passed") else f"**FAIL**: {e.get('message')}") for e in expectations]
+        out += _table(["metric", "expected", "value", "result"], rows)
+    else:
+        out.append("None in the spec.")
+    out.append("")
+
+    out += ["## Resolved spec", "", "```yaml", _yaml(dict(spec_dict)).rstrip("\n"), "```", ""]
+
+    prov = summary.get("provenance") or {}
+    out += ["## Provenance", ""]
+    rows = [("twolink", format_value(prov.get("twolink")))]
+    commit = prov.get("git_commit")
+    rows.append(("git commit", (f"`{commit}`" + (" (uncommitted changes)" if prov.get("git_dirty") else ""))
+                 if commit else "not a git checkout"))
+    rows.append(("python", format_value(prov.get("python"))))
+    for pkg, version in (prov.get("packages") or {}).items():
+        rows.append((pkg, format_value(version)))
+    out += _table(["", ""], rows)
+    out += ["", "Wall time and timestamp of the run are in `summary.json` (`provenance`)."]
+    return "\n".join(out) + "\n"
