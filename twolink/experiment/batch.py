@@ -1,0 +1,211 @@
+"""Run many experiment specs: ``twolink batch [SPEC or DIR ...] [--jobs N] [--out-root DIR]``.
+
+Directories expand to their ``*.yaml`` files (sorted). Every spec is validated first; the
+valid ones run through `run_experiment` into ``<out_root>/<name>/`` (a name used twice gets
+``-2``, ``-3`` ... in spec order), in-process for ``jobs == 1`` or in a
+`concurrent.futures.ProcessPoolExecutor` (spawned workers) otherwise. A spec that is
+invalid, cannot be built, raises, or fails an expectation is recorded and the batch goes on.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..outputs.report import format_value
+from .build import BuildError
+from .loader import SpecError, load_spec
+
+__all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
+
+#: status values: the run passed its expectations / failed one / the spec is invalid or
+#: cannot be built / the run raised.
+PASSED, FAILED, INVALID, ERROR = "passed", "failed", "invalid", "error"
+_METRICS_WIDTH = 72
+
+
+@dataclass
+class BatchRow:
+    """One spec's result in a batch (picklable; returned by worker processes)."""
+
+    spec: str
+    name: str | None = None
+    out_dir: str | None = None
+    status: str = ERROR
+    outcome: str | None = None
+    key_metrics: dict[str, Any] = field(default_factory=dict)
+    expectations: int = 0
+    failures: list[str] = field(default_factory=list)
+    errors: list[str] = field(default_factory=list)
+    wall_time: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == PASSED
+
+
+def expand_specs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Spec files of ``paths``: a directory gives its ``*.yaml`` (sorted), a file itself.
+
+    Duplicates (same resolved path) are dropped; a missing path is kept so that loading it
+    reports the problem.
+    """
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for raw in paths:
+        path = Path(raw)
+        items = sorted(path.glob("*.yaml")) if path.is_dir() else [path]
+        for item in items:
+            key = item.resolve()
+            if key not in seen:
+                seen.add(key)
+                out.append(item)
+    return out
+
+
+def _run_one(spec_path: str, out_dir: str) -> BatchRow:
+    """Worker: load ``spec_path`` and run it quietly into ``out_dir``."""
+    from .runner import OutputDirError, key_metrics, run_experiment
+
+    row = BatchRow(spec=spec_path, out_dir=out_dir)
+    start = time.perf_counter()
+    try:
+        spec = load_spec(spec_path)
+        row.name = spec.name
+        result = run_experiment(spec, out_dir, quiet=True, spec_path=spec_path)
+    except SpecError as err:
+        row.status, row.errors = INVALID, [str(p) for p in err.problems]
+    except BuildError as err:
+        row.status, row.errors = INVALID, [f"{spec_path}: {err.key}: {err.message}"]
+    except OutputDirError as err:
+        row.status, row.errors = ERROR, [str(err)]
+    except Exception as err:  # noqa: BLE001 - a batch goes on past any failing run
+        row.status = ERROR
+        row.errors = [f"{type(err).__name__}: {err}", *traceback.format_exc().rstrip().splitlines()[-6:]]
+    else:
+        row.outcome = result.outcome
+        row.key_metrics = key_metrics(result.summary)
+        row.expectations = len(result.summary.get("expectations") or [])
+        row.failures = list(result.failures)
+        row.status = PASSED if result.passed else FAILED
+    row.wall_time = time.perf_counter() - start
+    return row
+
+
+def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str]], list[BatchRow]]:
+    """(spec path, output dir) of each valid spec, and rows for the invalid ones."""
+    jobs: list[tuple[str, str]] = []
+    invalid: list[BatchRow] = []
+    used: dict[str, int] = {}
+    for path in specs:
+        try:
+            spec = load_spec(path)
+        except SpecError as err:
+            invalid.append(BatchRow(spec=str(path), status=INVALID, errors=[str(p) for p in err.problems]))
+            continue
+        count = used.get(spec.name, 0) + 1
+        used[spec.name] = count
+        name = spec.name if count == 1 else f"{spec.name}-{count}"
+        jobs.append((str(path), str(out_root / name)))
+    return jobs, invalid
+
+
+def run_batch(
+    paths: Iterable[str | os.PathLike[str]],
+    out_root: str | os.PathLike[str] = "reports",
+    *,
+    jobs: int = 1,
+    on_result: Callable[[BatchRow], None] | None = None,
+) -> list[BatchRow]:
+    """Run every spec of ``paths`` (see `expand_specs`); return one row per spec, in spec order.
+
+    ``on_result`` is called with each row as soon as it is known (completion order).
+    """
+    specs = expand_specs(paths)
+    out_root = Path(out_root)
+    targets, invalid = _targets(specs, out_root)
+    results: dict[str, BatchRow] = {}
+    for row in invalid:
+        results[row.spec] = row
+        if on_result:
+            on_result(row)
+    if jobs <= 1 or len(targets) <= 1:
+        for spec_path, out_dir in targets:
+            row = _run_one(spec_path, out_dir)
+            results[spec_path] = row
+            if on_result:
+                on_result(row)
+    else:
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
+            futures: dict[Future[BatchRow], str] = {
+                pool.submit(_run_one, spec_path, out_dir): spec_path for spec_path, out_dir in targets
+            }
+            try:
+                for future in as_completed(futures):
+                    spec_path = futures[future]
+                    try:
+                        row = future.result()
+                    except Exception as err:  # noqa: BLE001 - e.g. a worker process died
+                        row = BatchRow(spec=spec_path, status=ERROR, errors=[f"{type(err).__name__}: {err}"])
+                    results[spec_path] = row
+                    if on_result:
+                        on_result(row)
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+    return [results[str(p)] for p in specs if str(p) in results]
+
+
+def _metrics_text(metrics: dict[str, Any]) -> str:
+    return ", ".join(f"{k} {format_value(v, 4)}" for k, v in metrics.items()) or "—"
+
+
+def detail_lines(row: BatchRow) -> list[str]:
+    """``spec: message`` for each failed expectation and error of ``row``."""
+    return [m if m.startswith(f"{row.spec}:") else f"{row.spec}: {m}" for m in [*row.failures, *row.errors]]
+
+
+def format_table(rows: Sequence[BatchRow]) -> str:
+    """Plain-text table: spec, outcome, key metrics, expectations, wall time; then failure details."""
+    header = ("spec", "status", "outcome", "key metrics", "expect", "wall")
+    lines_data = []
+    for r in rows:
+        if r.status in (PASSED, FAILED):
+            expect = (f"{r.expectations - len(r.failures)}/{r.expectations} pass" if r.expectations else "none")
+        else:
+            expect = "—"
+        metrics = _metrics_text(r.key_metrics)
+        if len(metrics) > _METRICS_WIDTH:
+            metrics = metrics[: _METRICS_WIDTH - 1] + "…"
+        lines_data.append((r.spec, r.status, r.outcome or "—", metrics, expect,
+                           f"{r.wall_time:.1f} s" if r.status != INVALID or r.wall_time else "—"))
+    widths = [max(len(h), *(len(d[i]) for d in lines_data)) if lines_data else len(h)
+              for i, h in enumerate(header)]
+
+    def fmt(cols: Sequence[str]) -> str:
+        return "  ".join(c.ljust(w) for c, w in zip(cols, widths)).rstrip()
+
+    out = [fmt(header), fmt(["-" * w for w in widths])]
+    out += [fmt(d) for d in lines_data]
+    details = [f"  {line}" for r in rows for line in detail_lines(r)]
+    counts = {s: sum(r.status == s for r in rows) for s in (PASSED, FAILED, INVALID, ERROR)}
+    out.append("")
+    out.append(f"{len(rows)} spec(s): " + ", ".join(f"{n} {s}" for s, n in counts.items() if n or s == PASSED)
+               + (":" if details else "."))
+    out += details
+    return "\n".join(out)
+
+
+def exit_code(rows: Sequence[BatchRow]) -> int:
+    """0 if every spec passed, 2 if any spec is invalid, else 1 (a failed expectation or error)."""
+    if any(r.status == INVALID for r in rows):
+        return 2
+    return 0 if all(r.ok for r in rows) else 1
