@@ -1,4 +1,4 @@
-"""Command-line interface: ``twolink validate | show | run``.
+"""Command-line interface: ``twolink validate | show | run | report | batch``.
 
 Exit codes: 0 success, 1 failure of the run machinery, 2 invalid spec or usage.
 User mistakes are reported as one line per problem, never as a traceback.
@@ -7,6 +7,7 @@ User mistakes are reported as one line per problem, never as a traceback.
 from __future__ import annotations
 
 import importlib
+import inspect
 from pathlib import Path
 from typing import Any
 
@@ -86,6 +87,41 @@ def show(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> None:
     click.echo(dump_resolved_yaml(loaded), nl=False)
 
 
+def _flags(ctx: click.Context, quiet: bool, verbose: bool) -> tuple[bool, bool]:
+    """Group-level -q/-v combined with the subcommand's own."""
+    quiet = quiet or ctx.obj.get("quiet", False)
+    verbose = verbose or ctx.obj.get("verbose", False)
+    if quiet and verbose:
+        raise click.UsageError("use at most one of --quiet and --verbose")
+    return quiet, verbose
+
+
+_quiet_option = click.option("-q", "--quiet", "sub_quiet", is_flag=True, help="Print only errors.")
+_verbose_option = click.option("-v", "--verbose", "sub_verbose", is_flag=True, help="Print more detail.")
+
+
+def _runner(ctx: click.Context, command: str) -> Any:
+    """The twolink.experiment.runner module (exit 1 with a message when it is unavailable)."""
+    try:
+        return importlib.import_module("twolink.experiment.runner")
+    except ModuleNotFoundError as exc:
+        if exc.name != "twolink.experiment.runner":
+            raise
+        click.echo(f"twolink {command}: the experiment runner (twolink.experiment.runner) "
+                   "is not available in this installation yet", err=True)
+        ctx.exit(EXIT_FAILED)
+
+
+def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
+    click.echo(f"twolink {command}: error: {type(exc).__name__}: {exc}", err=True)
+    if verbose:
+        import traceback
+
+        click.echo("".join(traceback.format_exception(exc)), err=True, nl=False)
+    else:
+        click.echo(f"twolink {command}: run with -v for the traceback", err=True)
+
+
 @main.command()
 @click.argument("spec")
 @click.argument("overrides", nargs=-1, metavar="[OVERRIDES]...")
@@ -93,33 +129,124 @@ def show(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> None:
     "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
     help="Output directory [default: reports/<name>/].",
 )
+@_quiet_option
+@_verbose_option
 @click.pass_context
-def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None) -> None:
+def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None,
+        sub_quiet: bool, sub_verbose: bool) -> None:
     """Run an experiment and write its outputs.
 
     OVERRIDES are dotted.key=value with YAML values, e.g. controller.poles=[-4,-4,-4,-4].
+
+    Exits 0 on success, 1 if an expectation failed (or the run broke), 2 for a spec
+    problem (invalid, or valid but impossible, e.g. an orbit under the ground).
     """
+    quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     loaded = _load_or_exit(ctx, spec, overrides)
-    try:
-        runner: Any = importlib.import_module("twolink.experiment.runner")
-    except ModuleNotFoundError as exc:
-        if exc.name != "twolink.experiment.runner":
-            raise
-        click.echo("twolink run: the experiment runner (twolink.experiment.runner) "
-                   "is not available in this installation yet", err=True)
-        ctx.exit(EXIT_FAILED)
+    runner = _runner(ctx, "run")
     run_experiment = getattr(runner, "run_experiment", None)
     if run_experiment is None:
         click.echo("twolink run: twolink.experiment.runner has no run_experiment()", err=True)
         ctx.exit(EXIT_FAILED)
+    build_error = getattr(importlib.import_module("twolink.experiment.build"), "BuildError", ())
+    out_dir_error = getattr(runner, "OutputDirError", ())
     target = out_dir if out_dir is not None else Path("reports") / loaded.name
+    kwargs: dict[str, Any] = {"quiet": quiet, "verbose": verbose}
     try:
-        run_experiment(
-            loaded, target, quiet=ctx.obj.get("quiet", False), verbose=ctx.obj.get("verbose", False)
-        )
+        accepted = inspect.signature(run_experiment).parameters
+    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
+        accepted = {}
+    for key, value in (("spec_path", spec), ("overrides", tuple(overrides))):
+        if key in accepted:
+            kwargs[key] = value
+    try:
+        result = run_experiment(loaded, target, **kwargs)
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)
+    except build_error as error:  # type: ignore[misc]
+        click.echo(f"{spec}: {error.key}: {error.message}", err=True)
+        ctx.exit(EXIT_INVALID)
+    except out_dir_error as error:  # type: ignore[misc]
+        click.echo(f"twolink run: {error}", err=True)
+        ctx.exit(EXIT_INVALID)
+    except KeyboardInterrupt:
+        click.echo(f"\ntwolink run: interrupted; {target} was left as it was", err=True)
+        ctx.exit(130)
+    except Exception as exc:  # noqa: BLE001 - the run machinery broke: one message, exit 1
+        _internal_error("run", exc, verbose)
+        ctx.exit(EXIT_FAILED)
+    failures = getattr(result, "failures", None) or []
+    ctx.exit(EXIT_FAILED if failures else EXIT_OK)
+
+
+@main.command()
+@click.argument("run_dir", type=click.Path(file_okay=False, path_type=Path))
+@_quiet_option
+@_verbose_option
+@click.pass_context
+def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool) -> None:
+    """Re-render RUN_DIR's report.md and figures from its saved files, without simulating.
+
+    Uses summary.json, spec.yaml and (by kind) trajectory.parquet + events.json,
+    forces.parquet or sweep.json. The report is byte-identical to the run's.
+    """
+    quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
+    runner = _runner(ctx, "report")
+    if not run_dir.is_dir():
+        click.echo(f"{run_dir}: no such run directory", err=True)
+        ctx.exit(EXIT_INVALID)
+    try:
+        path = runner.rerender_report(run_dir)
+    except FileNotFoundError as error:
+        click.echo(str(error), err=True)
+        ctx.exit(EXIT_INVALID)
+    except KeyboardInterrupt:
+        click.echo("\ntwolink report: interrupted", err=True)
+        ctx.exit(130)
+    except Exception as exc:  # noqa: BLE001
+        _internal_error("report", exc, verbose)
+        ctx.exit(EXIT_FAILED)
+    if not quiet:
+        click.echo(f"wrote {path}")
+
+
+@main.command()
+@click.argument("specs", nargs=-1, required=True, metavar="[SPEC or DIR]...")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Specs run in parallel (worker processes); 1 runs them in this process.")
+@click.option("--out-root", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
+              show_default=True, help="Each spec writes <out-root>/<name>/.")
+@_quiet_option
+@_verbose_option
+@click.pass_context
+def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
+          sub_quiet: bool, sub_verbose: bool) -> None:
+    """Run many specs (directories expand to their *.yaml) and print a results table.
+
+    Goes on past invalid specs, errors and failed expectations. Exits 0 if every spec
+    passed, 2 if any spec is invalid, else 1.
+    """
+    quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
+    from .experiment.batch import detail_lines, exit_code, format_table, run_batch
+
+    def on_result(row: Any) -> None:
+        if verbose:
+            click.echo(f"{row.status:>7}  {row.spec}  ({row.wall_time:.1f} s)", err=True)
+
+    try:
+        rows = run_batch(specs, out_root, jobs=jobs, on_result=on_result)
+    except KeyboardInterrupt:
+        click.echo("\ntwolink batch: interrupted", err=True)
+        ctx.exit(130)
+    code = exit_code(rows)
+    if not quiet:
+        click.echo(format_table(rows))
+    elif code:
+        for row in rows:
+            for line in detail_lines(row):
+                click.echo(line, err=True)
+    ctx.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover
