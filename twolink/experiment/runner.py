@@ -21,6 +21,10 @@ Output directory (files other than ``spec.yaml`` and ``summary.json`` only when 
 ``report.md``, ``*.png``  report and the figures it shows (``outputs.report``)
 ==================== ==================================================================
 
+A sweep's ``expect`` is checked against the sweep's own summary (``outcome_counts.hopped``,
+``points.3.outcome`` ...); its points run without expectations. A point whose spec is valid
+but cannot be built (`BuildError`) gets outcome ``build_error`` and the sweep goes on.
+
 `rerender_report` (``twolink report RUN_DIR``) redraws the figures and report.md of a
 saved run from those files without simulating; the report is byte-identical to the run's.
 """
@@ -777,6 +781,7 @@ def _execute(
     metrics = {
         "parameter": spec.sweep.parameter,
         "n_points": len(rows),
+        "point_columns": shown,
         "outcome_counts": dict(sorted(counts.items())),
         "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
     }
@@ -792,13 +797,9 @@ def _execute(
 def _echo_summary(result: RunResult, verbose: bool, events: Sequence[Mapping[str, Any]]) -> None:
     s = result.summary
     click.echo(f"{s['name']}: {result.outcome}" + (f" — {s['message']}" if s.get("message") else ""))
-    units = {"takeoff_time": "s", "advance": "m", "landing_error_theta1": "rad", "landing_error_theta2": "rad",
-             "distance_per_cycle": "m", "max_tracking_error_theta1": "rad", "t_end": "s", "x_final": "m",
-             "max_foot_height": "m", "energy_final": "J", "cone_exit_amplitude": "rad",
-             "negative_fy_amplitude": "rad", "largest_valid_amplitude": "rad"}
     km = key_metrics(s)
     if km:
-        click.echo("  " + ", ".join(f"{k} {format_value(v, 4)}{' ' + units[k] if k in units and v is not None else ''}"
+        click.echo("  " + ", ".join(f"{k} {format_value(v, 4)}{' ' + METRIC_UNITS[k] if METRIC_UNITS.get(k) and v is not None else ''}"
                                     for k, v in km.items()))
     exps = s.get("expectations") or []
     if exps:

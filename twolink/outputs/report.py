@@ -393,6 +393,8 @@ def _sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
     if not points:
         return ["No points."]
     keys = [k for k in points[0] if k not in ("index", "value", "outcome", "dir", "message")]
+    order = [k for k in (m.get("point_columns") or []) if k in keys]
+    keys = order + [k for k in keys if k not in order]
     header = ["#", "value", "outcome", *[f"{k} [{_unit_of(k)}]" if _unit_of(k) else k for k in keys], "run"]
     rows = []
     for p in points:
@@ -476,7 +478,7 @@ def render_report(
         out.append("")
 
     out += ["## Metrics", ""]
-    skip = {"points"} if summary.get("kind") == "sweep" else set()
+    skip = {"points", "point_columns"} if summary.get("kind") == "sweep" else set()
     rows = [(n, format_value(v), _unit_of(n)) for n, v in flatten_metrics(
         {k: v for k, v in metrics.items() if k not in skip and k != "message"})]
     out += _table(["metric", "value", "unit"], rows) if rows else ["No metrics."]
