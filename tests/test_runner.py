@@ -170,9 +170,7 @@ def test_metric_value_paths() -> None:
 
 
 def test_interrupted_run_leaves_no_output(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    def interrupted(*args, progress=None, **kwargs):  # noqa: ANN001, ANN002, ANN003, ANN202
-        if progress is not None:
-            progress(0.1)
+    def interrupted(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise KeyboardInterrupt
 
     monkeypatch.setattr(runner, "simulate", interrupted)
@@ -358,3 +356,21 @@ def test_cli_run_prints_summary_and_events(tmp_path: Path) -> None:
     assert result.output.startswith(f"drop: {summary['outcome']}")
     assert "events:" in result.output and "touchdown" in result.output
     assert f"output: {tmp_path / 'out'}" in result.output
+
+
+def test_progress_line_only_when_enabled(capsys: pytest.CaptureFixture[str]) -> None:
+    shown = runner._Progress("drop", 0.5, enabled=True, interval=0.0)
+    shown(0.25)
+    shown(0.1)  # solver trial steps go back and forth: the display never goes backwards
+    shown.close()
+    err = capsys.readouterr().err
+    assert err.startswith("\rdrop: t = 0.250 / 0.5 s\rdrop: t = 0.250 / 0.5 s") and err.endswith("\r")
+    hidden = runner._Progress("drop", 0.5, enabled=False)
+    hidden(0.25)
+    hidden.close()
+    assert capsys.readouterr().err == ""
+
+
+def test_no_progress_when_stderr_is_not_a_tty(tmp_path: Path) -> None:
+    result = cli("run", write(tmp_path, DROP, **FAST), "--out", tmp_path / "out")
+    assert result.exit_code == 0 and result.stderr == ""

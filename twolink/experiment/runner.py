@@ -470,7 +470,8 @@ def _run_simulate(
     """Simulate ``spec`` and write its data files into ``dest``; return metrics/outcome parts."""
     setup = build(spec)
     try:
-        traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=progress)
+        shown = progress if progress is not None and progress.enabled else None
+        traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=shown)
     finally:
         if progress is not None:
             progress.close()
