@@ -337,6 +337,8 @@ def _run_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tuple
         init = spec.get("initial") or {}
         if init.get("equilibrium"):
             start = f"standing equilibrium at x = {format_value(init.get('x'))} m"
+        elif init.get("on_orbit"):
+            start = f"on the reference orbit at t = 0, foot at rest at x = {format_value(init.get('x'))} m"
         else:
             start = ", ".join(f"{k} = {format_value(init.get(k))}" for k in ("x", "y", "theta1", "theta2"))
         rates = {k: init.get(k) for k in ("dx", "dy", "dtheta1", "dtheta2") if init.get(k)}
