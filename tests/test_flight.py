@@ -147,10 +147,21 @@ def test_hop_lands_in_takeoff_configuration_and_recovers(hop_run):
     assert m["advance"] > 0
 
 
-def test_more_coefficients_never_lower_the_clearance(hop_run):
+def test_plan_is_the_gentlest_feasible_and_more_coefficients_never_cost_more(hop_run):
     tr, _, _ = hop_run
     s0 = next(e for e in tr.events if e.mode_after is Mode.FLIGHT).state
     one = plan_flight(P, 0.0, s0, coefficients=1)
     two = plan_flight(P, 0.0, s0, coefficients=2)
     assert len(two.coefficients) == 2
-    assert two.predicted_clearance >= one.predicted_clearance - 1e-9
+    assert two.effort <= one.effort * (1 + 1e-9)
+    assert two.predicted_clearance > 0 and one.predicted_clearance > 0
+    # theta2_d meets its boundary conditions
+    for plan in (one, two):
+        th, dth, _ = plan.theta2_d(plan.t_takeoff)
+        assert (th, dth) == pytest.approx((s0[3], s0[7]), abs=1e-12)
+        th, dth, _ = plan.theta2_d(plan.t_landing)
+        assert (th, dth) == pytest.approx((s0[3] - 2 * math.pi * plan.n, s0[7]), abs=1e-9)
+    # a clearance demand the family cannot meet is reported, not crashed on
+    with pytest.raises(ControllerFailure) as info:
+        plan_flight(P, 0.0, s0, min_clearance=5.0)
+    assert info.value.outcome == "no_drift_cancellation"

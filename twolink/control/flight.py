@@ -143,8 +143,14 @@ class FlightPlan:
         d2 = d1.deriv()
         return float(self.poly(s)), float(d1(s)) / self.T, float(d2(s)) / self.T**2
 
+    @property
+    def effort(self) -> float:
+        """int theta2_d''^2 dt over the flight [rad^2/s^3]."""
+        return effort(self.poly, self.T)
+
     def as_dict(self) -> dict:
         return {
+            "effort": self.effort,
             "t_takeoff": self.t_takeoff, "time_of_flight": self.T, "t_landing": self.t_landing,
             "p_theta1": self.p_theta1, "geometric_phase": self.psi_g, "U": list(self.U),
             "n": self.n, "j": self.j, "leg_rotation": self.leg_rotation,
@@ -195,48 +201,54 @@ def _heights_along(
     return np.concatenate([hts[0, n // 20: n - n // 20], hts[1], hts[2]])
 
 
-def _maximise_clearance(
-    p: RobotParameters, make_poly, c0: np.ndarray, target: float, T: float, p_theta1: float,
-    theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float],
-) -> tuple[float, np.ndarray] | None:
-    """Maximise the lowest predicted height over the bump coefficients, keeping D(c) = target.
+def effort(poly: Polynomial, T: float) -> float:
+    """Integral of theta2_d''(t)^2 over the flight [rad^2/s^3], exact for the polynomial in s = t/T."""
+    acc = poly.deriv(2)
+    sq = (acc * acc).integ()
+    return float(sq(1.0) - sq(0.0)) / T**3
 
-    Epigraph form solved by SLSQP: maximise z subject to h_i(c) >= z and D(c) = target.
-    Returns (clearance, c) or None when the solver does not meet the constraint.
+
+def _minimise_effort(
+    p: RobotParameters, make_poly, c0: np.ndarray, target: float, margin: float, T: float,
+    p_theta1: float, theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float],
+) -> tuple[float, float, np.ndarray] | None:
+    """Least-effort bump coefficients with D(c) = target and every predicted height >= margin (SLSQP).
+
+    Returns (effort, clearance, c), or None when the solver ends off the constraints.
     """
     from scipy.optimize import minimize
 
     def heights_of(c: np.ndarray) -> np.ndarray:
         return _heights_along(p, make_poly(c), T, p_theta1, theta1_0, com0, vcom0)
 
-    z0 = float(heights_of(c0).min())
-    x0 = np.r_[c0, z0]
     res = minimize(
-        lambda x: -x[-1], x0, method="SLSQP",
+        lambda c: effort(make_poly(c), T), c0, method="SLSQP",
         constraints=[
-            {"type": "eq", "fun": lambda x: _dynamic_phase(p, p_theta1, T, make_poly(x[:-1])) - target},
-            {"type": "ineq", "fun": lambda x: heights_of(x[:-1]) - x[-1]},
+            {"type": "eq", "fun": lambda c: _dynamic_phase(p, p_theta1, T, make_poly(c)) - target},
+            {"type": "ineq", "fun": lambda c: heights_of(c) - margin},
         ],
-        options={"maxiter": 200, "ftol": 1e-10},
+        options={"maxiter": 200, "ftol": 1e-12},
     )
-    c = res.x[:-1]
-    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9:
+    c = res.x
+    clearance = float(heights_of(c).min())
+    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9 or clearance <= margin - 1e-9:
         return None
-    return float(heights_of(c).min()), c
+    return effort(make_poly(c), T), clearance, c
 
 
 def plan_flight(
-    p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1
+    p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
+    min_clearance: float = 0.0,
 ) -> FlightPlan:
     """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
 
-    For each solution (n, j) of Eq. 6, smallest |n| first, the first bump coefficient c
-    with D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change
-    with brentq; of the roots the one whose predicted motion keeps the masses highest off
-    the ground is taken. With ``coefficients`` > 1 further bumps s^k s^2 (1 - s)^2 are
-    added and all coefficients are chosen by SLSQP to maximise the lowest predicted
-    height while D(c) = n psi_g + 2 pi j holds (the paper notes its clearance "probably
-    could be improved by some different function").
+    For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c with
+    D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change with
+    brentq. Of the roots whose predicted motion keeps every mass higher than
+    ``min_clearance`` [m] (the foot outside its first and last 5 % of the flight), the one
+    of least effort int theta2_d''^2 dt is taken: the gentlest leg motion that cancels
+    the drift. With ``coefficients`` > 1 further bumps s^k s^2 (1 - s)^2 are added and
+    SLSQP lowers the effort further under the same constraints.
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
@@ -277,31 +289,33 @@ def plan_flight(
         grid = np.linspace(-600.0, 600.0, 1201)
         vals = np.array([residual(c) for c in grid])
         roots = [
-            brentq(residual, grid[i], grid[i + 1], xtol=1e-13, rtol=1e-14)
+            np.r_[brentq(residual, grid[i], grid[i + 1], xtol=1e-13, rtol=1e-14), extra]
             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
         ]
-        starts = [np.r_[c, extra] for c in roots]
-        scored = [(float(_heights_along(p, make_poly(c), T, p_theta1, th1_0, com0, vcom0).min()), c)
-                  for c in starts]
+        feasible = []  # (effort, clearance, c)
+        best_clearance = -np.inf
+        for c in roots:
+            poly = make_poly(c)
+            clearance = float(_heights_along(p, poly, T, p_theta1, th1_0, com0, vcom0).min())
+            best_clearance = max(best_clearance, clearance)
+            if clearance > min_clearance:
+                feasible.append((effort(poly, T), clearance, c))
         if coefficients > 1:
-            if not starts:
-                starts = [np.zeros(coefficients)]
-            for c0 in starts:
-                opt = _maximise_clearance(p, make_poly, c0, target, T, p_theta1, th1_0, com0, vcom0)
+            for c0 in [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:3]] or roots[:3]:
+                opt = _minimise_effort(p, make_poly, c0, target, min_clearance, T, p_theta1, th1_0, com0, vcom0)
                 if opt is not None:
-                    scored.append(opt)
-        best = max(scored, key=lambda sc: sc[0], default=None)
+                    feasible.append(opt)
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
-                     + (f", best clearance {best[0]:.3g} m" if best else ""))
-        if best is not None and best[0] > 0.0:
-            c = best[1]
+                     + (f", best clearance {best_clearance:.3g} m" if roots else ""))
+        if feasible:
+            _, clearance, c = min(feasible, key=lambda f: f[0])
             return FlightPlan(
                 t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
-                tuple(float(x) for x in c), com0, vcom0, best[0], make_poly(c),
+                tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
             )
     raise ControllerFailure(
         "no_drift_cancellation",
-        f"no theta2_d keeps the masses off the ground ({'; '.join(tried)}); "
+        f"no theta2_d keeps the masses above {min_clearance:g} m ({'; '.join(tried)}); "
         f"U = ({U[0]:.4f}, {U[1]:.4f}) rad, T = {T:.4f} s",
     )
 

@@ -35,15 +35,17 @@ class HopController:
         Largest |n| searched in Eq. 6.
     coefficients : int
         Number of bump coefficients of theta2_d (see `plan_flight`).
+    min_clearance : float
+        Lowest predicted height [m] a flight plan may give any mass.
     """
 
     def __init__(
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
-        n_max: int = 3, coefficients: int = 1,
+        n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.0,
     ):
         self.p = excite.p
         self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
-        self.coefficients = coefficients
+        self.coefficients, self.min_clearance = coefficients, min_clearance
         self.plans: list[FlightPlan] = []
         self.landings: list[float] = []
         self._plan: FlightPlan | None = None
@@ -69,7 +71,7 @@ class HopController:
                 self.landings.append(t)
                 self._plan = None
         elif after is Mode.FLIGHT:  # a take-off from the ground
-            self._plan = plan_flight(self.p, t, state, self.n_max, self.coefficients)
+            self._plan = plan_flight(self.p, t, state, self.n_max, self.coefficients, self.min_clearance)
             self.plans.append(self._plan)
 
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:

@@ -76,7 +76,7 @@ def build_controller(
     if isinstance(c, HopControllerSpec):
         recover = StanceRegulator(p, design, eq, **kw)
         tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2)
-        return HopController(excite, recover, tracker, c.flight.n_max, c.flight.coefficients), eq, orbit, design
+        return HopController(excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance), eq, orbit, design
     return excite, eq, orbit, design
 
 
