@@ -23,13 +23,15 @@ class ControllerFailure(Exception):
     """A controller cannot continue; the simulation ends with ``outcome``.
 
     Examples: ``controller_singular`` (decoupling term near zero),
-    ``no_drift_cancellation`` (Eq. 6 has no solution).
+    ``no_drift_cancellation`` (Eq. 6 has no solution). ``reason`` is a short machine-readable
+    cause (e.g. ``eq6_no_solution``, ``no_clear_leg_motion``).
     """
 
-    def __init__(self, outcome: str, message: str) -> None:
+    def __init__(self, outcome: str, message: str, reason: str = "") -> None:
         super().__init__(message)
         self.outcome = outcome
         self.message = message
+        self.reason = reason
 
 
 @runtime_checkable

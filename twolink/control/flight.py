@@ -259,7 +259,9 @@ def plan_flight(
     vy = float(v.com[1])
     if vy <= 0.0:
         raise ControllerFailure(
-            "no_drift_cancellation", f"take-off at t = {t:.6g} s with the centre of mass not rising (v_y = {vy:.3g} m/s)"
+            "no_drift_cancellation",
+            f"take-off at t = {t:.6g} s with the centre of mass not rising (v_y = {vy:.3g} m/s)",
+            "com_not_rising",
         )
     T = time_of_flight(p, vy)
     p_theta1 = float(angular_momentum_com(p, state))
@@ -271,6 +273,7 @@ def plan_flight(
             "no_drift_cancellation",
             f"Eq. 6 has no solution with |n| <= {n_max}: U = ({U[0]:.4f}, {U[1]:.4f}) rad, "
             f"psi_g = {psi_g:.4f} rad, p_theta1 = {p_theta1:.4g} kg m^2/s, T = {T:.4f} s",
+            "eq6_no_solution",
         )
     th1_0, th2_0, w2_0 = float(state[2]), float(state[3]), float(state[7])
     com0 = (float(r.com[0]), float(r.com[1]))
@@ -317,6 +320,7 @@ def plan_flight(
         "no_drift_cancellation",
         f"no theta2_d keeps the masses above {min_clearance:g} m ({'; '.join(tried)}); "
         f"U = ({U[0]:.4f}, {U[1]:.4f}) rad, T = {T:.4f} s",
+        "no_clear_leg_motion",
     )
 
 

@@ -66,7 +66,8 @@ class HopController:
                 early = self._plan.t_landing - t
                 if early > EARLY_TOUCHDOWN_TOL:
                     raise ControllerFailure(
-                        "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing"
+                        "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing",
+                        "early_touchdown",
                     )
                 self.landings.append(t)
                 self._plan = None

@@ -208,6 +208,7 @@ class StanceRegulator:
                 "controller_singular",
                 f"decoupling term {{H1,{{H0,2theta1+theta2}}}} = {beta:.3g} at t = {t:.6g} s, "
                 f"theta1 = {x[0]:.4f}, theta2 = {x[1]:.4f} rad",
+                "decoupling_near_zero",
             )
         e = x - self.w(t)
         e[0:2] = wrap_angle(e[0:2])

@@ -39,6 +39,7 @@ def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
     return {
         "sim_outcome": traj.outcome,
         "message": traj.message,
+        "reason": traj.reason or None,
         "t_end": _f(traj.t[-1]),
         "event_counts": counts,
         "time_in_mode": {m.value: traj.time_in_mode(m) for m in Mode},

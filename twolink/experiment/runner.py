@@ -626,7 +626,7 @@ def orbit_figures(
 
 # --------------------------------------------------------------------------- sweep
 
-_SWEEP_COLUMNS = ("takeoff_time", "advance", "n", "landing_error_theta1", "landing_error_theta2",
+_SWEEP_COLUMNS = ("reason", "takeoff_time", "advance", "n", "landing_error_theta1", "landing_error_theta2",
                   "slide_count", "distance_per_cycle", "max_tracking_error_theta1", "x_final",
                   "energy_final", "t_end")
 

@@ -176,7 +176,7 @@ class _Recorder:
         self.force.append((float("nan"), float("nan")))
         self.ref.append(np.full(4, np.nan))
 
-    def trajectory(self, events: list[Event], outcome: str, message: str) -> Trajectory:
+    def trajectory(self, events: list[Event], outcome: str, message: str, reason: str = "") -> Trajectory:
         n = len(self.t)
         return Trajectory(
             t=np.asarray(self.t, dtype=float),
@@ -188,6 +188,7 @@ class _Recorder:
             events=events,
             outcome=outcome,
             message=message,
+            reason=reason,
         )
 
 
@@ -229,12 +230,12 @@ def simulate(
             on_transition(t, state, None, mode)
     except ControllerFailure as failure:
         rec.add_unevaluated(t, state, mode)
-        return rec.trajectory(events, failure.outcome, failure.message)
+        return rec.trajectory(events, failure.outcome, failure.message, failure.reason)
 
     grid = np.arange(0.0, options.t_final + 0.5 / options.sample_rate, 1.0 / options.sample_rate)
     grid = grid[grid <= options.t_final]
     switch_times: list[float] = []
-    outcome, message = "completed", f"reached t_final = {options.t_final:g} s"
+    outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
     while True:
         phase = _Phase(p, controller, mode, direction)
@@ -254,7 +255,7 @@ def simulate(
                 atol=options.atol, max_step=options.max_step,
             )
         except ControllerFailure as failure:
-            outcome, message = failure.outcome, failure.message
+            outcome, message, reason = failure.outcome, failure.message, failure.reason
             break
         if sol.status == -1:
             outcome, message = "integration_failed", f"t = {t:.6g} s: {sol.message}"
@@ -282,7 +283,7 @@ def simulate(
             if on_transition is not None:
                 on_transition(t_ev, new_state, mode, new_mode)
         except ControllerFailure as failure:
-            outcome, message = failure.outcome, failure.message
+            outcome, message, reason = failure.outcome, failure.message, failure.reason
             break
         switch_times.append(t_ev)
         recent = [s for s in switch_times if s >= t_ev - options.chatter_window]
@@ -296,4 +297,4 @@ def simulate(
         t, state, mode, direction = t_ev, new_state, new_mode, new_dir
         if t >= options.t_final:
             break
-    return rec.trajectory(events, outcome, message)
+    return rec.trajectory(events, outcome, message, reason)

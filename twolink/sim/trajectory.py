@@ -67,6 +67,8 @@ class Trajectory:
         ``completed`` (t_final reached), ``fell``, ``chattering``, ``controller_singular``, ...
     message : str
         Human-readable explanation of the outcome.
+    reason : str
+        Short machine-readable cause of a controller failure ("" otherwise).
     """
 
     t: np.ndarray
@@ -78,6 +80,7 @@ class Trajectory:
     events: list[Event]
     outcome: str
     message: str = ""
+    reason: str = ""
 
     def __len__(self) -> int:
         return len(self.t)
