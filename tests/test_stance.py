@@ -166,3 +166,26 @@ def test_sliding_gait_slides_in_one_direction_and_stays_on_the_ground():
     assert np.all(tr.state[:, 1] == 0.0)
     assert np.all(np.diff(tr.state[:, 0]) >= -1e-12)  # never slides back
     assert tr.state[-1, 0] > 0.02
+
+
+def test_orbits_solve_eqs_3_4_for_other_masses_and_saddles_are_refused():
+    """For random robots the orbit w(t) satisfies Eq. 3-4, or make_orbit says there is none."""
+    rng = np.random.default_rng(11)
+    built = refused = 0
+    for _ in range(60):
+        p = RobotParameters(m1=rng.uniform(0.5, 5), m2=rng.uniform(1, 10), m3=rng.uniform(1, 10),
+                            l1=rng.uniform(0.3, 1.2), l2=rng.uniform(0.3, 1.2))
+        phi = rng.uniform(1.5, 3.1)
+        try:
+            orbit = make_orbit(p, phi, 0.05, allow_under_ground=True)
+        except OrbitError as err:
+            assert "saddle" in str(err)
+            refused += 1
+            continue
+        built += 1
+        ts = np.linspace(0, orbit.period, 7)
+        h = 1e-5
+        acc = (orbit.theta1(ts + h) - 2 * orbit.theta1(ts) + orbit.theta1(ts - h)) / h**2
+        rhs = eq4_rhs(p, phi, orbit.theta1(ts)) / p.zero_dynamics_inertia
+        assert acc == pytest.approx(rhs, rel=1e-4, abs=1e-4 * np.abs(rhs).max())
+    assert built > 5 and refused > 5

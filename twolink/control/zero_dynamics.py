@@ -46,6 +46,8 @@ class Equilibrium:
         Amplitude of the combined sine of Eq. 4 [N m].
     inertia : float
         Eq. 3 denominator I [kg m^2].
+    slope : float
+        d(Eq. 4 right-hand side)/d theta1 at the equilibrium [N m/rad]: +R or -R.
     """
 
     phi: float
@@ -53,16 +55,17 @@ class Equilibrium:
     theta2: float
     R: float
     inertia: float
+    slope: float
 
     @property
     def is_centre(self) -> bool:
-        """True when the zero dynamics oscillate about this equilibrium (I < 0)."""
-        return self.inertia < 0.0
+        """True when the zero dynamics oscillate about this equilibrium (slope / I < 0)."""
+        return self.inertia != 0.0 and self.slope / self.inertia < 0.0
 
     @property
     def omega0(self) -> float:
-        """Small-oscillation angular frequency sqrt(R / |I|) [rad/s]."""
-        return math.sqrt(self.R / abs(self.inertia))
+        """Small-oscillation angular frequency sqrt(-slope / I) = sqrt(R / |I|) [rad/s] of a centre."""
+        return math.sqrt(abs(self.slope / self.inertia))
 
     def state(self, x: float = 0.0) -> np.ndarray:
         """Full 8-state of the robot standing at this equilibrium with the foot at x."""
@@ -87,16 +90,16 @@ def equilibrium(p: RobotParameters, phi: float) -> Equilibrium:
     if R == 0.0:
         raise OrbitError(f"phi = {phi:g}: every theta1 balances (degenerate parameters)")
     best = None
-    for th1 in (math.atan2(s, c), math.atan2(s, c) + math.pi):
+    for th1, slope in ((math.atan2(s, c), R), (math.atan2(s, c) + math.pi, -R)):
         th1 = math.remainder(th1, 2 * math.pi)
         th2 = phi - 2 * th1
         q = np.array([0.0, 0.0, th1, th2])
         _, yj, yt = heights(p, q)
         y_com = (p.m2 * yj + p.m3 * yt) / p.total_mass
         if best is None or y_com > best[0]:
-            best = (y_com, th1, th2)
+            best = (y_com, th1, th2, slope)
     assert best is not None
-    return Equilibrium(phi, best[1], best[2], R, p.zero_dynamics_inertia)
+    return Equilibrium(phi, best[1], best[2], R, p.zero_dynamics_inertia, best[3])
 
 
 @dataclass(frozen=True)
@@ -173,8 +176,9 @@ def make_orbit(
     eq = equilibrium(p, phi)
     if not eq.is_centre:
         raise OrbitError(
-            f"zero dynamics have no closed orbits: (m2+m3) l1^2 - m3 l2^2 = {eq.inertia:.4g} kg m^2 "
-            "is not negative, so the equilibrium is a saddle"
+            f"zero dynamics have no closed orbits about the standing equilibrium: "
+            f"I = (m2+m3) l1^2 - m3 l2^2 = {eq.inertia:.4g} kg m^2 and the slope of Eq. 4 there is "
+            f"{eq.slope:.4g} N m/rad, so the equilibrium is a saddle"
         )
     if not 0.0 <= amplitude < math.pi:
         raise OrbitError(f"amplitude {amplitude:g} rad has no closed orbit (need 0 <= amplitude < pi)")
