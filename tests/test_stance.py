@@ -189,3 +189,19 @@ def test_orbits_solve_eqs_3_4_for_other_masses_and_saddles_are_refused():
         rhs = eq4_rhs(p, phi, orbit.theta1(ts)) / p.zero_dynamics_inertia
         assert acc == pytest.approx(rhs, rel=1e-4, abs=1e-4 * np.abs(rhs).max())
     assert built > 5 and refused > 5
+
+
+def test_vanishing_decoupling_term_ends_the_run_as_controller_singular():
+    """beta = I / det(M_t): with (m2 + m3) l1^2 = m3 l2^2 the feedback alpha cannot be formed."""
+    l2 = math.sqrt((3.5 + 1e-9) / 7.0)  # I = -1e-9 kg m^2
+    p = RobotParameters(l2=l2)
+    eq = equilibrium(p, PHI)
+    design = design_regulator(RobotParameters(), equilibrium(RobotParameters(), PHI), [-5.0] * 4)
+    ctrl = StanceRegulator(p, design, eq)
+    beta, _ = decoupling_and_alpha(p, np.array([eq.theta1, eq.theta2, 0.0, 0.0]))
+    assert abs(beta) < 1e-6
+    tr = simulate(p, ctrl, eq.state(), SimulationOptions(t_final=1.0))
+    assert tr.outcome == "controller_singular"
+    assert tr.reason == "decoupling_near_zero"
+    assert "t = 0 s" in tr.message
+    assert len(tr.t) >= 1

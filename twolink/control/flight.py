@@ -137,11 +137,18 @@ class FlightPlan:
         return TWO_PI * self.j
 
     def theta2_d(self, t: float) -> tuple[float, float, float]:
-        """(theta2_d, dtheta2_d, ddtheta2_d) at time t; held at the landing values after T."""
-        s = min(max((t - self.t_takeoff) / self.T, 0.0), 1.0)
+        """(theta2_d, dtheta2_d, ddtheta2_d) at time t.
+
+        Outside [t_takeoff, t_landing] the plan continues with its end rate and zero
+        acceleration (a late touchdown is then tracked sensibly).
+        """
+        s = (t - self.t_takeoff) / self.T
         d1 = self.poly.deriv()
-        d2 = d1.deriv()
-        return float(self.poly(s)), float(d1(s)) / self.T, float(d2(s)) / self.T**2
+        if s < 0.0 or s > 1.0:
+            edge = 0.0 if s < 0.0 else 1.0
+            rate = float(d1(edge)) / self.T
+            return float(self.poly(edge)) + rate * (s - edge) * self.T, rate, 0.0
+        return float(self.poly(s)), float(d1(s)) / self.T, float(d1.deriv()(s)) / self.T**2
 
     @property
     def effort(self) -> float:
@@ -335,10 +342,15 @@ class ComputedTorque:
 
     alpha1: float = 10.0
     alpha2: float = 25.0
+    torque_limit: float | None = None
 
     def torque(self, p: RobotParameters, plan: FlightPlan, t: float, state: np.ndarray) -> float:
+        """Joint torque [N m], saturated at ``torque_limit`` when one is set."""
         f = flight_dynamics(p, state, 0.0)[0][7]
         g = flight_dynamics(p, state, 1.0)[0][7] - f
         th, dth, ddth = plan.theta2_d(t)
         e, de = state[3] - th, state[7] - dth
-        return (ddth - self.alpha1 * de - self.alpha2 * e - f) / g
+        u = (ddth - self.alpha1 * de - self.alpha2 * e - f) / g
+        if self.torque_limit is not None:
+            u = min(max(u, -self.torque_limit), self.torque_limit)
+        return u

@@ -16,8 +16,9 @@ from .base import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, plan_flight
 from .stance import StanceRegulator
 
-#: A touchdown this long before the planned landing counts as a mass reaching the ground [s].
-EARLY_TOUCHDOWN_TOL = 1e-6
+#: A touchdown earlier than this fraction of the planned flight counts as the foot reaching the
+#: ground before the planned landing (integration and tracking errors shift the landing slightly).
+EARLY_TOUCHDOWN_FRACTION = 1e-3
 
 
 class HopController:
@@ -64,7 +65,7 @@ class HopController:
         if before is Mode.FLIGHT:  # a touchdown (possibly bouncing straight back into flight)
             if self._plan is not None:
                 early = self._plan.t_landing - t
-                if early > EARLY_TOUCHDOWN_TOL:
+                if early > EARLY_TOUCHDOWN_FRACTION * self._plan.T:
                     raise ControllerFailure(
                         "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing",
                         "early_touchdown",

@@ -75,7 +75,7 @@ def build_controller(
     excite = StanceRegulator(p, design, orbit, **kw)
     if isinstance(c, HopControllerSpec):
         recover = StanceRegulator(p, design, eq, **kw)
-        tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2)
+        tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2, c.torque_limit)
         return HopController(excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance), eq, orbit, design
     return excite, eq, orbit, design
 

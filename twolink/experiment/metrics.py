@@ -22,6 +22,8 @@ from ..sim.trajectory import Trajectory
 
 #: Distance from the equilibrium (max of wrapped angle errors [rad]) below which a hop has recovered.
 RECOVERED_TOL = 0.05
+#: Largest landing-configuration error (each angle, mod 2 pi) [rad] of a hop that landed as planned.
+LANDING_TOL = 1e-3
 
 
 def _f(x: Any) -> float | None:
@@ -68,15 +70,16 @@ def tracking_metrics(traj: Trajectory, settle: float) -> dict[str, Any]:
 
 def slide_metrics(traj: Trajectory, period: float) -> dict[str, Any]:
     """Slide direction(s), distance per orbit period and average speed of the foot."""
-    starts = [e for e in traj.events if e.mode_after is Mode.SLIDE]
-    directions = sorted({int(e.detail.get("direction", 0)) for e in starts if e.detail.get("direction")})
+    starts = [e for e in traj.events if e.mode_after is Mode.SLIDE and e.mode_before is not Mode.SLIDE]
+    # every entry into a slide, including a reversal straight from sliding the other way
+    directions = sorted({int(e.detail["direction"]) for e in traj.events
+                         if e.mode_after is Mode.SLIDE and e.detail.get("direction")})
     x = traj.state[:, 0]
     duration = float(traj.t[-1] - traj.t[0])
     if len(starts) >= 2:
-        t0 = starts[0].t
-        i0 = int(np.searchsorted(traj.t, t0))
-        span = traj.t[-1] - t0
-        per_cycle = (x[-1] - x[i0]) / span * period if span > 0 else float("nan")
+        # from the first slide start to the last: whole cycles only
+        x0, x1 = (x[_row(traj, e.t, after=True)] for e in (starts[0], starts[-1]))
+        per_cycle = (x1 - x0) / (len(starts) - 1)
     else:
         per_cycle = float("nan")
     return {
@@ -85,6 +88,7 @@ def slide_metrics(traj: Trajectory, period: float) -> dict[str, Any]:
         "slide_direction": ("+x" if directions == [1] else "-x" if directions == [-1] else
                             "both" if directions else "none"),
         "distance_per_cycle": _f(per_cycle),
+        "slide_interval": _f(np.median(np.diff([e.t for e in starts]))) if len(starts) >= 2 else None,
         "average_speed": _f((x[-1] - x[0]) / duration) if duration > 0 else None,
         "orbit_period": period,
     }
@@ -163,10 +167,15 @@ def hop_metrics(
     err = np.r_[wrap_angle(final[2:4] - [eq.theta1, eq.theta2]), final[6:8]]
     out["final_distance_from_equilibrium"] = _f(np.max(np.abs(err[:2])))
     out["final_rate_norm"] = _f(np.linalg.norm(err[2:]))
+    landed_as_planned = max(out["landing_error_theta1"], out["landing_error_theta2"]) < LANDING_TOL
     if traj.outcome != "completed":
         out["outcome"] = traj.outcome
-    elif out["final_distance_from_equilibrium"] < RECOVERED_TOL and len(controller.plans) == 1:
+    elif len(controller.plans) > 1:
+        out["outcome"] = "hopped_repeatedly"
+    elif not landed_as_planned:
+        out["outcome"] = "landed_off_configuration"
+    elif out["final_distance_from_equilibrium"] < RECOVERED_TOL:
         out["outcome"] = "hopped"
     else:
-        out["outcome"] = "landed_not_recovered" if len(controller.plans) == 1 else "hopped_repeatedly"
+        out["outcome"] = "landed_not_recovered"
     return out

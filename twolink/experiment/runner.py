@@ -344,8 +344,7 @@ def _slide_starts(traj: Trajectory) -> list[float]:
 def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tuple[dict[str, Any], str]:
     """Metrics and outcome of a simulated run (see the module doc of `twolink.experiment.metrics`).
 
-    regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics and the median
-    interval between slide starts; outcome ``slid`` when it slid, never left the ground and
+    regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics; outcome ``slid`` when it slid, never left the ground and
     completed. hop: common + hop metrics (their outcome) + tracking before take-off, the slides
     before take-off and the tracking error at take-off. zero/constant: common metrics.
     """
@@ -360,8 +359,6 @@ def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tu
     if ctype == "regulator":
         metrics.update(tracking_metrics(traj, min(2.0, spec.simulation.t_final / 2.0)))
         metrics.update(slide_metrics(traj, setup.orbit.period))
-        starts = _slide_starts(traj)
-        metrics["slide_interval"] = float(np.median(np.diff(starts))) if len(starts) >= 2 else None
         if traj.outcome == "completed" and metrics["slide_count"] > 0 and not metrics["left_ground"]:
             outcome = "slid"
     elif ctype == "hop":

@@ -247,43 +247,42 @@ def simulate(
             def rhs(tt: float, yy: np.ndarray, _f=phase.rhs) -> np.ndarray:
                 progress(tt)
                 return _f(tt, yy)
-        rec.add(phase, np.array([t]), state[:, None])
         try:
+            rec.add(phase, np.array([t]), state[:, None])
             sol = solve_ivp(
                 rhs, (t, options.t_final), state, method=options.method, t_eval=t_eval,
                 events=[g.as_solve_ivp_event() for g in guards], rtol=options.rtol,
                 atol=options.atol, max_step=options.max_step,
             )
-        except ControllerFailure as failure:
-            outcome, message, reason = failure.outcome, failure.message, failure.reason
-            break
-        if sol.status == -1:
-            outcome, message = "integration_failed", f"t = {t:.6g} s: {sol.message}"
-            break
-        ts, ys = np.asarray(sol.t, dtype=float), np.asarray(sol.y, dtype=float)
-        if ts.size:
-            rec.add(phase, ts, ys.reshape(8, ts.size))
-        if sol.status == 0:
-            break
-        fired = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
-        t_ev, idx = min(fired)
-        y_ev = sol.y_events[idx][0]
-        rec.add(phase, np.array([t_ev]), y_ev[:, None])
-        guard = guards[idx]
-        if guard.kind not in ("cone_exit", "slip_stop", "liftoff", "touchdown"):
-            events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), dict(guard.detail or {})))
-            outcome = "fell" if guard.kind == "fell" else guard.kind
-            message = f"{guard.kind} at t = {t_ev:.6g} s" + (
-                f" ({guard.detail['mass']} reached the ground)" if guard.kind == "fell" else ""
-            )
-            break
-        try:
+            if sol.status == -1:
+                outcome, message = "integration_failed", f"t = {t:.6g} s: {sol.message}"
+                break
+            ts, ys = np.asarray(sol.t, dtype=float), np.asarray(sol.y, dtype=float)
+            if ts.size:
+                rec.add(phase, ts, ys.reshape(8, ts.size))
+            if sol.status == 0:
+                break
+            fired = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
+            t_ev, idx = min(fired)
+            y_ev = sol.y_events[idx][0]
+            guard = guards[idx]
+            if guard.kind not in ("cone_exit", "slip_stop", "liftoff", "touchdown"):
+                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), dict(guard.detail or {})))
+                outcome = "fell" if guard.kind == "fell" else guard.kind
+                message = f"{guard.kind} at t = {t_ev:.6g} s" + (
+                    f" ({guard.detail['mass']} reached the ground)" if guard.kind == "fell" else ""
+                )
+                rec.add(phase, np.array([t_ev]), y_ev[:, None])
+                break
+            rec.add(phase, np.array([t_ev]), y_ev[:, None])
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
             events.append(Event(t_ev, guard.kind, mode, new_mode, new_state.copy(), detail))
             if on_transition is not None:
                 on_transition(t_ev, new_state, mode, new_mode)
         except ControllerFailure as failure:
             outcome, message, reason = failure.outcome, failure.message, failure.reason
+            if not rec.t:
+                rec.add_unevaluated(t, state, mode)
             break
         switch_times.append(t_ev)
         recent = [s for s in switch_times if s >= t_ev - options.chatter_window]
