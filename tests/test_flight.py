@@ -43,8 +43,8 @@ def takeoff_like_state(vy_com=1.7, dtheta1=9.0, dtheta2=-5.0):
 @pytest.fixture(scope="module")
 def hop_run():
     eq = equilibrium(P, PHI)
-    design = design_regulator(P, eq, [-4.0] * 4)
-    orbit = make_orbit(P, PHI, 0.45, 3.2)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.53, 2.7, allow_under_ground=True)  # experiments/hop.yaml
     ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque())
     tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=4.0, max_step=0.01))
     return tr, ctrl, eq
@@ -127,7 +127,9 @@ def test_tracked_plan_changes_theta1_by_planned_multiple_of_2pi(hop_run):
 def test_hop_momentum_constant_and_flight_time(hop_run):
     tr, ctrl, _ = hop_run
     plan = ctrl.plans[0]
-    flight = np.array([m is Mode.FLIGHT for m in tr.mode])
+    landing = next(e for e in tr.events if e.kind == "touchdown")
+    flight = np.array([m is Mode.FLIGHT for m in tr.mode]) & (tr.t < landing.t)
+    flight |= (tr.t == landing.t) & (np.cumsum(tr.t == landing.t) == 1)  # the pre-impact row
     L = angular_momentum_com(P, tr.state[flight].T)
     assert np.ptp(L) < 1e-7 * abs(L[0])
     assert L[0] == pytest.approx(plan.p_theta1, rel=1e-12)

@@ -8,11 +8,16 @@ D equals n psi_g modulo 2 pi (Eq. 6), and then theta1 changes by a multiple of 2
 
 The planned joint motion on [0, T], s = tau / T, T = 2 v_y / g:
 
-    theta2_d(s) = Hermite cubic(theta2_0, dtheta2_0 -> theta2_0 - 2 pi n, dtheta2_0)
-                  + sum_k c_k s^k s^2 (1 - s)^2   (bumps: zero value and slope at both ends)
+    theta2_d(s) = base(s) + sum_k c_k s^k b(s),
 
-Boundary conditions imposed: theta2 and its rate at take-off are matched, and at the
-landing time theta2 = theta2(take-off) - 2 pi n with the take-off rate again. With
+with, when the take-off acceleration is not matched, base the Hermite cubic through
+(theta2_0, dtheta2_0) and (theta2_0 - 2 pi n, dtheta2_0) and bumps b = s^2 (1 - s)^2; when it
+is matched (the hop controller's default, so that the torque is continuous at take-off),
+base is the quartic that also has theta2_d''(0) = ddtheta2_0 and b = s^3 (1 - s)^2.
+
+Boundary conditions imposed: theta2 and its rate (and, optionally, its acceleration) at
+take-off are matched, and at the landing time theta2 = theta2(take-off) - 2 pi n with the
+take-off rate again. With
 theta1 changing by a multiple of 2 pi, Eq. 5 then gives theta1's rate back too, so the
 robot lands in its take-off configuration *and* with its take-off angular rates; its
 centre of mass is back at the take-off height exactly at T.
@@ -31,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.polynomial import Polynomial
+from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
 from ..model.contact import flight_dynamics
@@ -94,9 +100,18 @@ def _hermite(theta0: float, omega0: float, theta_end: float, omega_end: float, T
     return theta0 * h00 + T * omega0 * h10 + theta_end * h01 + T * omega_end * h11
 
 
-def _bump(k: int) -> Polynomial:
-    """s^2 (1 - s)^2 s^k: zero value and slope at s = 0 and s = 1."""
-    return Polynomial([0, 0, 1]) * Polynomial([1, -1]) ** 2 * Polynomial([0, 1]) ** k
+def _quartic(theta0: float, omega0: float, acc0: float, theta_end: float, omega_end: float, T: float) -> Polynomial:
+    """Quartic in s = tau/T with value, tau-rate and tau-acceleration at s = 0, value and rate at s = 1."""
+    a0, a1, a2 = theta0, T * omega0, 0.5 * T * T * acc0
+    r1 = theta_end - a0 - a1 - a2
+    r2 = T * omega_end - a1 - 2.0 * a2
+    a4 = r2 - 3.0 * r1
+    return Polynomial([a0, a1, a2, r1 - a4, a4])
+
+
+def _bump(k: int, order0: int = 2) -> Polynomial:
+    """s^order0 (1 - s)^2 s^k: zero value and slope at both ends (and curvature at 0 for order0 = 3)."""
+    return Polynomial([0] * order0 + [1]) * Polynomial([1, -1]) ** 2 * Polynomial([0, 1]) ** k
 
 
 @dataclass(frozen=True)
@@ -166,10 +181,17 @@ class FlightPlan:
         }
 
 
-def _theta2_polynomial(theta2_0: float, dtheta2_0: float, n: int, T: float, coeffs: np.ndarray) -> Polynomial:
-    poly = _hermite(theta2_0, dtheta2_0, theta2_0 - TWO_PI * n, dtheta2_0, T)
+def _theta2_polynomial(
+    theta2_0: float, dtheta2_0: float, n: int, T: float, coeffs: np.ndarray, ddtheta2_0: float | None = None
+) -> Polynomial:
+    """theta2_d as a polynomial in s = tau / T (see the module docstring)."""
+    end = theta2_0 - TWO_PI * n
+    if ddtheta2_0 is None:
+        poly, order0 = _hermite(theta2_0, dtheta2_0, end, dtheta2_0, T), 2
+    else:
+        poly, order0 = _quartic(theta2_0, dtheta2_0, ddtheta2_0, end, dtheta2_0, T), 3
     for k, c in enumerate(coeffs):
-        poly = poly + c * _bump(k)
+        poly = poly + c * _bump(k, order0)
     return poly
 
 
@@ -190,7 +212,7 @@ def predicted_motion(
     th2 = plan_poly(s)
     dth2 = plan_poly.deriv()(s) / plan_T
     rate = eq5_rates(p, p_theta1, th2, dth2)
-    th1 = theta1_0 + np.concatenate([[0.0], np.cumsum(0.5 * (rate[1:] + rate[:-1]) * np.diff(tau))])
+    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
     q = np.array([np.zeros_like(s), np.zeros_like(s), th1, th2])
     r = positions(p, q)
     y_com = com0[1] + vcom0[1] * tau - 0.5 * p.g * tau**2
@@ -198,14 +220,37 @@ def predicted_motion(
     return tau, th1, hts
 
 
-def _heights_along(
+#: Samples of the predicted flight used for clearance checks.
+_CLEARANCE_SAMPLES = 401
+#: Slack on the foot's predicted height near take-off and landing, where it is at the ground [m]
+#: (the prediction integrates Eq. 5 numerically; 10 um is far below any physical clearance).
+_FOOT_SLACK = 1e-5
+
+
+def interior_minima(h: np.ndarray) -> np.ndarray:
+    """Values of the interior local minima of a sampled curve (its end points excluded)."""
+    inner = (h[1:-1] <= h[:-2]) & (h[1:-1] < h[2:])
+    return h[1:-1][inner]
+
+
+def clearance_margins(
     p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float,
-    com0: tuple[float, float], vcom0: tuple[float, float],
-) -> np.ndarray:
-    """Predicted heights of the masses, the foot's first and last 5 % excluded, flattened."""
-    _, _, hts = predicted_motion(p, poly, T, p_theta1, theta1_0, com0, vcom0, samples=201)
-    n = hts.shape[1]
-    return np.concatenate([hts[0, n // 20: n - n // 20], hts[1], hts[2]])
+    com0: tuple[float, float], vcom0: tuple[float, float], margin: float,
+) -> tuple[np.ndarray, float]:
+    """(constraint vector >= 0 when the plan clears the ground by ``margin``, clearance [m]).
+
+    The joint and the tip must stay ``margin`` above the ground for the whole flight; the
+    foot, which is on the ground at take-off and landing, must stay above
+    margin * 4 s (1 - s). The clearance is the lowest of the joint's and tip's heights and
+    of the foot's interior local minima (its near-touches, not its end points).
+    """
+    tau, _, hts = predicted_motion(p, poly, T, p_theta1, theta1_0, com0, vcom0, samples=_CLEARANCE_SAMPLES)
+    s = tau / T
+    foot, joint, tip = hts
+    cons = np.concatenate([foot - margin * 4.0 * s * (1.0 - s) + _FOOT_SLACK, joint - margin, tip - margin])
+    lows = interior_minima(foot)
+    clearance = float(min(joint.min(), tip.min(), lows.min() if lows.size else np.inf))
+    return cons, clearance
 
 
 def effort(poly: Polynomial, T: float) -> float:
@@ -225,37 +270,38 @@ def _minimise_effort(
     """
     from scipy.optimize import minimize
 
-    def heights_of(c: np.ndarray) -> np.ndarray:
-        return _heights_along(p, make_poly(c), T, p_theta1, theta1_0, com0, vcom0)
+    def margins(c: np.ndarray) -> tuple[np.ndarray, float]:
+        return clearance_margins(p, make_poly(c), T, p_theta1, theta1_0, com0, vcom0, margin)
 
     res = minimize(
         lambda c: effort(make_poly(c), T), c0, method="SLSQP",
         constraints=[
             {"type": "eq", "fun": lambda c: _dynamic_phase(p, p_theta1, T, make_poly(c)) - target},
-            {"type": "ineq", "fun": lambda c: heights_of(c) - margin},
+            {"type": "ineq", "fun": lambda c: margins(c)[0]},
         ],
         options={"maxiter": 200, "ftol": 1e-12},
     )
     c = res.x
-    clearance = float(heights_of(c).min())
-    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9 or clearance <= margin - 1e-9:
+    cons, clearance = margins(c)
+    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9 or cons.min() < -1e-9:
         return None
     return effort(make_poly(c), T), clearance, c
 
 
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
-    min_clearance: float = 0.0,
+    min_clearance: float = 0.0, ddtheta2_0: float | None = None,
 ) -> FlightPlan:
     """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
 
     For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c with
     D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change with
     brentq. Of the roots whose predicted motion keeps every mass higher than
-    ``min_clearance`` [m] (the foot outside its first and last 5 % of the flight), the one
-    of least effort int theta2_d''^2 dt is taken: the gentlest leg motion that cancels
+    ``min_clearance`` [m] (see `clearance_margins`; the foot is at the ground at both ends),
+    the one of least effort int theta2_d''^2 dt is taken: the gentlest leg motion that cancels
     the drift. With ``coefficients`` > 1 further bumps s^k s^2 (1 - s)^2 are added and
-    SLSQP lowers the effort further under the same constraints.
+    SLSQP lowers the effort further under the same constraints. ``ddtheta2_0`` [rad/s^2],
+    when given, is matched by theta2_d''(0) so the torque does not jump at take-off.
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
@@ -291,7 +337,7 @@ def plan_flight(
         target = cand.dynamic_phase(psi_g)
 
         def make_poly(c: np.ndarray, n: int = cand.n) -> Polynomial:
-            return _theta2_polynomial(th2_0, w2_0, n, T, c)
+            return _theta2_polynomial(th2_0, w2_0, n, T, c, ddtheta2_0)
 
         def residual(c: float) -> float:
             return _dynamic_phase(p, p_theta1, T, make_poly(np.r_[c, extra])) - target
@@ -306,9 +352,9 @@ def plan_flight(
         best_clearance = -np.inf
         for c in roots:
             poly = make_poly(c)
-            clearance = float(_heights_along(p, poly, T, p_theta1, th1_0, com0, vcom0).min())
-            best_clearance = max(best_clearance, clearance)
-            if clearance > min_clearance:
+            cons, clearance = clearance_margins(p, poly, T, p_theta1, th1_0, com0, vcom0, min_clearance)
+            best_clearance = max(best_clearance, float(cons.min()) + min_clearance)
+            if cons.min() >= 0.0:
                 feasible.append((effort(poly, T), clearance, c))
         if coefficients > 1:
             for c0 in [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:3]] or roots[:3]:
@@ -316,7 +362,7 @@ def plan_flight(
                 if opt is not None:
                     feasible.append(opt)
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
-                     + (f", best clearance {best_clearance:.3g} m" if roots else ""))
+                     + (f", lowest height at best {best_clearance:.3g} m" if roots else ""))
         if feasible:
             _, clearance, c = min(feasible, key=lambda f: f[0])
             return FlightPlan(

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.contact import flight_dynamics
 from ..model.state import Mode
 from ..sim.events import Guard
 from .base import ControllerFailure
@@ -38,15 +39,20 @@ class HopController:
         Number of bump coefficients of theta2_d (see `plan_flight`).
     min_clearance : float
         Lowest predicted height [m] a flight plan may give any mass.
+    match_takeoff_acceleration : bool
+        Plan theta2_d with the joint acceleration of the last stance torque at take-off, so the
+        torque is continuous there (otherwise it jumps to whatever the plan's curvature needs).
     """
 
     def __init__(
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
         n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.0,
+        match_takeoff_acceleration: bool = True,
     ):
         self.p = excite.p
         self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
         self.coefficients, self.min_clearance = coefficients, min_clearance
+        self.match_takeoff_acceleration = match_takeoff_acceleration
         self.plans: list[FlightPlan] = []
         self.landings: list[float] = []
         self._plan: FlightPlan | None = None
@@ -73,7 +79,13 @@ class HopController:
                 self.landings.append(t)
                 self._plan = None
         elif after is Mode.FLIGHT:  # a take-off from the ground
-            self._plan = plan_flight(self.p, t, state, self.n_max, self.coefficients, self.min_clearance)
+            acc0 = None
+            if self.match_takeoff_acceleration and before is not None:
+                u = self.stance(t, state, before)  # the torque just before take-off
+                acc0 = float(flight_dynamics(self.p, state, u)[0][7])
+            self._plan = plan_flight(
+                self.p, t, state, self.n_max, self.coefficients, self.min_clearance, acc0
+            )
             self.plans.append(self._plan)
 
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:
