@@ -167,3 +167,24 @@ def test_plan_is_the_gentlest_feasible_and_more_coefficients_never_cost_more(hop
     with pytest.raises(ControllerFailure) as info:
         plan_flight(P, 0.0, s0, min_clearance=5.0)
     assert info.value.outcome == "no_drift_cancellation"
+
+
+def test_soft_recovery_starts_at_the_landing_state_and_keeps_the_foot_down():
+    from twolink.control.stance import Approach
+
+    eq = equilibrium(P, PHI)
+    start = np.array([eq.theta1 - 0.3, eq.theta2 + 0.7, 0.2, -0.6])
+    ref = Approach(eq, 1.0, start, 0.1)
+    assert ref.state(1.0) == pytest.approx(start, abs=1e-15)
+    assert ref.state(3.0) == pytest.approx([eq.theta1, eq.theta2, 0, 0], abs=1e-6)
+    h = 1e-6  # the rates are the derivatives of the angles
+    assert (ref.state(1.2 + h)[:2] - ref.state(1.2 - h)[:2]) / (2 * h) == pytest.approx(ref.state(1.2)[2:], rel=1e-6)
+
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.53, 2.7, allow_under_ground=True)
+    ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque(),
+                         recovery_time=0.1)
+    tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=3.0, max_step=0.01))
+    m = hop_metrics(tr, P, ctrl, eq)
+    assert m["outcome"] == "hopped"
+    assert m["bounces_after_landing"] == 0 and m["landing_mode"] != "flight"

@@ -133,6 +133,7 @@ HOP_SUMMARY = {
         "delta_theta1": 2 * math.pi, "delta_theta2": -2 * math.pi, "landing_error_theta1": 1e-9,
         "landing_error_theta2": 2e-9, "min_clearance_foot": 0.01, "advance": 0.41,
         "final_distance_from_equilibrium": 1e-5, "plan": {"n": 1, "U": [1.0, 2.0]},
+        "bounces_after_landing": 0, "flight_time_after_landing": 0.0,
     },
     "robot": {"m1": 2.0}, "spec_hash": "abc", "overrides": [], "expectations": [],
     "provenance": {"twolink": "0.1.0", "wall_time_s": 12.345, "timestamp_utc": "2000-01-01T00:00:00+00:00"},
@@ -145,11 +146,12 @@ def verdicts(summary: dict) -> list[str]:
 
 
 def test_hop_comparison_is_computed_from_the_metrics() -> None:
-    assert verdicts(HOP_SUMMARY) == ["agrees"] * 8
+    assert verdicts(HOP_SUMMARY) == ["agrees"] * 9
     changed = copy.deepcopy(HOP_SUMMARY)
-    changed["metrics"].update(advance=1.234567, n=2, delta_theta2=-4 * math.pi, slides_before_takeoff=0)
+    changed["metrics"].update(advance=1.234567, n=2, delta_theta2=-4 * math.pi, slides_before_takeoff=0,
+                              bounces_after_landing=1, flight_time_after_landing=0.0126)
     v = verdicts(changed)
-    assert v.count("differs") == 3
+    assert v.count("differs") == 4
     text = render_report(changed, HOP_SPEC, [], [])
     assert "advance 1.235 m | differs" in text
     missing = copy.deepcopy(HOP_SUMMARY)

@@ -5,6 +5,9 @@ torque [N m]. It may also provide
 
 * ``on_transition(t, state, mode_before, mode_after)`` — called by the simulator at
   each mode change (the flight planner plans here); it may raise `ControllerFailure`;
+* ``on_touchdown(t, state)`` — called at a touchdown with the post-impact state, before the
+  simulator chooses the contact mode with the controller's torque (so a controller that
+  changes its law at landing is consulted with its landing law);
 * ``reference(t, mode)`` — the desired ``(theta1, theta2, dtheta1, dtheta2)`` or ``None``,
   recorded alongside the trajectory.
 """

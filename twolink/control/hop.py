@@ -15,7 +15,8 @@ from ..model.state import Mode
 from ..sim.events import Guard
 from .base import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, plan_flight
-from .stance import StanceRegulator
+from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
+from .zero_dynamics import Equilibrium
 
 #: A touchdown earlier than this fraction of the planned flight counts as the foot reaching the
 #: ground before the planned landing (integration and tracking errors shift the landing slightly).
@@ -39,6 +40,10 @@ class HopController:
         Number of bump coefficients of theta2_d (see `plan_flight`).
     min_clearance : float
         Lowest predicted height [m] a flight plan may give any mass.
+    recovery_time : float
+        0 (the paper): after landing the regulator steers straight to the equilibrium. > 0: its
+        reference starts at the landing state and settles on the equilibrium with this time
+        constant [s] (`Approach`), which avoids the torque jump that can throw the foot off.
     match_takeoff_acceleration : bool
         Plan theta2_d with the joint acceleration of the last stance torque at take-off, so the
         torque is continuous there (otherwise it jumps to whatever the plan's curvature needs).
@@ -47,12 +52,13 @@ class HopController:
     def __init__(
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
         n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.0,
-        match_takeoff_acceleration: bool = True,
+        match_takeoff_acceleration: bool = True, recovery_time: float = 0.0,
     ):
         self.p = excite.p
         self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
         self.coefficients, self.min_clearance = coefficients, min_clearance
         self.match_takeoff_acceleration = match_takeoff_acceleration
+        self.recovery_time = recovery_time
         self.plans: list[FlightPlan] = []
         self.landings: list[float] = []
         self._plan: FlightPlan | None = None
@@ -68,17 +74,7 @@ class HopController:
         return self.stance(t, state, mode)
 
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
-        if before is Mode.FLIGHT:  # a touchdown (possibly bouncing straight back into flight)
-            if self._plan is not None:
-                early = self._plan.t_landing - t
-                if early > EARLY_TOUCHDOWN_FRACTION * self._plan.T:
-                    raise ControllerFailure(
-                        "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing",
-                        "early_touchdown",
-                    )
-                self.landings.append(t)
-                self._plan = None
-        elif after is Mode.FLIGHT:  # a take-off from the ground
+        if before is not Mode.FLIGHT and after is Mode.FLIGHT:  # a take-off from the ground
             acc0 = None
             if self.match_takeoff_acceleration and before is not None:
                 u = self.stance(t, state, before)  # the torque just before take-off
@@ -87,6 +83,32 @@ class HopController:
                 self.p, t, state, self.n_max, self.coefficients, self.min_clearance, acc0
             )
             self.plans.append(self._plan)
+
+    def on_touchdown(self, t: float, state: np.ndarray) -> None:
+        """Landing of a planned flight: check its time, switch to the recovery regulator."""
+        if self._plan is None:  # touching down again after a bounce
+            return
+        early = self._plan.t_landing - t
+        if early > EARLY_TOUCHDOWN_FRACTION * self._plan.T:
+            raise ControllerFailure(
+                "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing",
+                "early_touchdown",
+            )
+        self.landings.append(t)
+        self._plan = None
+        if self.recovery_time > 0.0:
+            self.recover = self._approach_from(t, state)
+
+    def _approach_from(self, t: float, state: np.ndarray) -> StanceRegulator:
+        """The recovery regulator with an `Approach` reference from the landing state."""
+        base = self.recover
+        eq = base.target if isinstance(base.target, Equilibrium) else base.target.equilibrium
+        x = pinned_state(state).astype(float)
+        x[0:2] = np.array([eq.theta1, eq.theta2]) + wrap_angle(x[0:2] - [eq.theta1, eq.theta2])
+        return StanceRegulator(
+            base.p, base.design, Approach(eq, t, x, self.recovery_time),
+            torque_limit=base.torque_limit, singular_tol=base.singular_tol,
+        )
 
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:
         if mode is Mode.FLIGHT and self._plan is not None:

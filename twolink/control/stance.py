@@ -170,8 +170,8 @@ class StanceRegulator:
     p : RobotParameters
     design : RegulatorDesign
         Gain k and the equilibrium it was designed about.
-    target : Orbit or Equilibrium
-        w(t): an orbit of Eqs. 1-4 or the equilibrium itself.
+    target : Orbit, Equilibrium or Approach
+        w(t): an orbit of Eqs. 1-4, the equilibrium itself, or an `Approach` to it.
     torque_limit : float or None
         Saturation |u| <= torque_limit [N m].
     singular_tol : float
@@ -184,7 +184,7 @@ class StanceRegulator:
         self,
         p: RobotParameters,
         design: RegulatorDesign,
-        target: Orbit | Equilibrium,
+        target: Orbit | Equilibrium | Approach,
         torque_limit: float | None = None,
         singular_tol: float = 1e-6,
         t_ref0: float = 0.0,
@@ -197,6 +197,8 @@ class StanceRegulator:
         """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
         if isinstance(self.target, Orbit):
             return self.target.state(t - self.t_ref0)
+        if isinstance(self.target, Approach):
+            return self.target.state(t)
         eq = self.target
         return np.array([eq.theta1, eq.theta2, 0.0, 0.0])
 
@@ -226,6 +228,33 @@ class StanceRegulator:
             return abs(decoupling_and_alpha(self.p, pinned_state(s))[0]) - self.singular_tol
 
         return [Guard("controller_singular", g, -1.0)]
+
+
+@dataclass(frozen=True)
+class Approach:
+    """A reference that leaves a given state and settles on the equilibrium.
+
+    Each angle's offset from the equilibrium follows the critically damped free response
+    e(t) = (e0 + (de0 + e0 / tau) t) exp(-t / tau) from the state at ``t0``, so the
+    reference starts exactly at that state (no torque jump from the regulator's error
+    term) and reaches the equilibrium after a few ``tau``.
+    """
+
+    equilibrium: Equilibrium
+    t0: float
+    start: np.ndarray  # (theta1, theta2, dtheta1, dtheta2) at t0, angles unwrapped near the equilibrium
+    tau: float
+
+    def state(self, t: float) -> np.ndarray:
+        eq = self.equilibrium
+        e0 = self.start[0:2] - np.array([eq.theta1, eq.theta2])
+        de0 = self.start[2:4]
+        r = max(t - self.t0, 0.0)
+        decay = math.exp(-r / self.tau)
+        b = de0 + e0 / self.tau
+        e = (e0 + b * r) * decay
+        de = (b - (e0 + b * r) / self.tau) * decay
+        return np.array([eq.theta1 + e[0], eq.theta2 + e[1], de[0], de[1]])
 
 
 def orbit_ground_force(p: RobotParameters, orbit: Orbit, samples: int = 400) -> tuple[np.ndarray, np.ndarray]:

@@ -76,7 +76,10 @@ def build_controller(
     if isinstance(c, HopControllerSpec):
         recover = StanceRegulator(p, design, eq, **kw)
         tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2, c.torque_limit)
-        return HopController(excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance), eq, orbit, design
+        return HopController(
+            excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance,
+            recovery_time=c.recovery_time,
+        ), eq, orbit, design
     return excite, eq, orbit, design
 
 

@@ -334,6 +334,7 @@ class HopControllerSpec(RegulatorControllerSpec):
 
     type: Literal["hop"]  # type: ignore[assignment]
     flight: FlightSpec = Field(default_factory=FlightSpec)
+    recovery_time: NonNegative = 0.0
 
 
 ControllerSpec = Annotated[

@@ -57,7 +57,8 @@ METRIC_UNITS: dict[str, str] = {
     "landing_error_theta2": "rad", "advance": "m", "final_distance_from_equilibrium": "rad",
     "final_rate_norm": "rad/s", "takeoff_tracking_error": "rad", "leg_rotation": "rad",
     "t_takeoff": "s", "t_landing": "s", "p_theta1": "kg m^2/s", "geometric_phase": "rad",
-    "predicted_clearance": "m",
+    "predicted_clearance": "m", "max_torque_flight": "N m", "flight_time_after_landing": "s",
+    "landing_impulse": "N s", "effort": "rad^2/s^3",
     "cone_exit_amplitude": "rad", "negative_fy_amplitude": "rad", "largest_valid_amplitude": "rad",
     "scan_min": "rad", "scan_max": "rad", "amplitude": "rad", "period": "s", "min_cone_margin": "N",
     "min_Fy": "N", "max_Fy": "N", "min_Fx": "N", "max_Fx": "N",
@@ -248,6 +249,12 @@ def _hopping_rows(m: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
                      NA if adv is None else
                      AGREES if abs(adv - c["advance_expected"]) <= c["advance_tol"] else DIFFERS,
                      f"{c['advance_expected']:g} ± {c['advance_tol']:g} m"))
+    bounces = m.get("bounces_after_landing")
+    rows.append(_row("After landing it stays on the ground (the paper shows no second flight)",
+                     "—" if bounces is None else
+                     f"{bounces} bounce(s), {format_value(m.get('flight_time_after_landing'), 4)} s in the air after landing",
+                     NA if bounces is None else AGREES if bounces == 0 else DIFFERS,
+                     "no flight after the landing"))
     dist = _num(m.get("final_distance_from_equilibrium"))
     rows.append(_row("It returns to the equilibrium at which it started",
                      f"final distance from the equilibrium {format_value(dist, 4)} rad",

@@ -134,6 +134,9 @@ def _after_event(
         res = impact_map(p, state)
         detail["impulse"] = list(res.impulse)
         post = res.state
+        on_touchdown = getattr(controller, "on_touchdown", None)
+        if on_touchdown is not None:  # lets the controller switch before the contact mode is chosen
+            on_touchdown(t, post)
         u = float(controller(t, post, res.mode))
         new_mode, new_dir = consistent_ground_mode(p, post, u)
         if new_mode is Mode.SLIDE:
