@@ -15,7 +15,7 @@ controller:
   type: hop
   phi: pi - 0.5
   orbit:
-    amplitude: 0.53
+    amplitude: 0.54
     phase: 2.7
     allow_under_ground: true
   poles: [-5, -5, -5, -5]

@@ -18,7 +18,7 @@ controller:
   type: hop
   phi: pi - 0.5
   orbit:
-    amplitude: 0.53            # [rad]; the pinned robot could not follow this orbit all the way:
+    amplitude: 0.54            # [rad]; the pinned robot could not follow this orbit all the way:
     phase: 2.7                 # its tip would touch the ground, but the robot takes off first
     allow_under_ground: true
   poles: [-5, -5, -5, -5]      # the paper's regulator poles

@@ -2,11 +2,11 @@
 # phi = pi - 0.5; the regulator excites it toward a large orbit until it takes off (after some
 # sliding), the flight planner rotates the leg once so that the drift from the angular momentum is
 # cancelled by the holonomy (Eqs. 5-6), and after landing the regulator returns it to the
-# equilibrium. The amplitude and phase sit inside the hopping window found by
-# experiments/hop-amplitudes.yaml (see its report).
+# equilibrium. The amplitude is the middle of the hopping window 0.52-0.56 rad that
+# experiments/hop-amplitudes.yaml finds at this phase (see its report).
 name: hop
 description: >
-  Hopping gait (paper Section 3.2): excite from the equilibrium on an orbit of amplitude 0.53 rad,
+  Hopping gait (paper Section 3.2): excite from the equilibrium on an orbit of amplitude 0.54 rad,
   take off, rotate theta2 by -2 pi (n = 1) so that theta1 changes by +2 pi, land in the take-off
   configuration and return to the equilibrium.
 kind: simulate
@@ -20,7 +20,7 @@ controller:
   type: hop
   phi: pi - 0.5
   orbit:
-    amplitude: 0.53            # [rad]; the pinned robot could not follow this orbit all the way:
+    amplitude: 0.54            # [rad]; the pinned robot could not follow this orbit all the way:
     phase: 2.7                 # its tip would touch the ground, but the robot takes off first
     allow_under_ground: true
   poles: [-5, -5, -5, -5]      # the paper's regulator poles

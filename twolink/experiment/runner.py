@@ -781,6 +781,7 @@ def _execute(
         "n_points": len(rows),
         "point_columns": shown,
         "outcome_counts": dict(sorted(counts.items())),
+        "values_by_outcome": {o: [row["value"] for row in rows if row["outcome"] == o] for o in sorted(counts)},
         "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
     }
     summary = _summary(spec, "completed", f"{len(rows)} points of {spec.sweep.parameter}", metrics, p.as_dict(),

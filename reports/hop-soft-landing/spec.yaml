@@ -1,0 +1,96 @@
+# resolved twolink spec; spec_hash: 987ee7410feb8c6ae4e1374fbb594ea7ebeb986ad7fa766bf910f0b8242be07e
+name: hop-soft-landing
+description: 'The hop of hop.yaml with a soft recovery after landing (controller.recovery_time
+  = 0.1 s): the regulator''s reference leaves the landing state and settles on the
+  equilibrium, so the foot stays on the ground after touchdown.
+
+  '
+kind: simulate
+robot:
+  m1: 2.0
+  m2: 7.0
+  m3: 7.0
+  l1: 0.5
+  l2: 0.75
+  g: 9.8
+  mu_s: 0.5
+  mu_d: 0.4
+initial:
+  equilibrium: true
+  on_orbit: false
+  x: 0.0
+  y: 0.0
+  theta1: null
+  theta2: null
+  dx: 0.0
+  dy: 0.0
+  dtheta1: 0.0
+  dtheta2: 0.0
+controller:
+  type: hop
+  phi: 2.641592653589793
+  orbit:
+    amplitude: 0.54
+    phase: 2.7
+    allow_under_ground: true
+  poles: [-5.0, -5.0, -5.0, -5.0]
+  torque_limit: null
+  singular_tol: 1.0e-06
+  flight:
+    n_max: 3
+    alpha1: 10.0
+    alpha2: 25.0
+    coefficients: 1
+    min_clearance: 0.0
+  recovery_time: 0.1
+simulation:
+  t_final: 4.0
+  rtol: 1.0e-09
+  atol: 1.0e-10
+  max_step: 0.01
+  sample_rate: 200.0
+  method: RK45
+analysis: null
+sweep: null
+outputs:
+  recording: true
+  dataset: true
+  report: true
+  frame_spacing: 0.08
+expect:
+- metric: outcome
+  equals: hopped
+  approx: null
+  tol: null
+  min: null
+  max: null
+- metric: n
+  equals: 1
+  approx: null
+  tol: null
+  min: null
+  max: null
+- metric: landing_error_theta1
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.001
+- metric: landing_error_theta2
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.001
+- metric: final_distance_from_equilibrium
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.01
+- metric: bounces_after_landing
+  equals: 0
+  approx: null
+  tol: null
+  min: null
+  max: null
