@@ -25,6 +25,8 @@ from twolink.model.dynamics import (
     geometric_phase,
     mass_matrix_and_bias,
 )
+from helpers import point_kinematics
+
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode
 
@@ -39,15 +41,7 @@ TIGHT = dict(method="DOP853", rtol=1e-11, atol=1e-12)
 # ----------------------------------------------------------------------------------------
 
 
-def points(p: RobotParameters, s: np.ndarray):
-    x, y, t1, t2, dx, dy, w1, w2 = s
-    foot = np.array([x, y])
-    joint = foot + p.l1 * np.array([-math.sin(t1), math.cos(t1)])
-    tip = joint + p.l2 * np.array([math.sin(t1 + t2), -math.cos(t1 + t2)])
-    vf = np.array([dx, dy])
-    vj = vf + p.l1 * w1 * np.array([-math.cos(t1), -math.sin(t1)])
-    vt = vj + p.l2 * (w1 + w2) * np.array([math.cos(t1 + t2), math.sin(t1 + t2)])
-    return (foot, joint, tip), (vf, vj, vt)
+points = point_kinematics
 
 
 def cross2(a: np.ndarray, b: np.ndarray) -> float:

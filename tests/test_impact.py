@@ -20,6 +20,8 @@ import numpy as np
 import pytest
 
 from twolink.model.impact import impact_map
+from helpers import point_kinematics
+
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode
 
@@ -30,16 +32,7 @@ def cross2(a, b) -> float:
     return float(a[0] * b[1] - a[1] * b[0])
 
 
-def kin(p: RobotParameters, s: np.ndarray):
-    """Positions and velocities of foot, joint, tip (model-notes convention)."""
-    x, y, t1, t2, dx, dy, w1, w2 = s
-    foot = np.array([x, y])
-    joint = foot + p.l1 * np.array([-math.sin(t1), math.cos(t1)])
-    tip = joint + p.l2 * np.array([math.sin(t1 + t2), -math.cos(t1 + t2)])
-    vf = np.array([dx, dy])
-    vj = vf + p.l1 * w1 * np.array([-math.cos(t1), -math.sin(t1)])
-    vt = vj + p.l2 * (w1 + w2) * np.array([math.cos(t1 + t2), math.sin(t1 + t2)])
-    return (foot, joint, tip), (vf, vj, vt)
+kin = point_kinematics
 
 
 def masses(p):

@@ -32,17 +32,6 @@ def assert_same_table(a: pa.Table, b: pa.Table) -> None:
 
 
 @pytest.fixture(scope="module")
-def params() -> RobotParameters:
-    return RobotParameters()
-
-
-@pytest.fixture(scope="module")
-def traj(params):
-    """Flies, touches down, slides (slip reverses), falls: every column is exercised."""
-    return simulate(params, ZeroTorque(), make_state(y=0.3, theta1=0.81, theta2=1.02), SimulationOptions(t_final=1.0))
-
-
-@pytest.fixture(scope="module")
 def traj_ref(traj):
     """The same run with a synthetic reference defined on the second half of the samples."""
     n = len(traj)

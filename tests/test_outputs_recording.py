@@ -28,16 +28,6 @@ FORCES = ["/forces/Fx", "/forces/Fy", "/forces/cone_margin", "/control/u", "/mod
 
 
 @pytest.fixture(scope="module")
-def params() -> RobotParameters:
-    return RobotParameters()
-
-
-@pytest.fixture(scope="module")
-def traj(params):
-    return simulate(params, ZeroTorque(), make_state(y=0.3, theta1=0.81, theta2=1.02), SimulationOptions(t_final=1.0))
-
-
-@pytest.fixture(scope="module")
 def rrd(tmp_path_factory, traj, params) -> Path:
     path = tmp_path_factory.mktemp("rec") / "recording.rrd"
     assert write_recording(path, traj, params, recording_name="test run") == path

@@ -11,6 +11,8 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
+from helpers import FORCES_SPEC, SWEEP_SPEC
+
 from twolink.cli import main
 from twolink.experiment import runner
 from twolink.experiment.loader import load_spec
@@ -30,25 +32,7 @@ expect:
   - {metric: slide_count, min: 100}
 """
 
-FORCES = """\
-name: forces
-kind: orbit_forces
-initial: {equilibrium: true}
-controller: {type: regulator}
-analysis:
-  amplitudes: [0.15, 0.35]
-  scan: {min: 0.05, max: 0.45, steps: 9}
-"""
-
-SWEEP = """\
-name: masses
-kind: sweep
-initial: {y: 0.1, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.2}
-sweep: {parameter: robot.m1, values: [2.0, 4.0]}
-outputs: {recording: false}
-"""
+FORCES, SWEEP = FORCES_SPEC, SWEEP_SPEC
 
 
 def make_run(tmp: Path, text: str) -> Path:

@@ -13,6 +13,8 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
+from helpers import FORCES_SPEC, SWEEP_SPEC
+
 from twolink.cli import main
 from twolink.control.stance import orbit_ground_force
 from twolink.control.zero_dynamics import make_orbit
@@ -42,25 +44,7 @@ expect:
   - {metric: slide_direction, equals: "+x"}
 """
 
-FORCES = """\
-name: forces
-kind: orbit_forces
-initial: {equilibrium: true}
-controller: {type: regulator}
-analysis:
-  amplitudes: [0.15, 0.35]
-  scan: {min: 0.05, max: 0.45, steps: 9}
-"""
-
-SWEEP = """\
-name: masses
-kind: sweep
-initial: {y: 0.1, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.2}
-sweep: {parameter: robot.m1, values: [2.0, 4.0]}
-outputs: {recording: false}
-"""
+FORCES, SWEEP = FORCES_SPEC, SWEEP_SPEC
 
 FAST = {"outputs": {"recording": False, "report": False}}
 ALL_FILES = {"spec.yaml", "summary.json", "recording.rrd", "trajectory.parquet", "events.json", "report.md",

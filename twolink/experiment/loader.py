@@ -20,6 +20,7 @@ from typing import Any
 import yaml
 from pydantic import BaseModel, ValidationError
 
+from ..outputs.yaml_text import dump_yaml
 from .spec import CONTROLLER_TYPES, ExperimentSpec, FieldProblems
 
 __all__ = [
@@ -528,25 +529,9 @@ def sweep_points(spec: ExperimentSpec, file: str = "<spec>") -> list[ExperimentS
 # --------------------------------------------------------------------------- dumping
 
 
-class _Dumper(yaml.SafeDumper):
-    """Safe dumper writing lists of scalars in flow style (``[-5.0, -5.0]``)."""
-
-
-def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
-    flow = all(not isinstance(item, (dict, list)) for item in data)
-    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
-
-
-_Dumper.add_representer(list, _represent_list)
-
-
 def dump_resolved_yaml(spec: ExperimentSpec) -> str:
     """The resolved spec (all defaults filled, angles as floats) as YAML text.
 
     The text loads back (`load_spec`) to an equal spec with the same `spec_hash`.
     """
-    body = yaml.dump(
-        spec.resolved_dict(), Dumper=_Dumper, sort_keys=False, allow_unicode=True,
-        default_flow_style=False,
-    )
-    return f"# resolved twolink spec; spec_hash: {spec.spec_hash()}\n{body}"
+    return f"# resolved twolink spec; spec_hash: {spec.spec_hash()}\n{dump_yaml(spec.resolved_dict())}"

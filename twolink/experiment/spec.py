@@ -190,20 +190,23 @@ class _Spec(BaseModel):
 # --------------------------------------------------------------------------- robot
 
 
+_PAPER = RobotParameters()  # the defaults live in one place: the model's parameters
+
+
 class RobotSpec(_Spec):
     """Physical parameters; defaults are the paper's Section 3 values.
 
     Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-].
     """
 
-    m1: Positive = 2.0
-    m2: Positive = 7.0
-    m3: Positive = 7.0
-    l1: Positive = 0.5
-    l2: Positive = 0.75
-    g: Positive = 9.8
-    mu_s: NonNegative = 0.5
-    mu_d: NonNegative = 0.4
+    m1: Positive = _PAPER.m1
+    m2: Positive = _PAPER.m2
+    m3: Positive = _PAPER.m3
+    l1: Positive = _PAPER.l1
+    l2: Positive = _PAPER.l2
+    g: Positive = _PAPER.g
+    mu_s: NonNegative = _PAPER.mu_s
+    mu_d: NonNegative = _PAPER.mu_d
 
     @model_validator(mode="after")
     def _friction_order(self) -> RobotSpec:

@@ -15,7 +15,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import yaml
+from .yaml_text import dump_yaml
 
 __all__ = [
     "PAPER_CRITERIA",
@@ -134,21 +134,6 @@ def _unit_of(name: str) -> str:
         return "s"
     return METRIC_UNITS.get(leaf, "")
 
-
-class _Dumper(yaml.SafeDumper):
-    """Safe dumper writing lists of scalars in flow style, like the resolved spec.yaml."""
-
-
-def _represent_list(dumper: yaml.SafeDumper, data: list[Any]) -> yaml.Node:
-    flow = all(not isinstance(item, (dict, list)) for item in data)
-    return dumper.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=flow)
-
-
-_Dumper.add_representer(list, _represent_list)
-
-
-def _yaml(data: Any) -> str:
-    return yaml.dump(data, Dumper=_Dumper, sort_keys=False, allow_unicode=True, default_flow_style=False)
 
 
 # --------------------------------------------------------------------------- paper comparison
@@ -507,7 +492,7 @@ def render_report(
         out.append("None in the spec.")
     out.append("")
 
-    out += ["## Resolved spec", "", "```yaml", _yaml(dict(spec_dict)).rstrip("\n"), "```", ""]
+    out += ["## Resolved spec", "", "```yaml", dump_yaml(dict(spec_dict)).rstrip("\n"), "```", ""]
 
     prov = summary.get("provenance") or {}
     out += ["## Provenance", ""]
