@@ -109,8 +109,12 @@ def test_missing_file(tmp_path: Path) -> None:
     assert_invalid(invoke("validate", path), f"{path}: file not found")
 
 
-def test_directory_is_not_a_spec(tmp_path: Path) -> None:
-    assert_invalid(invoke("validate", tmp_path), "is a directory")
+def test_directory_is_not_a_spec_but_validate_expands_one(tmp_path: Path) -> None:
+    assert_invalid(invoke("show", tmp_path), "is a directory")
+    assert_invalid(invoke("validate", tmp_path), "no *.yaml specs")
+    write(tmp_path, VALID, "a.yaml")
+    result = invoke("validate", tmp_path)
+    assert result.exit_code == 0 and f"OK {tmp_path / 'a.yaml'}" in result.stdout
 
 
 def test_unreadable_file(tmp_path: Path) -> None:
@@ -306,26 +310,34 @@ def test_run_invalid_spec_exits_2(tmp_path: Path) -> None:
 
 
 def test_run_calls_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from twolink.experiment import runner
+
     calls = []
 
-    def run_experiment(spec, out_dir, quiet=False, verbose=False):  # noqa: ANN001, ANN202
-        calls.append((spec, out_dir, quiet, verbose))
+    def run_experiment(spec, out_dir, quiet=False, verbose=False, spec_path=None, overrides=()):  # noqa: ANN001, ANN202
+        calls.append((spec, out_dir, quiet, verbose, overrides))
+        return types.SimpleNamespace(failures=[] if spec.robot.m1 != 4 else ["advance = 0.1, expected >= 0.3"])
 
-    fake = types.ModuleType("twolink.experiment.runner")
-    fake.run_experiment = run_experiment  # type: ignore[attr-defined]
-    monkeypatch.setitem(sys.modules, "twolink.experiment.runner", fake)
+    monkeypatch.setattr(runner, "run_experiment", run_experiment)
     path = write(tmp_path, VALID)
     result = invoke("-v", "run", path, "robot.m1=3", "--out", tmp_path / "out")
     assert result.exit_code == 0, result.output
-    (spec, out_dir, quiet, verbose), = calls
+    (spec, out_dir, quiet, verbose, overrides), = calls
     assert spec.robot.m1 == 3.0 and out_dir == tmp_path / "out" and (quiet, verbose) == (False, True)
+    assert overrides == ("robot.m1=3",)
     calls.clear()
     assert invoke("run", path).exit_code == 0
     assert calls[0][1] == Path("reports") / "hop"
+    quiet = invoke("-q", "run", path, "robot.m1=4")  # a failed expectation is printed even with -q
+    assert quiet.exit_code == 1 and "expectation failed: advance" in quiet.stderr
 
 
-def test_run_without_runner_module(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(sys.modules, "twolink.experiment.runner", None)  # import fails
+def test_run_interrupted_before_the_runner_starts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from twolink.experiment import build
+
+    def interrupt(spec):  # noqa: ANN001, ANN202
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build, "check_buildable", interrupt)
     result = invoke("run", write(tmp_path, VALID))
-    assert result.exit_code == 1
-    assert "runner" in result.stderr and "Traceback" not in result.output
+    assert result.exit_code == 130 and "interrupted" in result.stderr and "Aborted" not in result.output

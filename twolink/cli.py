@@ -6,15 +6,13 @@ User mistakes are reported as one line per problem, never as a traceback.
 
 from __future__ import annotations
 
-import importlib
-import inspect
 from pathlib import Path
 from typing import Any
 
 import click
 
 from . import __version__
-from .experiment.loader import SpecError, dump_resolved_yaml, load_spec
+from .experiment.loader import Problem, SpecError, dump_resolved_yaml, expand_specs, load_spec
 from .experiment.spec import ExperimentSpec
 
 EXIT_OK = 0
@@ -29,7 +27,7 @@ def _report(error: SpecError) -> None:
 
 def _load_or_exit(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> ExperimentSpec:
     try:
-        return load_spec(spec, overrides)
+        return _load_checked(spec, overrides)
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)
@@ -50,20 +48,37 @@ def main(ctx: click.Context, quiet: bool, verbose: bool) -> None:
     ctx.obj["verbose"] = verbose
 
 
+def _load_checked(spec: str, overrides: tuple[str, ...] = ()) -> ExperimentSpec:
+    """Load and validate a spec, then check that it can be built (raises SpecError)."""
+    from .experiment.build import BuildError, check_buildable
+
+    loaded = load_spec(spec, overrides)
+    try:
+        check_buildable(loaded)
+    except BuildError as err:
+        raise SpecError([Problem(spec, err.key, err.message)]) from None
+    return loaded
+
+
 @main.command()
-@click.argument("specs", nargs=-1, required=True, metavar="SPEC...")
+@click.argument("specs", nargs=-1, required=True, metavar="SPEC_OR_DIR...")
 @click.pass_context
 def validate(ctx: click.Context, specs: tuple[str, ...]) -> None:
-    """Check spec files; print 'OK <file>' or one line per problem.
+    """Check spec files (directories: their *.yaml); print 'OK <file>' or one line per problem.
 
+    Checks everything `twolink run` checks before simulating, e.g. that the orbit exists.
     Exits 2 if any spec is invalid, 0 otherwise.
     """
     quiet = ctx.obj.get("quiet", False)
     verbose = ctx.obj.get("verbose", False)
+    files = [str(p) for p in expand_specs(specs)]
+    if not files:
+        click.echo(f"twolink validate: no *.yaml specs in {' '.join(specs)}", err=True)
+        ctx.exit(EXIT_INVALID)
     invalid = False
-    for path in specs:
+    for path in files:
         try:
-            spec = load_spec(path)
+            spec = _load_checked(path)
         except SpecError as error:
             _report(error)
             invalid = True
@@ -100,18 +115,6 @@ _quiet_option = click.option("-q", "--quiet", "sub_quiet", is_flag=True, help="P
 _verbose_option = click.option("-v", "--verbose", "sub_verbose", is_flag=True, help="Print more detail.")
 
 
-def _runner(ctx: click.Context, command: str) -> Any:
-    """The twolink.experiment.runner module (exit 1 with a message when it is unavailable)."""
-    try:
-        return importlib.import_module("twolink.experiment.runner")
-    except ModuleNotFoundError as exc:
-        if exc.name != "twolink.experiment.runner":
-            raise
-        click.echo(f"twolink {command}: the experiment runner (twolink.experiment.runner) "
-                   "is not available in this installation yet", err=True)
-        ctx.exit(EXIT_FAILED)
-
-
 def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
     click.echo(f"twolink {command}: error: {type(exc).__name__}: {exc}", err=True)
     if verbose:
@@ -142,42 +145,35 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     problem (invalid, or valid but impossible, e.g. an orbit under the ground).
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
-    loaded = _load_or_exit(ctx, spec, overrides)
-    runner = _runner(ctx, "run")
-    run_experiment = getattr(runner, "run_experiment", None)
-    if run_experiment is None:
-        click.echo("twolink run: twolink.experiment.runner has no run_experiment()", err=True)
-        ctx.exit(EXIT_FAILED)
-    build_error = getattr(importlib.import_module("twolink.experiment.build"), "BuildError", ())
-    out_dir_error = getattr(runner, "OutputDirError", ())
-    target = out_dir if out_dir is not None else Path("reports") / loaded.name
-    kwargs: dict[str, Any] = {"quiet": quiet, "verbose": verbose}
+    target = out_dir
+    from .experiment.build import BuildError
+    from .experiment.runner import OutputDirError, run_experiment
+
     try:
-        accepted = inspect.signature(run_experiment).parameters
-    except (TypeError, ValueError):  # pragma: no cover - builtins without a signature
-        accepted = {}
-    for key, value in (("spec_path", spec), ("overrides", tuple(overrides))):
-        if key in accepted:
-            kwargs[key] = value
-    try:
-        result = run_experiment(loaded, target, **kwargs)
+        loaded = _load_checked(spec, overrides)
+        target = out_dir if out_dir is not None else Path("reports") / loaded.name
+        result = run_experiment(loaded, target, quiet=quiet, verbose=verbose, spec_path=spec,
+                                overrides=tuple(overrides))
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)
-    except build_error as error:  # type: ignore[misc]
+    except BuildError as error:
         click.echo(f"{spec}: {error.key}: {error.message}", err=True)
         ctx.exit(EXIT_INVALID)
-    except out_dir_error as error:  # type: ignore[misc]
+    except OutputDirError as error:
         click.echo(f"twolink run: {error}", err=True)
         ctx.exit(EXIT_INVALID)
     except KeyboardInterrupt:
-        click.echo(f"\ntwolink run: interrupted; {target} was left as it was", err=True)
+        where = f"; {target} was left as it was" if target is not None else ""
+        click.echo(f"\ntwolink run: interrupted{where}", err=True)
         ctx.exit(130)
     except Exception as exc:  # noqa: BLE001 - the run machinery broke: one message, exit 1
         _internal_error("run", exc, verbose)
         ctx.exit(EXIT_FAILED)
-    failures = getattr(result, "failures", None) or []
-    ctx.exit(EXIT_FAILED if failures else EXIT_OK)
+    if quiet:
+        for message in result.failures:
+            click.echo(f"{spec}: expectation failed: {message}", err=True)
+    ctx.exit(EXIT_FAILED if result.failures else EXIT_OK)
 
 
 @main.command()
@@ -192,13 +188,14 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
     forces.parquet or sweep.json. The report is byte-identical to the run's.
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
-    runner = _runner(ctx, "report")
     if not run_dir.is_dir():
         click.echo(f"{run_dir}: no such run directory", err=True)
         ctx.exit(EXIT_INVALID)
+    from .experiment.runner import RunDirError, rerender_report
+
     try:
-        path = runner.rerender_report(run_dir)
-    except FileNotFoundError as error:
+        path = rerender_report(run_dir)
+    except RunDirError as error:
         click.echo(str(error), err=True)
         ctx.exit(EXIT_INVALID)
     except KeyboardInterrupt:
@@ -212,7 +209,7 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
 
 
 @main.command()
-@click.argument("specs", nargs=-1, required=True, metavar="[SPEC or DIR]...")
+@click.argument("specs", nargs=-1, required=True, metavar="SPEC_OR_DIR...")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Specs run in parallel (worker processes); 1 runs them in this process.")
 @click.option("--out-root", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
@@ -234,6 +231,9 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
         if verbose:
             click.echo(f"{row.status:>7}  {row.spec}  ({row.wall_time:.1f} s)", err=True)
 
+    if not expand_specs(specs):
+        click.echo(f"twolink batch: no *.yaml specs in {' '.join(specs)}", err=True)
+        ctx.exit(EXIT_INVALID)
     try:
         rows = run_batch(specs, out_root, jobs=jobs, on_result=on_result)
     except KeyboardInterrupt:

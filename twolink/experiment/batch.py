@@ -21,7 +21,7 @@ from typing import Any
 
 from ..outputs.report import format_value
 from .build import BuildError
-from .loader import SpecError, load_spec
+from .loader import SpecError, expand_specs, load_spec
 
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
 
@@ -49,25 +49,6 @@ class BatchRow:
     @property
     def ok(self) -> bool:
         return self.status == PASSED
-
-
-def expand_specs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
-    """Spec files of ``paths``: a directory gives its ``*.yaml`` (sorted), a file itself.
-
-    Duplicates (same resolved path) are dropped; a missing path is kept so that loading it
-    reports the problem.
-    """
-    out: list[Path] = []
-    seen: set[Path] = set()
-    for raw in paths:
-        path = Path(raw)
-        items = sorted(path.glob("*.yaml")) if path.is_dir() else [path]
-        for item in items:
-            key = item.resolve()
-            if key not in seen:
-                seen.add(key)
-                out.append(item)
-    return out
 
 
 def _run_one(spec_path: str, out_dir: str) -> BatchRow:

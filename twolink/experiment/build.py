@@ -49,6 +49,16 @@ def build_orbit(p: RobotParameters, c: RegulatorControllerSpec) -> tuple[Equilib
     """Equilibrium and orbit of a regulator/hop controller spec."""
     try:
         eq = equilibrium(p, c.phi)
+    except OrbitError as err:
+        raise BuildError("controller.phi", str(err)) from None
+    _, yj, yt = heights(p, eq.state())
+    if min(yj, yt) < 0.0:
+        raise BuildError(
+            "controller.phi",
+            f"the standing equilibrium of phi = {c.phi:.4g} rad puts a mass below the ground "
+            f"(joint {yj:.3g} m, tip {yt:.3g} m)",
+        )
+    try:
         return eq, make_orbit(p, c.phi, c.orbit.amplitude, c.orbit.phase, c.orbit.allow_under_ground)
     except OrbitError as err:
         hint = (
@@ -98,7 +108,9 @@ def build(spec: ExperimentSpec) -> Setup:
         state = spec.initial.state()
     _, yj, yt = heights(p, state)
     if min(yj, yt) < 0.0:
-        raise BuildError("initial", f"a mass starts below the ground (joint {yj:.3g} m, tip {yt:.3g} m)")
+        where = "controller.phi" if spec.initial.equilibrium else "initial"
+        what = "the standing equilibrium of this phi puts" if spec.initial.equilibrium else "the start puts"
+        raise BuildError(where, f"{what} a mass below the ground (joint {yj:.3g} m, tip {yt:.3g} m)")
     s = spec.simulation
     options = SimulationOptions(
         t_final=s.t_final, rtol=s.rtol, atol=s.atol,
@@ -106,3 +118,32 @@ def build(spec: ExperimentSpec) -> Setup:
         sample_rate=s.sample_rate, method=s.method,
     )
     return Setup(p, controller, state, options, eq, orbit, design)
+
+
+def check_buildable(spec: ExperimentSpec) -> None:
+    """Raise `BuildError` when a valid spec cannot be built (what ``twolink run`` would refuse).
+
+    simulate: everything `build` makes; orbit_forces: the equilibrium and every analysed
+    orbit; sweep: every point (the key names the point's value).
+    """
+    from .loader import sweep_points  # the loader does not import this module
+
+    if spec.kind == "simulate":
+        build(spec)
+    elif spec.kind == "orbit_forces":
+        p = spec.robot.to_parameters()
+        try:
+            equilibrium(p, spec.controller.phi)
+        except OrbitError as err:
+            raise BuildError("controller.phi", str(err)) from None
+        for i, a in enumerate(spec.analysis.amplitudes):
+            try:
+                make_orbit(p, spec.controller.phi, a)
+            except OrbitError as err:
+                raise BuildError(f"analysis.amplitudes[{i}]", str(err)) from None
+    else:
+        for i, point in enumerate(sweep_points(spec)):
+            try:
+                check_buildable(point)
+            except BuildError as err:
+                raise BuildError(f"sweep.values[{i}]", f"{err.key}: {err.message}") from None

@@ -8,9 +8,10 @@ the dotted key path and a one-line message, collected in a `SpecError`.
 from __future__ import annotations
 
 import copy
+import os
 import difflib
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
@@ -535,3 +536,22 @@ def dump_resolved_yaml(spec: ExperimentSpec) -> str:
     The text loads back (`load_spec`) to an equal spec with the same `spec_hash`.
     """
     return f"# resolved twolink spec; spec_hash: {spec.spec_hash()}\n{dump_yaml(spec.resolved_dict())}"
+
+
+def expand_specs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """Spec files of ``paths``: a directory gives its ``*.yaml`` (sorted), a file itself.
+
+    Duplicates (same resolved path) are dropped; a missing path is kept so that loading it
+    reports the problem.
+    """
+    out: list[Path] = []
+    seen: set[Path] = set()
+    for raw in paths:
+        path = Path(raw)
+        items = sorted(path.glob("*.yaml")) if path.is_dir() else [path]
+        for item in items:
+            key = item.resolve()
+            if key not in seen:
+                seen.add(key)
+                out.append(item)
+    return out

@@ -38,9 +38,11 @@ import math
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import uuid
 import warnings
@@ -92,6 +94,7 @@ from .spec import ExperimentSpec
 __all__ = [
     "RunResult",
     "OutputDirError",
+    "RunDirError",
     "run_experiment",
     "rerender_report",
     "simulate_metrics",
@@ -108,6 +111,10 @@ BISECTION_TOL = 1e-6
 PROVENANCE_PACKAGES = ("numpy", "scipy", "pydantic", "rerun-sdk", "matplotlib", "pyarrow")
 #: Files that mark a directory as a previous run (only such directories, or empty ones, are replaced).
 _RUN_MARKERS = ("summary.json", "spec.yaml")
+
+
+class RunDirError(ValueError):
+    """A saved run directory is incomplete or damaged (the message names the file)."""
 
 
 class OutputDirError(Exception):
@@ -289,6 +296,32 @@ def _umask() -> int:
 
 
 @contextmanager
+def _signals_interrupt() -> Iterator[Callable[[], bool]]:
+    """Turn SIGINT, SIGTERM and SIGHUP into KeyboardInterrupt and remember that one arrived.
+
+    The staging directory is then removed on any of them, and an interrupt that some
+    library swallowed (matplotlib ignores exceptions raised in some callbacks) is still
+    noticed before the result is moved into place. Only in the main thread.
+    """
+    hit = [False]
+
+    def handler(signum: int, frame: Any) -> None:
+        hit[0] = True
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+            if sig is not None:
+                previous[sig] = signal.signal(sig, handler)
+    try:
+        yield lambda: hit[0]
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+@contextmanager
 def _staging(out_dir: Path) -> Iterator[Path]:
     """A temporary sibling of ``out_dir`` that replaces it atomically when the block succeeds."""
     out = Path(os.path.abspath(out_dir))
@@ -302,11 +335,17 @@ def _staging(out_dir: Path) -> Iterator[Path]:
                 f"{out_dir}: exists and is not a twolink run directory (no summary.json); "
                 "refusing to replace it"
             )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+    except OSError as err:
+        raise OutputDirError(f"{out_dir}: cannot create the output directory: {err.strerror or err}") from None
     try:
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run dir gets the usual mode
-        yield tmp
+        with _signals_interrupt() as interrupted:
+            yield tmp
+            if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
+                raise KeyboardInterrupt("interrupted")
         old = None
         if out.exists():
             old = out.parent / f"{out.name}.old-{uuid.uuid4().hex[:8]}"
@@ -884,41 +923,52 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
 
     Raises
     ------
-    FileNotFoundError
-        A needed file is missing (the message names it).
+    RunDirError
+        A needed file is missing or damaged (the message names it).
     """
     run_dir = Path(run_dir)
-    for name in ("summary.json", "spec.yaml"):
-        if not (run_dir / name).is_file():
-            raise FileNotFoundError(f"{run_dir}: no {name} (not a twolink run directory)")
-    summary = read_json(run_dir / "summary.json")
-    spec_dict = yaml.safe_load((run_dir / "spec.yaml").read_text(encoding="utf-8"))
-    p = RobotParameters(**summary["robot"])
-    kind = summary.get("kind", spec_dict.get("kind"))
+
+    def read(name: str, reader: Callable[[Path], Any], why_missing: str = "") -> Any:
+        path = run_dir / name
+        if not path.is_file():
+            raise RunDirError(f"{path}: missing" + (f" ({why_missing})" if why_missing else ""))
+        try:
+            return reader(path)
+        except Exception as err:  # noqa: BLE001 - any damage to a saved file is reported the same way
+            raise RunDirError(f"{path}: cannot be read: {type(err).__name__}: {err}") from None
+
+    summary = read("summary.json", read_json, "not a twolink run directory")
+    spec_dict = read("spec.yaml", lambda f: yaml.safe_load(f.read_text(encoding="utf-8")), "not a twolink run directory")
+    try:
+        p = RobotParameters(**summary["robot"])
+        kind = summary.get("kind", spec_dict.get("kind"))
+    except (KeyError, TypeError, AttributeError) as err:
+        raise RunDirError(f"{run_dir}: summary.json or spec.yaml is incomplete ({err})") from None
     events: list[dict[str, Any]] = []
-    if kind == "simulate":
-        for name in ("trajectory.parquet", "events.json"):
-            if not (run_dir / name).is_file():
-                raise FileNotFoundError(f"{run_dir}: no {name} (the run was made with outputs.dataset: false)")
-        events = read_json(run_dir / "events.json")
-        traj = trajectory_from_table(read_trajectory(run_dir / "trajectory.parquet"), events)
-        figures = simulate_figures(run_dir, traj, p, spec_dict, summary)
-    elif kind == "orbit_forces":
-        if (run_dir / "forces.parquet").is_file():
-            curves = _read_forces(run_dir / "forces.parquet")
+    try:
+        if kind == "simulate":
+            events = read("events.json", read_json, "deleted, or the run had outputs.dataset: false")
+            table = read("trajectory.parquet", read_trajectory, "deleted, or the run had outputs.dataset: false")
+            traj = trajectory_from_table(table, events)
+            figures = simulate_figures(run_dir, traj, p, spec_dict, summary)
+        elif kind == "orbit_forces":
+            if (run_dir / "forces.parquet").is_file():
+                curves = read("forces.parquet", _read_forces)
+            else:
+                curves = orbit_curves(ExperimentSpec.model_validate(spec_dict))
+            figures = orbit_figures(run_dir, curves, p)
+        elif kind == "sweep":
+            sweep = read("sweep.json", read_json)
+            for row in sweep["rows"]:
+                if (run_dir / row["dir"] / "summary.json").is_file():
+                    rerender_report(run_dir / row["dir"])
+            figures = sweep_figures(run_dir, sweep)
         else:
-            curves = orbit_curves(ExperimentSpec.model_validate(spec_dict))
-        figures = orbit_figures(run_dir, curves, p)
-    elif kind == "sweep":
-        if not (run_dir / "sweep.json").is_file():
-            raise FileNotFoundError(f"{run_dir}: no sweep.json")
-        sweep = read_json(run_dir / "sweep.json")
-        for row in sweep["rows"]:
-            if (run_dir / row["dir"] / "summary.json").is_file():
-                rerender_report(run_dir / row["dir"])
-        figures = sweep_figures(run_dir, sweep)
-    else:
-        raise ValueError(f"{run_dir}: unknown kind {kind!r}")
+            raise RunDirError(f"{run_dir}: unknown kind {kind!r} in summary.json")
+    except (KeyError, TypeError, ValueError) as err:
+        if isinstance(err, RunDirError):
+            raise
+        raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
     path = run_dir / "report.md"
     path.write_text(render_report(summary, spec_dict, events, figures), encoding="utf-8")
     return path
