@@ -80,3 +80,19 @@ def test_report_on_a_damaged_run_names_the_file(tmp_path: Path) -> None:
     (run / "events.json").write_text("[]")
     result = invoke("report", run)
     assert result.exit_code == 2 and "trajectory.parquet: missing" in result.stderr
+
+
+def test_nested_aliases_do_not_blow_up_validation(tmp_path: Path) -> None:
+    lines = ["a0: &a0 [1, 2, 3, 4, 5, 6, 7, 8, 9]"]
+    lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 9) + "]" for i in range(1, 12)]
+    spec = tmp_path / "lol.yaml"
+    spec.write_text("\n".join(lines) + "\nname: lol\n")
+    result = invoke("validate", spec)  # 9^12 leaves if expanded; must answer at once
+    assert result.exit_code == 2 and "unknown key" in result.stderr
+
+
+def test_a_repeated_override_is_blamed_on_the_last_one(tmp_path: Path) -> None:
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(DROP)
+    result = invoke("show", spec, "robot.m1=3", "robot.m1=-1")
+    assert result.exit_code == 2 and "(from override 'robot.m1=-1')" in result.stderr

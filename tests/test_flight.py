@@ -188,3 +188,16 @@ def test_soft_recovery_starts_at_the_landing_state_and_keeps_the_foot_down():
     m = hop_metrics(tr, P, ctrl, eq)
     assert m["outcome"] == "hopped"
     assert m["bounces_after_landing"] == 0 and m["landing_mode"] != "flight"
+
+
+def test_a_run_ending_at_take_off_keeps_a_row_in_flight():
+    """no_drift_cancellation at take-off: the liftoff event still has a flight row after it."""
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.44, 2.7)
+    ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque())
+    tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=4.0, max_step=0.01))
+    assert tr.outcome == "no_drift_cancellation" and tr.reason == "eq6_no_solution"
+    last = tr.events[-1]
+    assert last.mode_after is Mode.FLIGHT
+    assert tr.t[-1] == last.t and tr.mode[-1] is Mode.FLIGHT and tr.mode[-2] is not Mode.FLIGHT

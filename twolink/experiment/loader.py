@@ -175,11 +175,19 @@ def _mark(exc: yaml.MarkedYAMLError) -> str:
     return message
 
 
+#: Largest spec file read [bytes]; specs are a few hundred bytes.
+MAX_SPEC_BYTES = 1 << 20
+
+
 def _duplicate_keys(text: str, file: str) -> list[Problem]:
     """Keys given twice in one mapping (``yaml.safe_load`` silently keeps the last)."""
     problems: list[Problem] = []
+    visited: set[int] = set()  # aliases share nodes; walking each once keeps nested aliases linear
 
     def walk(node: yaml.Node, path: list[str]) -> None:
+        if id(node) in visited:
+            return
+        visited.add(id(node))
         if isinstance(node, yaml.MappingNode):
             seen: dict[str, int] = {}
             for key_node, value_node in node.value:
@@ -223,6 +231,8 @@ def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
     if p.is_dir():
         raise SpecError([Problem(file, "", "is a directory, not a spec file")])
     try:
+        if p.stat().st_size > MAX_SPEC_BYTES:
+            raise SpecError([Problem(file, "", f"file is larger than {MAX_SPEC_BYTES // 1024} KiB; not a spec")])
         text = p.read_text(encoding="utf-8")
     except UnicodeDecodeError:
         raise SpecError([Problem(file, "", "cannot read file: not UTF-8 text")]) from None
@@ -414,7 +424,7 @@ def _problems(exc: ValidationError, file: str) -> list[Problem]:
 def _from_override(problem: Problem, overrides: Sequence[tuple[str, str]]) -> Problem:
     """Note on a problem which override set the offending value."""
     path = problem.key_path.replace("[", ".").replace("]", "")
-    for key, text in overrides:
+    for key, text in reversed(overrides):  # the last override of a key is the one that counts
         if path and (path == key or path.startswith(key + ".") or key.startswith(path + ".")):
             return Problem(problem.file, problem.key_path,
                            f"{problem.message} (from override {text!r})")

@@ -107,6 +107,8 @@ __all__ = [
 FORCE_SAMPLES = 400
 #: Bisection stops when the amplitude bracket is narrower than this [rad].
 BISECTION_TOL = 1e-6
+#: Most robot frames drawn in one frames figure.
+MAX_FRAMES = 150
 #: Package versions recorded in the provenance (distribution names).
 PROVENANCE_PACKAGES = ("numpy", "scipy", "pydantic", "rerun-sdk", "matplotlib", "pyarrow")
 #: Files that mark a directory as a previous run (only such directories, or empty ones, are replaced).
@@ -488,10 +490,13 @@ def _simulate_figures(
         lo, hi = t0, t1
         what = "over the whole run" + (" (no hop)" if ctype == "hop" else " (no slide)" if ctype == "regulator" else "")
         ref = ""
+    if (hi - lo) / spacing > MAX_FRAMES:  # a tiny spacing would draw (and take) forever
+        asked, spacing = spacing, (hi - lo) / MAX_FRAMES
+        what += f" (outputs.frame_spacing {asked:g} s widened to draw at most {MAX_FRAMES} frames)"
     fig = frames_figure(traj, p, spacing=spacing, t_start=lo, t_end=hi,
-                        title=f"frames every {spacing:g} s{ref}")
+                        title=f"frames every {spacing:.3g} s{ref}")
     save_figure(fig, dest / "frames.png")
-    figures.append((f"The robot every {spacing:g} s {what}{ref}", "frames.png"))
+    figures.append((f"The robot every {spacing:.3g} s {what}{ref}", "frames.png"))
 
     fig = forces_time_figure(traj, p, title="Ground reaction force, cone margin and torque")
     save_figure(fig, dest / "forces_time.png")

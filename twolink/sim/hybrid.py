@@ -241,6 +241,7 @@ def simulate(
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
     while True:
+        pending: tuple[float, np.ndarray, Mode] | None = None
         phase = _Phase(p, controller, mode, direction)
         guards = mode_guards(p, mode, direction, phase.force)
         guards += list(getattr(controller, "guards", lambda m: [])(mode))
@@ -280,11 +281,15 @@ def simulate(
             rec.add(phase, np.array([t_ev]), y_ev[:, None])
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
             events.append(Event(t_ev, guard.kind, mode, new_mode, new_state.copy(), detail))
+            pending = (t_ev, new_state, new_mode)
             if on_transition is not None:
                 on_transition(t_ev, new_state, mode, new_mode)
+            pending = None
         except ControllerFailure as failure:
             outcome, message, reason = failure.outcome, failure.message, failure.reason
-            if not rec.t:
+            if pending is not None:  # keep a row on the far side of the event that was entered
+                rec.add_unevaluated(*pending)
+            elif not rec.t:
                 rec.add_unevaluated(t, state, mode)
             break
         switch_times.append(t_ev)
