@@ -32,3 +32,36 @@ def test_interior_minima_excludes_end_points():
     foot = np.sin(np.pi * s) * (1.2 - np.cos(4 * np.pi * s))
     lows = interior_minima(foot)
     assert lows.size == 1 and lows[0] == pytest.approx(foot[50])
+
+
+def test_every_reported_metric_is_known_and_typos_are_refused(tmp_path):
+    from click.testing import CliRunner
+    from helpers import FORCES_SPEC, SWEEP_SPEC
+
+    from twolink.cli import main
+    from twolink.experiment.loader import load_spec
+    from twolink.experiment.metrics import known_metrics, known_outcomes
+    from twolink.experiment.runner import run_experiment
+
+    hop = (
+        "name: hop\ninitial: {equilibrium: true}\n"
+        "controller: {type: hop, orbit: {amplitude: 0.54, phase: 2.7, allow_under_ground: true}, torque_limit: 500}\n"
+        "simulation: {t_final: 1.3}\noutputs: {recording: false, report: false}\n"
+    )
+    slide = ("name: slide\ninitial: {on_orbit: true}\ncontroller: {type: regulator, orbit: {amplitude: 0.15}}\n"
+             "simulation: {t_final: 1.5}\noutputs: {recording: false, report: false}\n")
+    for i, text in enumerate((hop, slide, FORCES_SPEC, SWEEP_SPEC)):
+        path = tmp_path / f"s{i}.yaml"
+        path.write_text(text)
+        spec = load_spec(path)
+        summary = run_experiment(spec, tmp_path / f"out{i}", quiet=True).summary
+        assert set(summary["metrics"]) <= known_metrics(spec.kind, spec.controller.type), text
+        assert summary["outcome"] in known_outcomes(spec.kind)
+    assert summary["metrics"]  # the last (sweep) ran
+    typo = tmp_path / "typo.yaml"
+    typo.write_text(hop + "expect:\n  - {metric: advnce, min: 0.3}\n")
+    result = CliRunner().invoke(main, ["validate", str(typo)])
+    assert result.exit_code == 2 and "expect[0].metric" in result.stderr and "did you mean 'advance'" in result.stderr
+    typo.write_text(hop + "expect:\n  - {metric: outcome, equals: hoped}\n")
+    result = CliRunner().invoke(main, ["validate", str(typo)])
+    assert result.exit_code == 2 and "did you mean 'hopped'" in result.stderr

@@ -128,6 +128,7 @@ def check_buildable(spec: ExperimentSpec) -> None:
     """
     from .loader import sweep_points  # the loader does not import this module
 
+    _check_expectations(spec)
     if spec.kind == "simulate":
         build(spec)
     elif spec.kind == "orbit_forces":
@@ -147,3 +148,25 @@ def check_buildable(spec: ExperimentSpec) -> None:
                 check_buildable(point)
             except BuildError as err:
                 raise BuildError(f"sweep.values[{i}]", f"{err.key}: {err.message}") from None
+
+
+def _check_expectations(spec: ExperimentSpec) -> None:
+    """Each ``expect`` entry names a metric this kind of run reports (and a possible outcome)."""
+    import difflib
+
+    from .metrics import known_metrics, known_outcomes
+
+    names = known_metrics(spec.kind, spec.controller.type)
+    for i, e in enumerate(spec.expect):
+        root = e.metric.split(".", 1)[0]
+        if e.metric == "outcome":
+            outcomes = known_outcomes(spec.kind)
+            if e.equals is not None and e.equals not in outcomes:
+                close = difflib.get_close_matches(str(e.equals), sorted(outcomes), n=1)
+                hint = f"; did you mean {close[0]!r}?" if close else f" (one of {', '.join(sorted(outcomes))})"
+                raise BuildError(f"expect[{i}].equals", f"{e.equals!r} is not an outcome of a {spec.kind} run{hint}")
+        elif root not in names:
+            close = difflib.get_close_matches(root, sorted(names), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            what = spec.kind if spec.kind != "simulate" else f"{spec.controller.type} run"
+            raise BuildError(f"expect[{i}].metric", f"{e.metric!r} is not a metric of a {what}{hint}")

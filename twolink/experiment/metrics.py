@@ -201,3 +201,56 @@ def hop_metrics(
     else:
         out["outcome"] = "landed_not_recovered"
     return out
+
+
+# --------------------------------------------------------------------------- names
+
+#: Metric names (top level of summary.json's metrics) of every simulated run.
+COMMON_METRICS = frozenset({
+    "sim_outcome", "message", "reason", "t_end", "event_counts", "time_in_mode", "x_initial",
+    "x_final", "max_foot_height", "min_joint_height", "min_tip_height", "energy_initial",
+    "energy_final", "energy_change", "left_ground", "torque_saturated_fraction",
+})
+TRACKING_METRICS = frozenset({
+    "tracking_window_start", "tracking_window_end", "max_tracking_error_theta1",
+    "rms_tracking_error_theta1", "max_tracking_error_theta2", "rms_tracking_error_theta2",
+})
+SLIDE_METRICS = frozenset({
+    "slide_count", "slide_directions", "slide_direction", "distance_per_cycle", "slide_interval",
+    "average_speed", "orbit_period",
+})
+HOP_METRICS = frozenset({
+    "hops", "landings", "takeoff_time", "takeoff_state", "takeoff_from", "takeoff_L_com", "plan", "n",
+    "leg_rotation", "planned_time_of_flight", "planned_delta_theta1", "min_clearance_foot",
+    "min_clearance_joint", "min_clearance_tip", "L_com_drift", "max_torque_flight", "landing_time",
+    "time_of_flight", "delta_theta1", "delta_theta2", "landing_error_theta1", "landing_error_theta2",
+    "landing_mode", "landing_impulse", "advance", "bounces_after_landing", "flight_time_after_landing",
+    "final_distance_from_equilibrium", "final_rate_norm", "slides_before_takeoff", "takeoff_tracking_error",
+})
+ORBIT_FORCE_METRICS = frozenset({
+    "orbits", "cone_exit_amplitude", "negative_fy_amplitude", "largest_valid_amplitude",
+    "scan_min", "scan_max", "scan_steps", "scan_valid",
+})
+SWEEP_METRICS = frozenset({"parameter", "n_points", "point_columns", "outcome_counts", "values_by_outcome", "points"})
+
+#: Outcomes a run of each kind can end with (the summary's top-level ``outcome``).
+SIMULATION_OUTCOMES = frozenset({
+    "completed", "fell", "chattering", "controller_singular", "no_drift_cancellation",
+    "integration_failed", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
+    "landed_off_configuration", "landed_not_recovered",
+})
+
+
+def known_metrics(kind: str, controller: str) -> frozenset[str]:
+    """Top-level metric names a run of this kind and controller type can report."""
+    if kind == "orbit_forces":
+        return ORBIT_FORCE_METRICS
+    if kind == "sweep":
+        return SWEEP_METRICS
+    extra = {"regulator": TRACKING_METRICS | SLIDE_METRICS, "hop": TRACKING_METRICS | HOP_METRICS}
+    return COMMON_METRICS | extra.get(controller, frozenset())
+
+
+def known_outcomes(kind: str) -> frozenset[str]:
+    """Outcomes a run of this kind can end with."""
+    return SIMULATION_OUTCOMES if kind == "simulate" else frozenset({"completed"})

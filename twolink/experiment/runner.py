@@ -397,6 +397,10 @@ def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tu
     )
     outcome = traj.outcome
     ctype = spec.controller.type
+    limit = getattr(spec.controller, "torque_limit", None)
+    if limit is not None:
+        finite = traj.u[np.isfinite(traj.u)]
+        metrics["torque_saturated_fraction"] = float(np.mean(np.abs(finite) >= limit * (1 - 1e-12))) if finite.size else None
     if ctype == "regulator":
         metrics.update(tracking_metrics(traj, min(2.0, spec.simulation.t_final / 2.0)))
         metrics.update(slide_metrics(traj, setup.orbit.period))
