@@ -16,3 +16,9 @@ controller:
 
 simulation:
   t_final: 1.0           # [s]
+
+expect:
+  - metric: outcome
+    equals: fell             # unactuated, the robot collapses after landing
+  - metric: event_counts.touchdown
+    min: 1

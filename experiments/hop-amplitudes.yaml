@@ -30,3 +30,9 @@ sweep:
 
 outputs:
   recording: false
+
+expect:
+  - metric: outcome_counts.hopped   # the hopping window of the README and hop.yaml
+    min: 3
+  - metric: outcome_counts.slid
+    min: 1

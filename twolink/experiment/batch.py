@@ -124,8 +124,10 @@ def run_batch(
             if on_result:
                 on_result(row)
     else:
+        from .runner import _signals_interrupt
+
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
+        with _signals_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
                 pool.submit(_run_one, spec_path, out_dir): spec_path for spec_path, out_dir in targets
             }
@@ -140,6 +142,11 @@ def run_batch(
                     if on_result:
                         on_result(row)
             except BaseException:
+                # Stop the running workers too: SIGTERM makes each discard its staging directory
+                # (see runner._signals_interrupt) instead of finishing and replacing a result.
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    if process.is_alive():
+                        process.terminate()
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
     return [results[str(p)] for p in specs if str(p) in results]

@@ -120,7 +120,7 @@ def build(spec: ExperimentSpec) -> Setup:
     return Setup(p, controller, state, options, eq, orbit, design)
 
 
-def check_buildable(spec: ExperimentSpec) -> None:
+def check_buildable(spec: ExperimentSpec, expectations: bool = True) -> None:
     """Raise `BuildError` when a valid spec cannot be built (what ``twolink run`` would refuse).
 
     simulate: everything `build` makes; orbit_forces: the equilibrium and every analysed
@@ -128,7 +128,8 @@ def check_buildable(spec: ExperimentSpec) -> None:
     """
     from .loader import sweep_points  # the loader does not import this module
 
-    _check_expectations(spec)
+    if expectations:
+        _check_expectations(spec)
     if spec.kind == "simulate":
         build(spec)
     elif spec.kind == "orbit_forces":
@@ -145,7 +146,7 @@ def check_buildable(spec: ExperimentSpec) -> None:
     else:
         for i, point in enumerate(sweep_points(spec)):
             try:
-                check_buildable(point)
+                check_buildable(point, expectations=False)  # a sweep's expect is on its own summary
             except BuildError as err:
                 raise BuildError(f"sweep.values[{i}]", f"{err.key}: {err.message}") from None
 

@@ -492,7 +492,13 @@ class Expectation(_Spec):
                 ok = isinstance(value, str) and isinstance(self.equals, str) and value == self.equals
             else:
                 ok = bool(value == self.equals)
-            return None if ok else f"{name} = {_fmt(value)}, expected {_fmt(self.equals)}"
+            if ok:
+                return None
+            shown, wanted = _fmt(value), _fmt(self.equals)
+            if shown == wanted:  # floats equal to 6 digits: show them in full, and the remedy
+                shown, wanted = repr(value), repr(self.equals)
+                return f"{name} = {shown}, expected exactly {wanted} (use approx and tol for floats)"
+            return f"{name} = {shown}, expected {wanted}"
         number = _as_number(value)
         if number is None:
             return f"{name} = {_fmt(value)} is not a number"

@@ -367,6 +367,8 @@ def _event_details(detail: Mapping[str, Any]) -> str:
             parts.append(f"cone edge {value}")
         elif key == "impulse":
             parts.append(f"impulse {format_value(value, 4)} N s")
+        elif key == "rebound":
+            parts.append("rebounds: the foot leaves the ground again at once")
         else:
             parts.append(f"{key} {format_value(value, 4)}")
     return ", ".join(parts)

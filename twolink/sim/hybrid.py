@@ -141,6 +141,8 @@ def _after_event(
         new_mode, new_dir = consistent_ground_mode(p, post, u)
         if new_mode is Mode.SLIDE:
             detail["direction"] = new_dir
+        elif new_mode is Mode.FLIGHT:
+            detail["rebound"] = True  # holding the foot down would need Fy < 0: it leaves at once
         return new_mode, new_dir, post, detail
     raise AssertionError(f"unhandled guard kind {guard.kind}")
 
