@@ -61,6 +61,7 @@ import pyarrow.parquet as pq
 import yaml
 
 from .. import __version__
+from ..control.orbit_forces import FORCE_SAMPLES, amplitude_scan, force_stats
 from ..control.stance import orbit_ground_force, wrap_angle
 from ..control.zero_dynamics import OrbitError, equilibrium, make_orbit
 from ..model.parameters import RobotParameters
@@ -103,10 +104,6 @@ __all__ = [
     "provenance",
 ]
 
-#: Samples per orbit period for the ground-force curves (Figure 4).
-FORCE_SAMPLES = 400
-#: Bisection stops when the amplitude bracket is narrower than this [rad].
-BISECTION_TOL = 1e-6
 #: Most robot frames drawn in one frames figure.
 MAX_FRAMES = 150
 #: Package versions recorded in the provenance (distribution names).
@@ -537,23 +534,6 @@ def _run_simulate(
 # --------------------------------------------------------------------------- orbit_forces
 
 
-def _orbit_force_stats(p: RobotParameters, F: np.ndarray) -> dict[str, Any]:
-    fx, fy = F[:, 0], F[:, 1]
-    margin = p.mu_s * fy - np.abs(fx)
-    out = margin < 0
-    sides = [s for s, sel in (("left", out & (fx < 0)), ("right", out & (fx > 0))) if sel.any()]
-    return {
-        "min_cone_margin": float(margin.min()),
-        "min_Fy": float(fy.min()), "max_Fy": float(fy.max()),
-        "min_Fx": float(fx.min()), "max_Fx": float(fx.max()),
-        "leaves_cone": bool(out.any()),
-        "leaves_cone_sides": sides,
-        "leaves_cone_side": "both" if len(sides) == 2 else sides[0] if sides else "none",
-        "needs_negative_Fy": bool((fy < 0).any()),
-        "fraction_outside_cone": float(out.mean()),
-    }
-
-
 def orbit_curves(spec: ExperimentSpec) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """(amplitude, t, F) of one period of each ``analysis.amplitudes`` orbit (pinned foot)."""
     p = spec.robot.to_parameters()
@@ -573,62 +553,12 @@ def orbit_curves(spec: ExperimentSpec) -> list[tuple[float, np.ndarray, np.ndarr
     return curves
 
 
-def _bisect(f: Callable[[float], bool], lo: float, hi: float) -> float:
-    """Smallest amplitude in (lo, hi] where ``f`` is true, given f(lo) false and f(hi) true."""
-    while hi - lo > BISECTION_TOL:
-        mid = 0.5 * (lo + hi)
-        if f(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
 def _scan(spec: ExperimentSpec) -> tuple[dict[str, Any], dict[str, list]]:
-    """Scan amplitudes for the first cone exit and the first Fy < 0, refined by bisection."""
-    p = spec.robot.to_parameters()
-    phi = spec.controller.phi
+    """`amplitude_scan` over ``analysis.scan``, with the scan's settings in the result."""
     scan = spec.analysis.scan
-    cache: dict[float, tuple[float, float] | None] = {}
-
-    def stats(a: float) -> tuple[float, float] | None:
-        if a not in cache:
-            try:
-                orbit = make_orbit(p, phi, a, 0.0)
-            except OrbitError:
-                cache[a] = None
-            else:
-                _, F = orbit_ground_force(p, orbit, FORCE_SAMPLES)
-                cache[a] = (float(np.min(p.mu_s * F[:, 1] - np.abs(F[:, 0]))), float(np.min(F[:, 1])))
-        return cache[a]
-
-    amps = [float(a) for a in np.linspace(scan.min, scan.max, scan.steps)]
-    table: dict[str, list] = {"amplitude": [], "min_cone_margin": [], "min_Fy": []}
-    for a in amps:
-        s = stats(a)
-        if s is not None:
-            table["amplitude"].append(a)
-            table["min_cone_margin"].append(s[0])
-            table["min_Fy"].append(s[1])
-    valid = table["amplitude"]
-    result: dict[str, Any] = {
-        "scan_min": scan.min, "scan_max": scan.max, "scan_steps": scan.steps,
-        "scan_valid": len(valid), "largest_valid_amplitude": max(valid) if valid else None,
-    }
-    for key, col in (("cone_exit_amplitude", "min_cone_margin"), ("negative_fy_amplitude", "min_Fy")):
-        index = 1 if col == "min_Fy" else 0
-        k = next((i for i, v in enumerate(table[col]) if v < 0), None)
-        if k is None:
-            result[key] = None
-            continue
-        hi = valid[k]
-        lo = valid[k - 1] if k > 0 else 0.0
-        s_lo = stats(lo)
-        if s_lo is None or s_lo[index] < 0:
-            result[key] = hi  # no bracket below the first scanned amplitude: report that one
-            continue
-        result[key] = _bisect(lambda a: (stats(a) or (0.0, 0.0))[index] < 0, lo, hi)
-    return result, table
+    amplitudes = np.linspace(scan.min, scan.max, scan.steps)
+    result, table = amplitude_scan(spec.robot.to_parameters(), spec.controller.phi, amplitudes)
+    return {"scan_min": scan.min, "scan_max": scan.max, "scan_steps": scan.steps, **result}, table
 
 
 def _write_forces(path: Path, curves: Sequence[tuple[float, np.ndarray, np.ndarray]]) -> None:
@@ -778,7 +708,7 @@ def _execute(
         orbits = []
         for a, t, F in curves:
             period = float(t[-1] - t[0])
-            orbits.append({"amplitude": a, "period": period, **_orbit_force_stats(p, F)})
+            orbits.append({"amplitude": a, "period": period, **force_stats(p, F)})
         scan, table = _scan(spec)
         metrics = {**scan, "orbits": orbits}
         if spec.outputs.dataset:
