@@ -210,7 +210,7 @@ def test_vanishing_decoupling_term_ends_the_run_as_controller_singular():
 def test_amplitude_scan_brackets_the_first_cone_exit_and_negative_fy():
     from twolink.control.orbit_forces import amplitude_scan, force_stats
 
-    result, table = amplitude_scan(P, PHI, np.linspace(0.02, 0.45, 12))
+    result, table = amplitude_scan(P, PHI, np.linspace(0.02, 0.5, 12))
     for key, leaves in (("cone_exit_amplitude", lambda s: s["leaves_cone"]),
                         ("negative_fy_amplitude", lambda s: s["needs_negative_Fy"])):
         a = result[key]
@@ -218,4 +218,4 @@ def test_amplitude_scan_brackets_the_first_cone_exit_and_negative_fy():
         above = force_stats(P, orbit_ground_force(P, make_orbit(P, PHI, a + 1e-4))[1])
         assert not leaves(below) and leaves(above), key
     assert result["cone_exit_amplitude"] < result["negative_fy_amplitude"]
-    assert len(table["amplitude"]) == result["scan_valid"] < 12  # 0.45 rad is under the ground
+    assert len(table["amplitude"]) == result["scan_valid"] < 12  # 0.5 rad puts the tip under the ground
