@@ -155,6 +155,7 @@ def test_plan_is_the_gentlest_feasible_and_more_coefficients_never_cost_more(hop
     one = plan_flight(P, 0.0, s0, coefficients=1)
     two = plan_flight(P, 0.0, s0, coefficients=2)
     assert len(two.coefficients) == 2
+    assert one.psi_g_quadrature == pytest.approx(one.psi_g, abs=1e-10)  # closed form checked by quadrature
     assert two.effort <= one.effort * (1 + 1e-9)
     assert two.predicted_clearance > 0 and one.predicted_clearance > 0
     # theta2_d meets its boundary conditions

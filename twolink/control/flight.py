@@ -40,7 +40,7 @@ from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
 from ..model.contact import flight_dynamics
-from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase
+from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
 from ..model.kinematics import positions, velocities
 from ..model.parameters import RobotParameters
 from .base import ControllerFailure
@@ -136,6 +136,7 @@ class FlightPlan:
     vcom0: tuple[float, float]
     predicted_clearance: float
     poly: Polynomial = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+    psi_g_quadrature: float = float("nan")
 
     @property
     def t_landing(self) -> float:
@@ -174,7 +175,8 @@ class FlightPlan:
         return {
             "effort": self.effort,
             "t_takeoff": self.t_takeoff, "time_of_flight": self.T, "t_landing": self.t_landing,
-            "p_theta1": self.p_theta1, "geometric_phase": self.psi_g, "U": list(self.U),
+            "p_theta1": self.p_theta1, "geometric_phase": self.psi_g,
+            "geometric_phase_quadrature": self.psi_g_quadrature, "U": list(self.U),
             "n": self.n, "j": self.j, "leg_rotation": self.leg_rotation,
             "delta_theta1": self.delta_theta1, "coefficients": list(self.coefficients),
             "predicted_clearance": self.predicted_clearance,
@@ -368,6 +370,7 @@ def plan_flight(
             return FlightPlan(
                 t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
                 tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
+                geometric_phase_quadrature(p),
             )
     raise ControllerFailure(
         "no_drift_cancellation",

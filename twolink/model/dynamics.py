@@ -138,3 +138,16 @@ def geometric_phase(p: RobotParameters) -> float:
     a = p.c2 + p.c3
     b = 2.0 * p.c4
     return -math.pi + math.pi * (p.c2 - p.c3) / math.sqrt(a * a - b * b)
+
+
+def geometric_phase_quadrature(p: RobotParameters) -> float:
+    """psi_g by adaptive quadrature of the second term of Eq. 5 over theta2 in [0, 2 pi] [rad].
+
+    An independent check of `geometric_phase` (the flight planner records both).
+    """
+    from scipy.integrate import quad
+
+    def integrand(theta2: float) -> float:
+        return (p.c4 * math.cos(theta2) - p.c3) / (p.c2 + p.c3 - 2.0 * p.c4 * math.cos(theta2))
+
+    return float(quad(integrand, 0.0, 2.0 * math.pi, epsabs=1e-13, epsrel=1e-13)[0])
