@@ -225,8 +225,8 @@ def predicted_motion(
 #: Samples of the predicted flight used for clearance checks.
 _CLEARANCE_SAMPLES = 401
 #: Slack on the foot's predicted height near take-off and landing, where it is at the ground [m]
-#: (the prediction integrates Eq. 5 numerically; 10 um is far below any physical clearance).
-_FOOT_SLACK = 1e-5
+#: (the prediction integrates Eq. 5 by cumulative Simpson, accurate to ~1e-10 m here).
+_FOOT_SLACK = 1e-8
 
 
 def interior_minima(h: np.ndarray) -> np.ndarray:
@@ -241,15 +241,17 @@ def clearance_margins(
 ) -> tuple[np.ndarray, float]:
     """(constraint vector >= 0 when the plan clears the ground by ``margin``, clearance [m]).
 
-    The joint and the tip must stay ``margin`` above the ground for the whole flight; the
-    foot, which is on the ground at take-off and landing, must stay above
-    margin * 4 s (1 - s). The clearance is the lowest of the joint's and tip's heights and
-    of the foot's interior local minima (its near-touches, not its end points).
+    The joint and the tip must stay ``margin`` above the ground for the whole flight. The
+    foot is on the ground at take-off and landing and leaves it with zero vertical velocity
+    and acceleration (height ~ s^3), so it must stay above margin * (4 s (1 - s))^3: the full
+    margin mid-flight, tapering to zero where it leaves and meets the ground. The clearance
+    is the lowest of the joint's and tip's heights and of the foot's interior local minima
+    (its near-touches, not its end points).
     """
     tau, _, hts = predicted_motion(p, poly, T, p_theta1, theta1_0, com0, vcom0, samples=_CLEARANCE_SAMPLES)
     s = tau / T
     foot, joint, tip = hts
-    cons = np.concatenate([foot - margin * 4.0 * s * (1.0 - s) + _FOOT_SLACK, joint - margin, tip - margin])
+    cons = np.concatenate([foot - margin * (4.0 * s * (1.0 - s)) ** 3 + _FOOT_SLACK, joint - margin, tip - margin])
     lows = interior_minima(foot)
     clearance = float(min(joint.min(), tip.min(), lows.min() if lows.size else np.inf))
     return cons, clearance
@@ -292,7 +294,7 @@ def _minimise_effort(
 
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
-    min_clearance: float = 0.0, ddtheta2_0: float | None = None,
+    min_clearance: float = 0.01, ddtheta2_0: float | None = None,
 ) -> FlightPlan:
     """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
 
@@ -355,7 +357,7 @@ def plan_flight(
         for c in roots:
             poly = make_poly(c)
             cons, clearance = clearance_margins(p, poly, T, p_theta1, th1_0, com0, vcom0, min_clearance)
-            best_clearance = max(best_clearance, float(cons.min()) + min_clearance)
+            best_clearance = max(best_clearance, float(cons.min()))
             if cons.min() >= 0.0:
                 feasible.append((effort(poly, T), clearance, c))
         if coefficients > 1:
@@ -364,7 +366,8 @@ def plan_flight(
                 if opt is not None:
                     feasible.append(opt)
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
-                     + (f", lowest height at best {best_clearance:.3g} m" if roots else ""))
+                     + (f", the best misses the clearance bound by {-best_clearance:.3g} m"
+                        if roots and best_clearance < 0 else ""))
         if feasible:
             _, clearance, c = min(feasible, key=lambda f: f[0])
             return FlightPlan(

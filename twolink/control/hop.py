@@ -51,7 +51,7 @@ class HopController:
 
     def __init__(
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
-        n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.0,
+        n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.01,
         match_takeoff_acceleration: bool = True, recovery_time: float = 0.0,
     ):
         self.p = excite.p

@@ -293,7 +293,7 @@ class FlightSpec(_Spec):
     alpha1: Positive = 10.0
     alpha2: Positive = 25.0
     coefficients: Annotated[int, BeforeValidator(_not_bool), Field(ge=1, le=4)] = 1
-    min_clearance: NonNegative = 0.0
+    min_clearance: NonNegative = 0.01
 
 
 class ZeroControllerSpec(_Spec):
