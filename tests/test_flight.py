@@ -202,3 +202,37 @@ def test_a_run_ending_at_take_off_keeps_a_row_in_flight():
     last = tr.events[-1]
     assert last.mode_after is Mode.FLIGHT
     assert tr.t[-1] == last.t and tr.mode[-1] is Mode.FLIGHT and tr.mode[-2] is not Mode.FLIGHT
+
+
+def test_hop_controller_can_be_reused_for_a_second_run():
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.54, 2.7, allow_under_ground=True)
+    ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque(),
+                         recovery_time=0.1)
+    options = SimulationOptions(t_final=1.5, max_step=0.01)
+    first = simulate(P, ctrl, eq.state(), options)
+    second = simulate(P, ctrl, eq.state(), options)
+    assert [e.kind for e in first.events] == [e.kind for e in second.events]
+    assert np.array_equal(first.state, second.state)
+    assert len(ctrl.plans) == 1 and len(ctrl.landings) == 1
+
+
+def test_an_early_touchdown_is_in_the_event_list():
+    """A foot that lands before the planned time ends the run as fell, and the touchdown is listed."""
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.54, 2.7, allow_under_ground=True)
+    ctrl = HopController(StanceRegulator(P, design, orbit), StanceRegulator(P, design, eq), ComputedTorque())
+    real = ctrl.on_transition
+
+    def shortened(t, state, before, after):  # plan a flight 20 % longer than the ballistic one
+        real(t, state, before, after)
+        if after is Mode.FLIGHT and before is not None and before is not Mode.FLIGHT:
+            import dataclasses
+            ctrl._plan = dataclasses.replace(ctrl._plan, T=ctrl._plan.T * 1.2)
+
+    ctrl.on_transition = shortened
+    tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=2.0, max_step=0.01))
+    assert tr.outcome == "fell" and tr.reason == "early_touchdown"
+    assert tr.events[-1].kind == "touchdown" and tr.events[-1].detail["ended"] == "fell"

@@ -65,3 +65,18 @@ def test_every_reported_metric_is_known_and_typos_are_refused(tmp_path):
     typo.write_text(hop + "expect:\n  - {metric: outcome, equals: hoped}\n")
     result = CliRunner().invoke(main, ["validate", str(typo)])
     assert result.exit_code == 2 and "did you mean 'hopped'" in result.stderr
+
+
+def test_counts_include_zero_and_sub_keys_are_checked(tmp_path):
+    from click.testing import CliRunner
+
+    from twolink.cli import main
+
+    slide = ("name: slide\ninitial: {on_orbit: true}\ncontroller: {type: regulator, orbit: {amplitude: 0.15}}\n"
+             "simulation: {t_final: 1.0}\noutputs: {recording: false, report: false}\n")
+    spec = tmp_path / "slide.yaml"
+    spec.write_text(slide + "expect:\n  - {metric: event_counts.liftoff, max: 0}\n")
+    assert CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "o")]).exit_code == 0
+    spec.write_text(slide + "expect:\n  - {metric: event_counts.tuchdown, max: 0}\n")
+    result = CliRunner().invoke(main, ["validate", str(spec)])
+    assert result.exit_code == 2 and "did you mean 'event_counts.touchdown'" in result.stderr

@@ -12,7 +12,6 @@ import pytest
 from twolink.control.base import ZeroTorque
 from twolink.model.dynamics import angular_momentum_com, energy
 from twolink.model.kinematics import positions
-from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode, make_state
 from twolink.outputs import dataset as ds
 from twolink.sim.hybrid import SimulationOptions, simulate

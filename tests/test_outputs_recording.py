@@ -14,11 +14,7 @@ import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
 
-from twolink.control.base import ZeroTorque
-from twolink.model.parameters import RobotParameters
-from twolink.model.state import make_state
 from twolink.outputs.recording import MODE_CODES, TIMELINE, mass_radii, write_recording
-from twolink.sim.hybrid import SimulationOptions, simulate
 
 RERUN = Path(sys.executable).parent / "rerun"
 

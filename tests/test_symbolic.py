@@ -215,7 +215,7 @@ def pinned():
 def test_eq3_momentum_on_constraint() -> None:
     d, phi, L, p1, dp1, on = pinned()
     m1, m2, m3, l1, l2, g = d.params
-    t1, dt1 = d.q[2], d.dq[2]
+    dt1 = d.dq[2]
     eq3 = ((m2 + m3) * l1**2 - m3 * l2**2) * dt1
     assert sp.simplify(p1.subs(on) - eq3) == 0
     # matches the implementation's constant

@@ -115,6 +115,14 @@ _quiet_option = click.option("-q", "--quiet", "sub_quiet", is_flag=True, help="P
 _verbose_option = click.option("-v", "--verbose", "sub_verbose", is_flag=True, help="Print more detail.")
 
 
+def _interrupt_exit_code(exc: KeyboardInterrupt) -> int:
+    """128 + the signal's number when the interrupt came from a signal handler (see runner), else 130."""
+    import signal
+
+    name = str(exc)
+    return 128 + signal.Signals[name].value if name in signal.Signals.__members__ else 130
+
+
 def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
     click.echo(f"twolink {command}: error: {type(exc).__name__}: {exc}", err=True)
     if verbose:
@@ -163,10 +171,10 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     except OutputDirError as error:
         click.echo(f"twolink run: {error}", err=True)
         ctx.exit(EXIT_INVALID)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         where = f"; {target} was left as it was" if target is not None else ""
         click.echo(f"\ntwolink run: interrupted{where}", err=True)
-        ctx.exit(130)
+        ctx.exit(_interrupt_exit_code(exc))
     except Exception as exc:  # noqa: BLE001 - the run machinery broke: one message, exit 1
         _internal_error("run", exc, verbose)
         ctx.exit(EXIT_FAILED)
@@ -198,9 +206,9 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
     except RunDirError as error:
         click.echo(str(error), err=True)
         ctx.exit(EXIT_INVALID)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         click.echo("\ntwolink report: interrupted", err=True)
-        ctx.exit(130)
+        ctx.exit(_interrupt_exit_code(exc))
     except Exception as exc:  # noqa: BLE001
         _internal_error("report", exc, verbose)
         ctx.exit(EXIT_FAILED)
@@ -236,9 +244,9 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
         ctx.exit(EXIT_INVALID)
     try:
         rows = run_batch(specs, out_root, jobs=jobs, on_result=on_result)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         click.echo("\ntwolink batch: interrupted", err=True)
-        ctx.exit(130)
+        ctx.exit(_interrupt_exit_code(exc))
     code = exit_code(rows)
     if not quiet:
         click.echo(format_table(rows))

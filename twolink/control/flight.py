@@ -300,12 +300,13 @@ def plan_flight(
 
     For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c with
     D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change with
-    brentq. Of the roots whose predicted motion keeps every mass higher than
-    ``min_clearance`` [m] (see `clearance_margins`; the foot is at the ground at both ends),
-    the one of least effort int theta2_d''^2 dt is taken: the gentlest leg motion that cancels
-    the drift. With ``coefficients`` > 1 further bumps s^k s^2 (1 - s)^2 are added and
-    SLSQP lowers the effort further under the same constraints. ``ddtheta2_0`` [rad/s^2],
-    when given, is matched by theta2_d''(0) so the torque does not jump at take-off.
+    brentq. Of the roots whose predicted motion clears the ground by ``min_clearance`` [m]
+    (`clearance_margins`: the joint and tip always, the foot with a bound that tapers to
+    take-off and landing), the one of least effort int theta2_d''^2 dt is taken: the
+    gentlest leg motion that cancels the drift. With ``coefficients`` > 1 further bumps
+    s^k b(s) are added (b as in the module docstring) and SLSQP lowers the effort further
+    under the same constraints. ``ddtheta2_0`` [rad/s^2], when given, is matched by
+    theta2_d''(0) so the torque does not jump at take-off (then b = s^3 (1 - s)^2).
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan

@@ -3,7 +3,8 @@
 Phases (Section 3.2): before the first take-off the stance regulator follows an orbit of
 Eqs. 1-4; at every take-off a `FlightPlan` is made (Eqs. 5-6) and tracked by computed
 torque; after touchdown the regulator steers to the equilibrium (w = the equilibrium
-point, as in the paper's Figure 7).
+point, as in the paper's Figure 7) or, with ``recovery_time`` > 0, along an `Approach`
+that leaves the landing state smoothly.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ class HopController:
     coefficients : int
         Number of bump coefficients of theta2_d (see `plan_flight`).
     min_clearance : float
-        Lowest predicted height [m] a flight plan may give any mass.
+        Clearance [m] a flight plan must keep (see `twolink.control.flight.clearance_margins`).
     recovery_time : float
         0 (the paper): after landing the regulator steers straight to the equilibrium. > 0: its
         reference starts at the landing state and settles on the equilibrium with this time
@@ -62,11 +63,18 @@ class HopController:
         self.plans: list[FlightPlan] = []
         self.landings: list[float] = []
         self._plan: FlightPlan | None = None
+        self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
+
+    def reset(self) -> None:
+        """Forget earlier runs (the simulator calls this through ``on_transition`` at the start)."""
+        self.plans, self.landings, self._plan, self._recovery = [], [], None, None
 
     @property
     def stance(self) -> StanceRegulator:
         """The excitation regulator until the first take-off, the recovery regulator after it."""
-        return self.recover if self.plans else self.excite
+        if not self.plans:
+            return self.excite
+        return self._recovery or self.recover
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         if mode is Mode.FLIGHT and self._plan is not None:
@@ -74,6 +82,8 @@ class HopController:
         return self.stance(t, state, mode)
 
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
+        if before is None:  # the start of a run
+            self.reset()
         if before is not Mode.FLIGHT and after is Mode.FLIGHT:  # a take-off from the ground
             acc0 = None
             if self.match_takeoff_acceleration and before is not None:
@@ -97,7 +107,7 @@ class HopController:
         self.landings.append(t)
         self._plan = None
         if self.recovery_time > 0.0:
-            self.recover = self._approach_from(t, state)
+            self._recovery = self._approach_from(t, state)
 
     def _approach_from(self, t: float, state: np.ndarray) -> StanceRegulator:
         """The recovery regulator with an `Approach` reference from the landing state."""

@@ -14,13 +14,13 @@ import os
 import time
 import traceback
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..outputs.report import format_value
-from .build import BuildError
+from .build import BuildError, check_buildable
 from .loader import SpecError, expand_specs, load_spec
 
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
@@ -60,7 +60,14 @@ def _run_one(spec_path: str, out_dir: str) -> BatchRow:
     try:
         spec = load_spec(spec_path)
         row.name = spec.name
+        check_buildable(spec)
         result = run_experiment(spec, out_dir, quiet=True, spec_path=spec_path)
+    except KeyboardInterrupt:
+        if multiprocessing.parent_process() is not None:
+            # In a pool worker: leave at once, or the worker would go on with calls already
+            # queued to it (the run's staging directory has been removed on the way here).
+            os._exit(130)
+        raise
     except SpecError as err:
         row.status, row.errors = INVALID, [str(p) for p in err.problems]
     except BuildError as err:
@@ -124,29 +131,32 @@ def run_batch(
             if on_result:
                 on_result(row)
     else:
-        from .runner import _signals_interrupt
+        from .runner import raise_if_interrupted, signals_as_interrupt
 
         context = multiprocessing.get_context("spawn")
-        with _signals_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
+        with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
                 pool.submit(_run_one, spec_path, out_dir): spec_path for spec_path, out_dir in targets
             }
             try:
-                for future in as_completed(futures):
-                    spec_path = futures[future]
-                    try:
-                        row = future.result()
-                    except Exception as err:  # noqa: BLE001 - e.g. a worker process died
-                        row = BatchRow(spec=spec_path, status=ERROR, errors=[f"{type(err).__name__}: {err}"])
-                    results[spec_path] = row
-                    if on_result:
-                        on_result(row)
+                pending = set(futures)
+                while pending:  # polled, so that an interrupt swallowed by a callback is seen
+                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                    raise_if_interrupted()
+                    for future in done:
+                        spec_path = futures[future]
+                        try:
+                            row = future.result()
+                        except Exception as err:  # noqa: BLE001 - e.g. a worker process died
+                            row = BatchRow(spec=spec_path, status=ERROR, errors=[f"{type(err).__name__}: {err}"])
+                        results[spec_path] = row
+                        if on_result:
+                            on_result(row)
             except BaseException:
                 # Stop the running workers too: SIGTERM makes each discard its staging directory
-                # (see runner._signals_interrupt) instead of finishing and replacing a result.
-                for process in list(getattr(pool, "_processes", {}).values()):
-                    if process.is_alive():
-                        process.terminate()
+                # (see runner.signals_as_interrupt) instead of finishing and replacing a result.
+                for process in multiprocessing.active_children():
+                    process.terminate()
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
     return [results[str(p)] for p in specs if str(p) in results]

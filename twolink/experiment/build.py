@@ -124,12 +124,12 @@ def check_buildable(spec: ExperimentSpec, expectations: bool = True) -> None:
     """Raise `BuildError` when a valid spec cannot be built (what ``twolink run`` would refuse).
 
     simulate: everything `build` makes; orbit_forces: the equilibrium and every analysed
-    orbit; sweep: every point (the key names the point's value).
+    orbit; sweep: nothing per point (a point that cannot be built is a ``build_error`` row of
+    the sweep, not a reason to refuse it). With ``expectations`` each ``expect`` entry must
+    name a metric this kind of run reports (and ``outcome`` a possible outcome).
     """
-    from .loader import sweep_points  # the loader does not import this module
-
     if expectations:
-        _check_expectations(spec)
+        _check_expectation_names(spec)
     if spec.kind == "simulate":
         build(spec)
     elif spec.kind == "orbit_forces":
@@ -143,19 +143,13 @@ def check_buildable(spec: ExperimentSpec, expectations: bool = True) -> None:
                 make_orbit(p, spec.controller.phi, a)
             except OrbitError as err:
                 raise BuildError(f"analysis.amplitudes[{i}]", str(err)) from None
-    else:
-        for i, point in enumerate(sweep_points(spec)):
-            try:
-                check_buildable(point, expectations=False)  # a sweep's expect is on its own summary
-            except BuildError as err:
-                raise BuildError(f"sweep.values[{i}]", f"{err.key}: {err.message}") from None
 
 
-def _check_expectations(spec: ExperimentSpec) -> None:
+def _check_expectation_names(spec: ExperimentSpec) -> None:
     """Each ``expect`` entry names a metric this kind of run reports (and a possible outcome)."""
     import difflib
 
-    from .metrics import known_metrics, known_outcomes
+    from .metrics import known_metrics, known_outcomes, known_subkeys
 
     names = known_metrics(spec.kind, spec.controller.type)
     for i, e in enumerate(spec.expect):
@@ -171,3 +165,9 @@ def _check_expectations(spec: ExperimentSpec) -> None:
             hint = f"; did you mean {close[0]!r}?" if close else ""
             what = spec.kind if spec.kind != "simulate" else f"{spec.controller.type} run"
             raise BuildError(f"expect[{i}].metric", f"{e.metric!r} is not a metric of a {what}{hint}")
+        elif "." in e.metric and (subkeys := known_subkeys(root)) is not None:
+            sub = e.metric.split(".")[1]
+            if sub not in subkeys:
+                close = difflib.get_close_matches(sub, sorted(subkeys), n=1)
+                hint = f"; did you mean '{root}.{close[0]}'?" if close else f" (one of {', '.join(sorted(subkeys))})"
+                raise BuildError(f"expect[{i}].metric", f"{e.metric!r}: {root} has no {sub!r}{hint}")

@@ -8,7 +8,6 @@ the dotted key path and a one-line message, collected in a `SpecError`.
 from __future__ import annotations
 
 import copy
-import os
 import difflib
 import typing
 from collections.abc import Iterable, Mapping, Sequence
@@ -548,7 +547,7 @@ def dump_resolved_yaml(spec: ExperimentSpec) -> str:
     return f"# resolved twolink spec; spec_hash: {spec.spec_hash()}\n{dump_yaml(spec.resolved_dict())}"
 
 
-def expand_specs(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+def expand_specs(paths: Iterable[str | PathLike[str]]) -> list[Path]:
     """Spec files of ``paths``: a directory gives its ``*.yaml`` (sorted), a file itself.
 
     Duplicates (same resolved path) are dropped; a missing path is kept so that loading it

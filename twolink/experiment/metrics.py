@@ -20,6 +20,9 @@ from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.trajectory import Trajectory
 
+#: Kinds of events the simulator reports (see twolink.sim.events).
+EVENT_KINDS = ("start", "cone_exit", "slip_stop", "liftoff", "touchdown", "fell", "controller_singular")
+
 #: Distance from the equilibrium (max of wrapped angle errors [rad]) below which a hop has recovered.
 RECOVERED_TOL = 0.05
 #: Largest landing-configuration error (each angle, mod 2 pi) [rad] of a hop that landed as planned.
@@ -35,7 +38,7 @@ def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
     """Facts of any run: duration, event counts, time per mode, travel, energy, clearances."""
     s = traj.state
     _, yj, yt = heights(p, s.T)
-    counts: dict[str, int] = {}
+    counts = dict.fromkeys(EVENT_KINDS, 0)  # every kind, so "no liftoff" is a count of 0
     for e in traj.events:
         counts[e.kind] = counts.get(e.kind, 0) + 1
     return {
@@ -239,6 +242,24 @@ SIMULATION_OUTCOMES = frozenset({
     "integration_failed", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
     "landed_off_configuration", "landed_not_recovered",
 })
+
+
+#: Keys below the top level of the metrics that hold a mapping (for ``expect: metric: a.b``).
+PLAN_FIELDS = frozenset({
+    "effort", "t_takeoff", "time_of_flight", "t_landing", "p_theta1", "geometric_phase",
+    "geometric_phase_quadrature", "U", "n", "j", "leg_rotation", "delta_theta1", "coefficients",
+    "predicted_clearance",
+})
+
+
+def known_subkeys(root: str) -> frozenset[str] | None:
+    """Keys of the mapping metric ``root`` (None when ``root`` is not a known mapping)."""
+    return {
+        "event_counts": frozenset(EVENT_KINDS),
+        "time_in_mode": frozenset(m.value for m in Mode),
+        "outcome_counts": SIMULATION_OUTCOMES | {"build_error"},
+        "plan": PLAN_FIELDS,
+    }.get(root)
 
 
 def known_metrics(kind: str, controller: str) -> frozenset[str]:

@@ -89,13 +89,15 @@ from ..sim.hybrid import simulate
 from ..sim.trajectory import Trajectory
 from .build import BuildError, Setup, build
 from .loader import dump_resolved_yaml, sweep_points
-from .metrics import common_metrics, hop_metrics, slide_metrics, tracking_metrics
+from .metrics import SIMULATION_OUTCOMES, common_metrics, hop_metrics, slide_metrics, tracking_metrics
 from .spec import ExperimentSpec
 
 __all__ = [
     "RunResult",
     "OutputDirError",
     "RunDirError",
+    "signals_as_interrupt",
+    "raise_if_interrupted",
     "run_experiment",
     "rerender_report",
     "simulate_metrics",
@@ -294,30 +296,48 @@ def _umask() -> int:
     return mask
 
 
+_INTERRUPT = {"hit": False, "depth": 0}
+
+
+def raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt if a signal arrived that some library swallowed (see below)."""
+    if _INTERRUPT["hit"]:
+        raise KeyboardInterrupt("interrupted")
+
+
 @contextmanager
-def _signals_interrupt() -> Iterator[Callable[[], bool]]:
+def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
     """Turn SIGINT, SIGTERM and SIGHUP into KeyboardInterrupt and remember that one arrived.
 
     The staging directory is then removed on any of them, and an interrupt that some
-    library swallowed (matplotlib ignores exceptions raised in some callbacks) is still
-    noticed before the result is moved into place. Only in the main thread.
+    library swallowed (matplotlib and weakref callbacks ignore exceptions) is still noticed
+    at the next `raise_if_interrupted` checkpoint and before the result is moved into
+    place. A second signal does not interrupt the clean-up of the first. A signal the
+    process ignores (``nohup``, background jobs) stays ignored. Only in the main thread.
+    The interrupt's message is the signal's name, so callers can exit with 128 + its number.
     """
-    hit = [False]
 
     def handler(signum: int, frame: Any) -> None:
-        hit[0] = True
+        if _INTERRUPT["hit"]:
+            return  # already interrupted: let the clean-up finish
+        _INTERRUPT["hit"] = True
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
     previous = {}
+    if _INTERRUPT["depth"] == 0:
+        _INTERRUPT["hit"] = False
+    _INTERRUPT["depth"] += 1
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-            if sig is not None:
+            if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
                 previous[sig] = signal.signal(sig, handler)
     try:
-        yield lambda: hit[0]
+        yield lambda: _INTERRUPT["hit"]
     finally:
+        _INTERRUPT["depth"] -= 1
         for sig, old in previous.items():
-            signal.signal(sig, old)
+            if old is not None:  # None: installed outside Python, cannot be restored from here
+                signal.signal(sig, old)
 
 
 @contextmanager
@@ -341,7 +361,7 @@ def _staging(out_dir: Path) -> Iterator[Path]:
         raise OutputDirError(f"{out_dir}: cannot create the output directory: {err.strerror or err}") from None
     try:
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run dir gets the usual mode
-        with _signals_interrupt() as interrupted:
+        with signals_as_interrupt() as interrupted:
             yield tmp
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
@@ -384,7 +404,8 @@ def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tu
 
     regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics; outcome ``slid`` when it slid, never left the ground and
     completed. hop: common + hop metrics (their outcome) + tracking before take-off, the slides
-    before take-off and the tracking error at take-off. zero/constant: common metrics.
+    before take-off and the tracking error at take-off. zero/constant: common metrics. With a
+    torque limit, the share of simulated time at the limit (``torque_saturated_fraction``).
     """
     p = setup.params
     metrics = common_metrics(traj, p)
@@ -396,8 +417,11 @@ def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tu
     ctype = spec.controller.type
     limit = getattr(spec.controller, "torque_limit", None)
     if limit is not None:
-        finite = traj.u[np.isfinite(traj.u)]
-        metrics["torque_saturated_fraction"] = float(np.mean(np.abs(finite) >= limit * (1 - 1e-12))) if finite.size else None
+        saturated = np.abs(np.nan_to_num(traj.u[:-1])) >= limit * (1 - 1e-12)
+        span = float(traj.t[-1] - traj.t[0])
+        metrics["torque_saturated_fraction"] = (
+            float(np.sum(np.diff(traj.t)[saturated]) / span) if span > 0 else None
+        )  # share of the simulated time, independent of the sample rate
     if ctype == "regulator":
         metrics.update(tracking_metrics(traj, min(2.0, spec.simulation.t_final / 2.0)))
         metrics.update(slide_metrics(traj, setup.orbit.period))
@@ -517,6 +541,7 @@ def _run_simulate(
     finally:
         if progress is not None:
             progress.close()
+    raise_if_interrupted()
     metrics, outcome = simulate_metrics(spec, setup, traj)
     p = setup.params
     records = _normalize(events_records(traj))
@@ -727,6 +752,7 @@ def _execute(
     rows = []
     counts: dict[str, int] = {}
     for i, point in enumerate(points):
+        raise_if_interrupted()
         value = spec.sweep.values[i]
         rel = f"points/{i}-{_slug(value)}"
         pdir = dest / rel
@@ -758,7 +784,7 @@ def _execute(
         "parameter": spec.sweep.parameter,
         "n_points": len(rows),
         "point_columns": shown,
-        "outcome_counts": dict(sorted(counts.items())),
+        "outcome_counts": {o: counts.get(o, 0) for o in sorted(SIMULATION_OUTCOMES | {"build_error"} | set(counts))},
         "values_by_outcome": {o: [row["value"] for row in rows if row["outcome"] == o] for o in sorted(counts)},
         "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
     }

@@ -94,6 +94,9 @@ def _initial_mode(
     events: list[Event] = []
     if state[DY] < 0.0:
         res = impact_map(p, state)
+        on_touchdown = getattr(controller, "on_touchdown", None)
+        if on_touchdown is not None:
+            on_touchdown(t, res.state)
         events.append(
             Event(t, "touchdown", Mode.FLIGHT, res.mode, res.state, {"impulse": list(res.impulse)})
         )
@@ -197,6 +200,17 @@ class _Recorder:
         )
 
 
+def _with_progress(
+    f: Callable[[float, np.ndarray], np.ndarray], progress: Callable[[float], None]
+) -> Callable[[float, np.ndarray], np.ndarray]:
+    """``f`` reporting each evaluation time to ``progress``."""
+    def rhs(t: float, y: np.ndarray) -> np.ndarray:
+        progress(t)
+        return f(t, y)
+
+    return rhs
+
+
 def simulate(
     p: RobotParameters,
     controller: Controller,
@@ -244,15 +258,12 @@ def simulate(
 
     while True:
         pending: tuple[float, np.ndarray, Mode] | None = None
+        located: tuple[float, Guard, np.ndarray] | None = None
         phase = _Phase(p, controller, mode, direction)
         guards = mode_guards(p, mode, direction, phase.force)
         guards += list(getattr(controller, "guards", lambda m: [])(mode))
         t_eval = np.append(grid[(grid > t) & (grid < options.t_final)], options.t_final)
-        rhs = phase.rhs
-        if progress is not None:
-            def rhs(tt: float, yy: np.ndarray, _f=phase.rhs) -> np.ndarray:
-                progress(tt)
-                return _f(tt, yy)
+        rhs = phase.rhs if progress is None else _with_progress(phase.rhs, progress)
         try:
             rec.add(phase, np.array([t]), state[:, None])
             sol = solve_ivp(
@@ -281,7 +292,9 @@ def simulate(
                 rec.add(phase, np.array([t_ev]), y_ev[:, None])
                 break
             rec.add(phase, np.array([t_ev]), y_ev[:, None])
+            located = (t_ev, guard, y_ev)
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
+            located = None
             events.append(Event(t_ev, guard.kind, mode, new_mode, new_state.copy(), detail))
             pending = (t_ev, new_state, new_mode)
             if on_transition is not None:
@@ -289,6 +302,9 @@ def simulate(
             pending = None
         except ControllerFailure as failure:
             outcome, message, reason = failure.outcome, failure.message, failure.reason
+            if located is not None:  # the controller failed while the event was being resolved
+                t_ev, guard, y_ev = located
+                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), {"ended": failure.outcome}))
             if pending is not None:  # keep a row on the far side of the event that was entered
                 rec.add_unevaluated(*pending)
             elif not rec.t:
