@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: c146906286f7130f2dda73f9f9acf48df91fff7ee5a2bbbcf4d1c8cf0fb23076
+# resolved twolink spec; spec_hash: b5aa6b4098c7139c1a169982a5894ea7f72839d4244b195a639eb51958cef134
 name: drop
 description: Passive robot (zero torque) dropped from y = 0.3 m at theta1 = 0.81,
   theta2 = 1.02 rad
@@ -39,4 +39,16 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
-expect: []
+expect:
+- metric: outcome
+  equals: fell
+  approx: null
+  tol: null
+  min: null
+  max: null
+- metric: event_counts.touchdown
+  equals: null
+  approx: null
+  tol: null
+  min: 1.0
+  max: null

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 98d1745dd91e4ba82b1c64780b4d8238094f7455a158a9f26f8fb4412a9ef301
+# resolved twolink spec; spec_hash: 818d820955a553fc62a375125df2c6b3614577282ea986af0db63f6cc87d426a
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0
@@ -61,4 +61,16 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
-expect: []
+expect:
+- metric: outcome_counts.hopped
+  equals: null
+  approx: null
+  tol: null
+  min: 3.0
+  max: null
+- metric: outcome_counts.slid
+  equals: null
+  approx: null
+  tol: null
+  min: 1.0
+  max: null

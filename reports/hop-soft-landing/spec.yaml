@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 987ee7410feb8c6ae4e1374fbb594ea7ebeb986ad7fa766bf910f0b8242be07e
+# resolved twolink spec; spec_hash: 0749f4ec7d9c19cfc4fcc103d4ec19f7cfde0e24ef479a179cf1573e43872b92
 name: hop-soft-landing
 description: 'The hop of hop.yaml with a soft recovery after landing (controller.recovery_time
   = 0.1 s): the regulator''s reference leaves the landing state and settles on the
@@ -41,7 +41,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.1
 simulation:
   t_final: 4.0

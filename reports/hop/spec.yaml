@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 9e6b2d777ee4d579efeca1102c41cfc98724e0f9c9fc47a7489e9d2dba5634c6
+# resolved twolink spec; spec_hash: dc05a5e63618f4657141d52c03692a6772591029ec47e9e2fdce4e63aeb4f413
 name: hop
 description: 'Hopping gait (paper Section 3.2): excite from the equilibrium on an
   orbit of amplitude 0.54 rad, take off, rotate theta2 by -2 pi (n = 1) so that theta1
@@ -41,7 +41,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

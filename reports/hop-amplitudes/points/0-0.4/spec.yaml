@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 9aeda70cf4bc1baeac231a010defbe67bf0a4f4ea0f3e844f3aad60d5bc9d017
+# resolved twolink spec; spec_hash: 9bff1fcf1a6e81e6fa147f8e54a3713c868925b35600b96c4b13f9694070ff20
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 21f798184bfd488572c6cb02e706769bbda41757f7ec36b9aea7e0e0c53b9537
+# resolved twolink spec; spec_hash: 8051a3df3810175e6718ec66e8893285eaacd7740bbcd1d413fc1cf4842a359d
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

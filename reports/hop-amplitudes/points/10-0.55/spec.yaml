@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 383b1c249269164dbed6486a0746233ea798c81e28e6fccc0fe576e6801f4011
+# resolved twolink spec; spec_hash: 92bdebf6e8773c45d19468d35869c120f847d269ac2a650d81dcecfda9d7839f
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 46bdd785aa2b3e8b2a2eb2de7e9635d9d51c1cee9dd0ac5ab2a3f3700df6dceb
+# resolved twolink spec; spec_hash: f92d372cdb6685dabbdc4d04c393f97df528d4557aed06c55046fa98be561926
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: c08821722bb099c239da9cb4877bdcc18b8e4d1ffa084bb9c387f8e279ecffb1
+# resolved twolink spec; spec_hash: e27f0a9363d294a1f0a876edc3fbae4c32a8cce6ad64d40f370ba331c546ae86
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: e696c1bc940d9673f219d708f24379faba054d3fdaa586e93d04135e8bf31de0
+# resolved twolink spec; spec_hash: 50b06d84136d816b5d15c59195f196c595883d99f55f3b81aac5a69a486328a0
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 4cce6621d2157f22528936de20429c04c181f88fd292f3c5ce527e2e0ae7971e
+# resolved twolink spec; spec_hash: 6da4bb237ab1ee9b6f3c5d372a01a55e4e2970693981fff469c377ecb6332250
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

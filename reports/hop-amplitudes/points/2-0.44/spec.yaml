@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: c4962ce0638c1f75cbb9dc5efb5f6b2cc7ccb554e34e988fc17877f23bc27247
+# resolved twolink spec; spec_hash: 8f765ec0cdfd11a0bc3946b98d00b1df6ae9442437a3da65097f07996bd5fa4c
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: db05d8bfe65ee65e24721dd9e3e5b0a2cc45415b407ffdaaa29a0b2d755ea0ed
+# resolved twolink spec; spec_hash: fb3f38c6ace893afadf3ea7f0140a5ef87a04dcb72d05a8eef174094640b5744
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 6e706e4f3f4eeef76116ae0dbb6c8d34cb2c34efae481086e7b46a32f4e36a6d
+# resolved twolink spec; spec_hash: 836f01399544908dab6bb899dfee7fd804ccde95f64f2fb5d0869949e8f8baf9
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

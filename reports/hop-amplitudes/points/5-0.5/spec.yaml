@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 05e6ab04a112b8fbb46179630c538d0e2042356ad269b870beeb59821840c79b
+# resolved twolink spec; spec_hash: aef6cbff0cc5d01bca3a7b62b2843817e9d54b39956fdd8880e827b479409a88
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: e47b135c13893952f3d83d9d94ddcf586de6d5ff41bf1006373fa123e07677bb
+# resolved twolink spec; spec_hash: 6f58f52e760ed9750d4aaeecefa9098218c87b72e782ca91b97abd2dfb85178d
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

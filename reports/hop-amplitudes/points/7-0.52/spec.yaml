@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: bb1119621d3fba64a2f2bd03de788c4f189373b8cea5873121b556364faf59dd
+# resolved twolink spec; spec_hash: e3900792b9fecbd16e846583bc451e80013284f4af2ea7f5dc4c7f6ba50d2093
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 2692c36a388601b9ea696e3fb9b273f1ff92c40c73ce5aea9159bdba964c5a89
+# resolved twolink spec; spec_hash: c64f5d4d71a95ab8af82582ed8c87ae676619e2c7f94efbe06970ef51d794124
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0

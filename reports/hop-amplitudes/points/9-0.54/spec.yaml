@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 96d11a8f0448d844e7a8f02b5c7c6e2c73730227d43e9568f2a260dea4e4410f
+# resolved twolink spec; spec_hash: 8f417e5eef70f1c487db376b74c140745435b799f0f7613d4484fee9a98032ae
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -42,7 +42,7 @@ controller:
     alpha1: 10.0
     alpha2: 25.0
     coefficients: 1
-    min_clearance: 0.0
+    min_clearance: 0.01
   recovery_time: 0.0
 simulation:
   t_final: 4.0
