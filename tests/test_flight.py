@@ -236,3 +236,21 @@ def test_an_early_touchdown_is_in_the_event_list():
     tr = simulate(P, ctrl, eq.state(), SimulationOptions(t_final=2.0, max_step=0.01))
     assert tr.outcome == "fell" and tr.reason == "early_touchdown"
     assert tr.events[-1].kind == "touchdown" and tr.events[-1].detail["ended"] == "fell"
+
+
+def test_predicted_torque_matches_the_tracked_flight_and_limits_refuse_plans(hop_run):
+    tr, ctrl, _ = hop_run
+    plan = ctrl.plans[0]
+    landing = next(e for e in tr.events if e.kind == "touchdown")
+    flight = np.array([m is Mode.FLIGHT for m in tr.mode]) & (tr.t < landing.t)
+    from twolink.control.flight import predicted_torque
+
+    fine = predicted_torque(P, plan.poly, plan.T, plan.p_theta1, plan.theta1_0, samples=4001)
+    s = (tr.t[flight] - plan.t_takeoff) / plan.T
+    along = np.interp(s, np.linspace(0, 1, 4001), fine)
+    assert np.max(np.abs(tr.u[flight] - along)) < 1e-3 * np.max(np.abs(fine))
+    assert plan.predicted_max_torque == pytest.approx(np.max(np.abs(fine)), rel=1e-2)
+    s0 = next(e for e in tr.events if e.mode_after is Mode.FLIGHT).state
+    with pytest.raises(ControllerFailure) as info:
+        plan_flight(P, plan.t_takeoff, s0, max_torque=0.5 * plan.predicted_max_torque)
+    assert info.value.outcome == "no_drift_cancellation" and info.value.reason == "torque_limit"

@@ -137,6 +137,7 @@ class FlightPlan:
     predicted_clearance: float
     poly: Polynomial = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
     psi_g_quadrature: float = float("nan")
+    predicted_max_torque: float = float("nan")
 
     @property
     def t_landing(self) -> float:
@@ -177,6 +178,7 @@ class FlightPlan:
             "t_takeoff": self.t_takeoff, "time_of_flight": self.T, "t_landing": self.t_landing,
             "p_theta1": self.p_theta1, "geometric_phase": self.psi_g,
             "geometric_phase_quadrature": self.psi_g_quadrature, "U": list(self.U),
+            "predicted_max_torque": self.predicted_max_torque,
             "n": self.n, "j": self.j, "leg_rotation": self.leg_rotation,
             "delta_theta1": self.delta_theta1, "coefficients": list(self.coefficients),
             "predicted_clearance": self.predicted_clearance,
@@ -220,6 +222,29 @@ def predicted_motion(
     y_com = com0[1] + vcom0[1] * tau - 0.5 * p.g * tau**2
     hts = np.array([y_com + (m[1] - r.com[1]) for m in (r.foot, r.joint, r.tip)])
     return tau, th1, hts
+
+
+def predicted_torque(
+    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float, samples: int = 201,
+) -> np.ndarray:
+    """Joint torque [N m] that tracks the plan exactly, along the predicted flight (inverse dynamics).
+
+    theta2'' = f(x) + g(x) u in flight with f, g from the flight dynamics at the predicted
+    angles and rates (theta1 from Eq. 5); the centre of mass's motion does not enter.
+    """
+    s = np.linspace(0.0, 1.0, samples)
+    tau = s * T
+    th2, dth2, ddth2 = poly(s), poly.deriv()(s) / T, poly.deriv(2)(s) / T**2
+    rate = eq5_rates(p, p_theta1, th2, dth2)
+    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
+    u = np.empty(samples)
+    state = np.zeros(8)
+    for i in range(samples):
+        state[2], state[3], state[6], state[7] = th1[i], th2[i], rate[i], dth2[i]
+        f0 = flight_dynamics(p, state, 0.0)[0][7]
+        g = flight_dynamics(p, state, 1.0)[0][7] - f0
+        u[i] = (ddth2[i] - f0) / g
+    return u
 
 
 #: Samples of the predicted flight used for clearance checks.
@@ -294,7 +319,7 @@ def _minimise_effort(
 
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
-    min_clearance: float = 0.01, ddtheta2_0: float | None = None,
+    min_clearance: float = 0.01, ddtheta2_0: float | None = None, max_torque: float | None = None,
 ) -> FlightPlan:
     """Plan the flight from the take-off state (Eqs. 5-6): choose n, then solve for theta2_d.
 
@@ -306,7 +331,8 @@ def plan_flight(
     gentlest leg motion that cancels the drift. With ``coefficients`` > 1 further bumps
     s^k b(s) are added (b as in the module docstring) and SLSQP lowers the effort further
     under the same constraints. ``ddtheta2_0`` [rad/s^2], when given, is matched by
-    theta2_d''(0) so the torque does not jump at take-off (then b = s^3 (1 - s)^2).
+    theta2_d''(0) so the torque does not jump at take-off (then b = s^3 (1 - s)^2). With
+    ``max_torque`` [N m] a plan whose exact tracking (`predicted_torque`) needs more is refused.
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
@@ -338,6 +364,7 @@ def plan_flight(
     vcom0 = (float(v.com[0]), vy)
     extra = np.zeros(coefficients - 1)
     tried = []
+    torque_bound = False  # some plan cleared the ground but needed more than max_torque
     for cand in candidates:
         target = cand.dynamic_phase(psi_g)
 
@@ -369,18 +396,28 @@ def plan_flight(
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
                      + (f", the best misses the clearance bound by {-best_clearance:.3g} m"
                         if roots and best_clearance < 0 else ""))
+        peaks = {id(fe): float(np.max(np.abs(predicted_torque(p, make_poly(fe[2]), T, p_theta1, th1_0))))
+                 for fe in feasible}
+        if max_torque is not None:
+            within = [fe for fe in feasible if peaks[id(fe)] <= max_torque]
+            if feasible and not within:
+                torque_bound = True
+                tried[-1] += f", but each clearing plan needs over {max_torque:g} N m"
+            feasible = within
         if feasible:
-            _, clearance, c = min(feasible, key=lambda f: f[0])
+            best = min(feasible, key=lambda f: f[0])
+            _, clearance, c = best
             return FlightPlan(
                 t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
                 tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
-                geometric_phase_quadrature(p),
+                geometric_phase_quadrature(p), peaks[id(best)],
             )
+    limit = f" within {max_torque:g} N m" if max_torque is not None else ""
     raise ControllerFailure(
         "no_drift_cancellation",
-        f"no theta2_d keeps the masses above {min_clearance:g} m ({'; '.join(tried)}); "
+        f"no theta2_d{limit} keeps the masses above {min_clearance:g} m ({'; '.join(tried)}); "
         f"U = ({U[0]:.4f}, {U[1]:.4f}) rad, T = {T:.4f} s",
-        "no_clear_leg_motion",
+        "torque_limit" if torque_bound else "no_clear_leg_motion",
     )
 
 

@@ -90,7 +90,8 @@ class HopController:
                 u = self.stance(t, state, before)  # the torque just before take-off
                 acc0 = float(flight_dynamics(self.p, state, u)[0][7])
             self._plan = plan_flight(
-                self.p, t, state, self.n_max, self.coefficients, self.min_clearance, acc0
+                self.p, t, state, self.n_max, self.coefficients, self.min_clearance, acc0,
+                max_torque=self.tracker.torque_limit,
             )
             self.plans.append(self._plan)
 

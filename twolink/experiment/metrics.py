@@ -248,7 +248,7 @@ SIMULATION_OUTCOMES = frozenset({
 PLAN_FIELDS = frozenset({
     "effort", "t_takeoff", "time_of_flight", "t_landing", "p_theta1", "geometric_phase",
     "geometric_phase_quadrature", "U", "n", "j", "leg_rotation", "delta_theta1", "coefficients",
-    "predicted_clearance",
+    "predicted_clearance", "predicted_max_torque",
 })
 
 

@@ -57,7 +57,7 @@ METRIC_UNITS: dict[str, str] = {
     "landing_error_theta2": "rad", "advance": "m", "final_distance_from_equilibrium": "rad",
     "final_rate_norm": "rad/s", "takeoff_tracking_error": "rad", "leg_rotation": "rad",
     "t_takeoff": "s", "t_landing": "s", "p_theta1": "kg m^2/s", "geometric_phase": "rad",
-    "geometric_phase_quadrature": "rad",
+    "geometric_phase_quadrature": "rad", "predicted_max_torque": "N m",
     "predicted_clearance": "m", "max_torque_flight": "N m", "flight_time_after_landing": "s",
     "landing_impulse": "N s", "effort": "rad^2/s^3",
     "cone_exit_amplitude": "rad", "negative_fy_amplitude": "rad", "largest_valid_amplitude": "rad",
