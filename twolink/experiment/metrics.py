@@ -6,7 +6,8 @@ Units: m, s, rad, m/s, J. Angles compared "mod 2 pi" use the wrapped difference 
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,6 +20,10 @@ from ..model.kinematics import heights, velocities
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.trajectory import Trajectory
+
+if TYPE_CHECKING:  # only for annotations: build and spec sit beside this module
+    from .build import Setup
+    from .spec import ExperimentSpec
 
 #: Kinds of events the simulator reports (see twolink.sim.events).
 EVENT_KINDS = ("start", "cone_exit", "slip_stop", "liftoff", "touchdown", "fell", "controller_singular")
@@ -204,6 +209,70 @@ def hop_metrics(
     else:
         out["outcome"] = "landed_not_recovered"
     return out
+
+
+def _head(traj: Trajectory, end: int) -> Trajectory:
+    """The first ``end`` rows of ``traj`` (and the events up to the last kept time)."""
+    t_last = traj.t[end - 1] if end else -math.inf
+    return replace(
+        traj, t=traj.t[:end], state=traj.state[:end], mode=traj.mode[:end], u=traj.u[:end],
+        force=traj.force[:end], reference=traj.reference[:end],
+        events=[e for e in traj.events if e.t <= t_last],
+    )
+
+
+def _slide_starts(traj: Trajectory) -> list[float]:
+    return [float(e.t) for e in traj.events if e.mode_after is Mode.SLIDE and e.mode_before is not Mode.SLIDE]
+
+
+def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tuple[dict[str, Any], str]:
+    """Metrics and outcome of a simulated run of ``spec`` (built as ``setup``).
+
+    regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics; outcome
+    ``slid`` when it slid, never left the ground and completed. hop: common + hop metrics (their outcome) + tracking before take-off, the slides
+    before take-off and the tracking error at take-off. zero/constant: common metrics. With a
+    torque limit, the share of simulated time at the limit (``torque_saturated_fraction``).
+    """
+    p = setup.params
+    metrics = common_metrics(traj, p)
+    metrics["energy_change"] = (
+        None if metrics["energy_initial"] is None or metrics["energy_final"] is None
+        else metrics["energy_final"] - metrics["energy_initial"]
+    )
+    outcome = traj.outcome
+    ctype = spec.controller.type
+    limit = getattr(spec.controller, "torque_limit", None)
+    if limit is not None:
+        saturated = np.abs(np.nan_to_num(traj.u[:-1])) >= limit * (1 - 1e-12)
+        span = float(traj.t[-1] - traj.t[0])
+        metrics["torque_saturated_fraction"] = (
+            float(np.sum(np.diff(traj.t)[saturated]) / span) if span > 0 else None
+        )  # share of the simulated time, independent of the sample rate
+    if ctype == "regulator":
+        metrics.update(tracking_metrics(traj, min(2.0, spec.simulation.t_final / 2.0)))
+        metrics.update(slide_metrics(traj, setup.orbit.period))
+        if traj.outcome == "completed" and metrics["slide_count"] > 0 and not metrics["left_ground"]:
+            outcome = "slid"
+    elif ctype == "hop":
+        hop = hop_metrics(traj, p, setup.controller, setup.equilibrium)
+        outcome = hop.pop("outcome")
+        metrics.update(hop)
+        flight_rows = [i for i, m in enumerate(traj.mode) if m is Mode.FLIGHT]
+        end = flight_rows[0] if flight_rows else len(traj.t)
+        if end > 0:
+            t_pre = float(traj.t[end - 1])
+            metrics.update(tracking_metrics(_head(traj, end), min(2.0, t_pre / 2.0)))
+            metrics["tracking_window_end"] = t_pre
+        takeoff = metrics.get("takeoff_time")
+        if takeoff is not None:
+            metrics["slides_before_takeoff"] = sum(1 for t in _slide_starts(traj) if t < takeoff)
+            if end > 0:
+                ref = traj.reference[end - 1, :2]
+                err = wrap_angle(traj.state[end - 1, 2:4] - ref)
+                metrics["takeoff_tracking_error"] = (
+                    float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else None
+                )
+    return metrics, outcome
 
 
 # --------------------------------------------------------------------------- names

@@ -34,7 +34,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import os
 import platform
 import shutil
@@ -48,7 +47,7 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
@@ -62,7 +61,7 @@ import yaml
 
 from .. import __version__
 from ..control.orbit_forces import FORCE_SAMPLES, amplitude_scan, force_stats
-from ..control.stance import orbit_ground_force, wrap_angle
+from ..control.stance import orbit_ground_force
 from ..control.zero_dynamics import OrbitError, equilibrium, make_orbit
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
@@ -87,9 +86,9 @@ from ..outputs.recording import write_recording
 from ..outputs.report import METRIC_UNITS, format_value, render_report
 from ..sim.hybrid import simulate
 from ..sim.trajectory import Trajectory
-from .build import BuildError, Setup, build
+from .build import BuildError, build
 from .loader import dump_resolved_yaml, sweep_points
-from .metrics import SIMULATION_OUTCOMES, common_metrics, hop_metrics, slide_metrics, tracking_metrics
+from .metrics import SIMULATION_OUTCOMES, simulate_metrics
 from .spec import ExperimentSpec
 
 __all__ = [
@@ -100,7 +99,6 @@ __all__ = [
     "raise_if_interrupted",
     "run_experiment",
     "rerender_report",
-    "simulate_metrics",
     "key_metrics",
     "metric_value",
     "provenance",
@@ -383,70 +381,6 @@ def _staging(out_dir: Path) -> Iterator[Path]:
 
 
 # --------------------------------------------------------------------------- simulate
-
-
-def _head(traj: Trajectory, end: int) -> Trajectory:
-    """The first ``end`` rows of ``traj`` (and the events up to the last kept time)."""
-    t_last = traj.t[end - 1] if end else -math.inf
-    return replace(
-        traj, t=traj.t[:end], state=traj.state[:end], mode=traj.mode[:end], u=traj.u[:end],
-        force=traj.force[:end], reference=traj.reference[:end],
-        events=[e for e in traj.events if e.t <= t_last],
-    )
-
-
-def _slide_starts(traj: Trajectory) -> list[float]:
-    return [float(e.t) for e in traj.events if e.mode_after is Mode.SLIDE and e.mode_before is not Mode.SLIDE]
-
-
-def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tuple[dict[str, Any], str]:
-    """Metrics and outcome of a simulated run (see the module doc of `twolink.experiment.metrics`).
-
-    regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics; outcome ``slid`` when it slid, never left the ground and
-    completed. hop: common + hop metrics (their outcome) + tracking before take-off, the slides
-    before take-off and the tracking error at take-off. zero/constant: common metrics. With a
-    torque limit, the share of simulated time at the limit (``torque_saturated_fraction``).
-    """
-    p = setup.params
-    metrics = common_metrics(traj, p)
-    metrics["energy_change"] = (
-        None if metrics["energy_initial"] is None or metrics["energy_final"] is None
-        else metrics["energy_final"] - metrics["energy_initial"]
-    )
-    outcome = traj.outcome
-    ctype = spec.controller.type
-    limit = getattr(spec.controller, "torque_limit", None)
-    if limit is not None:
-        saturated = np.abs(np.nan_to_num(traj.u[:-1])) >= limit * (1 - 1e-12)
-        span = float(traj.t[-1] - traj.t[0])
-        metrics["torque_saturated_fraction"] = (
-            float(np.sum(np.diff(traj.t)[saturated]) / span) if span > 0 else None
-        )  # share of the simulated time, independent of the sample rate
-    if ctype == "regulator":
-        metrics.update(tracking_metrics(traj, min(2.0, spec.simulation.t_final / 2.0)))
-        metrics.update(slide_metrics(traj, setup.orbit.period))
-        if traj.outcome == "completed" and metrics["slide_count"] > 0 and not metrics["left_ground"]:
-            outcome = "slid"
-    elif ctype == "hop":
-        hop = hop_metrics(traj, p, setup.controller, setup.equilibrium)
-        outcome = hop.pop("outcome")
-        metrics.update(hop)
-        flight_rows = [i for i, m in enumerate(traj.mode) if m is Mode.FLIGHT]
-        end = flight_rows[0] if flight_rows else len(traj.t)
-        if end > 0:
-            t_pre = float(traj.t[end - 1])
-            metrics.update(tracking_metrics(_head(traj, end), min(2.0, t_pre / 2.0)))
-            metrics["tracking_window_end"] = t_pre
-        takeoff = metrics.get("takeoff_time")
-        if takeoff is not None:
-            metrics["slides_before_takeoff"] = sum(1 for t in _slide_starts(traj) if t < takeoff)
-            if end > 0:
-                ref = traj.reference[end - 1, :2]
-                err = wrap_angle(traj.state[end - 1, 2:4] - ref)
-                metrics["takeoff_tracking_error"] = (
-                    float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else None
-                )
-    return metrics, outcome
 
 
 def _slide_episodes(traj: Trajectory) -> list[tuple[float, float]]:
