@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 
 from twolink.model.contact import consistent_ground_mode, stance_dynamics
 from twolink.model.parameters import RobotParameters
@@ -32,3 +33,15 @@ def test_cone_boundary_with_equal_friction_coefficients_slides():
         assert direction == (-1 if fx > 0 else 1)
         checked += 1
     assert checked > 50
+
+
+def test_flight_joint_response_is_the_affine_part_of_the_flight_dynamics():
+    from twolink.model.contact import flight_dynamics, flight_joint_response
+
+    p = RobotParameters()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        state = np.r_[rng.normal(size=2), rng.uniform(-3, 3, 2), rng.normal(size=4) * 3]
+        f, g = flight_joint_response(p, state)
+        for u in (-40.0, 0.0, 17.0):
+            assert flight_dynamics(p, state, u)[0][7] == pytest.approx(f + g * u, rel=1e-12, abs=1e-9)

@@ -33,13 +33,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.polynomial import Polynomial
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
-from ..model.contact import flight_dynamics
+from ..model.contact import flight_joint_response
 from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
 from ..model.kinematics import positions, velocities
 from ..model.parameters import RobotParameters
@@ -160,12 +161,18 @@ class FlightPlan:
         acceleration (a late touchdown is then tracked sensibly).
         """
         s = (t - self.t_takeoff) / self.T
-        d1 = self.poly.deriv()
+        d1, d2 = self._derivatives
         if s < 0.0 or s > 1.0:
             edge = 0.0 if s < 0.0 else 1.0
             rate = float(d1(edge)) / self.T
             return float(self.poly(edge)) + rate * (s - edge) * self.T, rate, 0.0
-        return float(self.poly(s)), float(d1(s)) / self.T, float(d1.deriv()(s)) / self.T**2
+        return float(self.poly(s)), float(d1(s)) / self.T, float(d2(s)) / self.T**2
+
+    @cached_property
+    def _derivatives(self) -> tuple[Polynomial, Polynomial]:
+        """First and second derivatives of the plan in s (theta2_d runs in the flight's hot path)."""
+        d1 = self.poly.deriv()
+        return d1, d1.deriv()
 
     @property
     def effort(self) -> float:
@@ -206,19 +213,27 @@ def _dynamic_phase(p: RobotParameters, p_theta1: float, T: float, poly: Polynomi
     return 0.5 * T * float(np.sum(_GL_WEIGHTS * p.c1 * p_theta1 / den))
 
 
+def _predicted_angles(
+    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float, samples: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(tau, theta1, theta2, dtheta1, dtheta2) along a plan: theta2 from it, theta1 from Eq. 5."""
+    s = np.linspace(0.0, 1.0, samples)
+    tau = s * T
+    th2 = poly(s)
+    dth2 = poly.deriv()(s) / T
+    rate = eq5_rates(p, p_theta1, th2, dth2)
+    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
+    return tau, th1, th2, rate, dth2
+
+
 def predicted_motion(
     p: RobotParameters, plan_poly: Polynomial, plan_T: float, p_theta1: float, theta1_0: float,
     com0: tuple[float, float], vcom0: tuple[float, float], samples: int = 401,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(tau, theta1, heights (3, N)) predicted along a theta2 plan: Eq. 5 and the ballistic COM."""
-    s = np.linspace(0.0, 1.0, samples)
-    tau = s * plan_T
-    th2 = plan_poly(s)
-    dth2 = plan_poly.deriv()(s) / plan_T
-    rate = eq5_rates(p, p_theta1, th2, dth2)
-    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
-    q = np.array([np.zeros_like(s), np.zeros_like(s), th1, th2])
-    r = positions(p, q)
+    tau, th1, th2, _, _ = _predicted_angles(p, plan_poly, plan_T, p_theta1, theta1_0, samples)
+    zeros = np.zeros_like(tau)
+    r = positions(p, np.array([zeros, zeros, th1, th2]))
     y_com = com0[1] + vcom0[1] * tau - 0.5 * p.g * tau**2
     hts = np.array([y_com + (m[1] - r.com[1]) for m in (r.foot, r.joint, r.tip)])
     return tau, th1, hts
@@ -229,20 +244,16 @@ def predicted_torque(
 ) -> np.ndarray:
     """Joint torque [N m] that tracks the plan exactly, along the predicted flight (inverse dynamics).
 
-    theta2'' = f(x) + g(x) u in flight with f, g from the flight dynamics at the predicted
-    angles and rates (theta1 from Eq. 5); the centre of mass's motion does not enter.
+    theta2'' = f(x) + g(x) u in flight (`flight_joint_response`) at the predicted angles and
+    rates (theta1 from Eq. 5); the centre of mass's motion does not enter.
     """
-    s = np.linspace(0.0, 1.0, samples)
-    tau = s * T
-    th2, dth2, ddth2 = poly(s), poly.deriv()(s) / T, poly.deriv(2)(s) / T**2
-    rate = eq5_rates(p, p_theta1, th2, dth2)
-    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
+    tau, th1, th2, rate, dth2 = _predicted_angles(p, poly, T, p_theta1, theta1_0, samples)
+    ddth2 = poly.deriv(2)(tau / T) / T**2
     u = np.empty(samples)
     state = np.zeros(8)
     for i in range(samples):
         state[2], state[3], state[6], state[7] = th1[i], th2[i], rate[i], dth2[i]
-        f0 = flight_dynamics(p, state, 0.0)[0][7]
-        g = flight_dynamics(p, state, 1.0)[0][7] - f0
+        f0, g = flight_joint_response(p, state)
         u[i] = (ddth2[i] - f0) / g
     return u
 
@@ -396,22 +407,27 @@ def plan_flight(
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
                      + (f", the best misses the clearance bound by {-best_clearance:.3g} m"
                         if roots and best_clearance < 0 else ""))
-        peaks = {id(fe): float(np.max(np.abs(predicted_torque(p, make_poly(fe[2]), T, p_theta1, th1_0))))
-                 for fe in feasible}
-        if max_torque is not None:
-            within = [fe for fe in feasible if peaks[id(fe)] <= max_torque]
-            if feasible and not within:
+        def peak(c: np.ndarray) -> float:
+            return float(np.max(np.abs(predicted_torque(p, make_poly(c), T, p_theta1, th1_0))))
+
+        if max_torque is not None and feasible:
+            rated = [(fe, peak(fe[2])) for fe in feasible]
+            within = [(fe, pk) for fe, pk in rated if pk <= max_torque]
+            if not within:
                 torque_bound = True
                 tried[-1] += f", but each clearing plan needs over {max_torque:g} N m"
-            feasible = within
-        if feasible:
-            best = min(feasible, key=lambda f: f[0])
-            _, clearance, c = best
-            return FlightPlan(
-                t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
-                tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
-                geometric_phase_quadrature(p), peaks[id(best)],
-            )
+                continue
+            (_, clearance, c), best_peak = min(within, key=lambda fp: fp[0][0])
+        elif feasible:
+            _, clearance, c = min(feasible, key=lambda fe: fe[0])
+            best_peak = peak(c)
+        else:
+            continue
+        return FlightPlan(
+            t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
+            tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
+            geometric_phase_quadrature(p), best_peak,
+        )
     limit = f" within {max_torque:g} N m" if max_torque is not None else ""
     raise ControllerFailure(
         "no_drift_cancellation",
@@ -436,8 +452,7 @@ class ComputedTorque:
 
     def torque(self, p: RobotParameters, plan: FlightPlan, t: float, state: np.ndarray) -> float:
         """Joint torque [N m], saturated at ``torque_limit`` when one is set."""
-        f = flight_dynamics(p, state, 0.0)[0][7]
-        g = flight_dynamics(p, state, 1.0)[0][7] - f
+        f, g = flight_joint_response(p, state)
         th, dth, ddth = plan.theta2_d(t)
         e, de = state[3] - th, state[7] - dth
         u = (ddth - self.alpha1 * de - self.alpha2 * e - f) / g

@@ -111,6 +111,22 @@ def flight_dynamics(
     return dstate, _ZERO_FORCE
 
 
+def flight_joint_response(p: RobotParameters, state: np.ndarray) -> tuple[float, float]:
+    """(f, g) with theta2'' = f + g u in flight: the joint's drift and torque gain [rad/s^2, 1/(kg m^2)].
+
+    One evaluation of the mass matrix instead of two calls of `flight_dynamics`; used by the
+    computed-torque tracker, whose torque is (theta2_d'' - ... - f) / g.
+    """
+    M, h = mass_matrix_and_bias(p, state)
+    mt = M[0, 0]
+    B = M[0:2, 2:4]
+    S = M[2:4, 2:4] - (B.T @ B) / mt
+    r = -h[2:4] + (B.T @ h[0:2]) / mt
+    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
+    f = (S[0, 0] * r[1] - S[1, 0] * r[0]) / det
+    return float(f), float(S[0, 0] / det)
+
+
 def mode_dynamics(
     p: RobotParameters, state: np.ndarray, u: float, mode: Mode, direction: int = 0
 ) -> tuple[np.ndarray, tuple[float, float]]:
@@ -163,6 +179,7 @@ __all__ = [
     "stance_dynamics",
     "slide_dynamics",
     "flight_dynamics",
+    "flight_joint_response",
     "mode_dynamics",
     "cone_margin",
     "consistent_ground_mode",
