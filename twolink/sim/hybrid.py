@@ -65,7 +65,6 @@ class _Phase:
         self.p, self.controller, self.mode, self.direction = p, controller, mode, direction
         self._key: tuple[float, bytes] | None = None
         self._value: tuple[np.ndarray, tuple[float, float], float] | None = None
-        self.nfev = 0
 
     def evaluate(self, t: float, y: np.ndarray) -> tuple[np.ndarray, tuple[float, float], float]:
         key = (t, y.tobytes())
@@ -73,7 +72,6 @@ class _Phase:
             u = float(self.controller(t, y, self.mode))
             dy, force = mode_dynamics(self.p, y, u, self.mode, self.direction)
             self._key, self._value = key, (dy, force, u)
-            self.nfev += 1
         return self._value  # type: ignore[return-value]
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:

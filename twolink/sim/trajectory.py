@@ -85,11 +85,6 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t)
 
-    @property
-    def mode_values(self) -> np.ndarray:
-        """Modes as an array of strings."""
-        return np.array([m.value for m in self.mode])
-
     def transitions(self) -> list[Event]:
         """Events that change the contact mode."""
         return [
