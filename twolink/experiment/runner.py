@@ -352,32 +352,34 @@ def _staging(out_dir: Path) -> Iterator[Path]:
                 f"{out_dir}: exists and is not a twolink run directory (no summary.json); "
                 "refusing to replace it"
             )
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
-    except OSError as err:
-        raise OutputDirError(f"{out_dir}: cannot create the output directory: {err.strerror or err}") from None
-    try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run dir gets the usual mode
-        with signals_as_interrupt() as interrupted:
+    # The handlers are in place before the staging directory exists, so that no signal can
+    # leave it behind; the result is swapped in under them too.
+    with signals_as_interrupt() as interrupted:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}.tmp-", dir=out.parent))
+        except OSError as err:
+            raise OutputDirError(f"{out_dir}: cannot create the output directory: {err.strerror or err}") from None
+        try:
+            os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run dir gets the usual mode
             yield tmp
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
-        old = None
-        if out.exists():
-            old = out.parent / f"{out.name}.old-{uuid.uuid4().hex[:8]}"
-            os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except BaseException:
+            old = None
+            if out.exists():
+                old = out.parent / f"{out.name}.old-{uuid.uuid4().hex[:8]}"
+                os.rename(out, old)
+            try:
+                os.rename(tmp, out)
+            except BaseException:
+                if old is not None:
+                    os.rename(old, out)
+                raise
             if old is not None:
-                os.rename(old, out)
+                shutil.rmtree(old, ignore_errors=True)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
             raise
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 # --------------------------------------------------------------------------- simulate
