@@ -44,7 +44,7 @@ from ..model.contact import flight_joint_response
 from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
 from ..model.kinematics import positions, velocities
 from ..model.parameters import RobotParameters
-from .base import ControllerFailure
+from ..sim.controller import ControllerFailure
 
 TWO_PI = 2.0 * math.pi
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(160)

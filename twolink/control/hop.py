@@ -14,7 +14,7 @@ import numpy as np
 from ..model.contact import flight_dynamics
 from ..model.state import Mode
 from ..sim.events import Guard
-from .base import ControllerFailure
+from ..sim.controller import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, plan_flight
 from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
 from .zero_dynamics import Equilibrium

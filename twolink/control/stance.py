@@ -31,7 +31,7 @@ from ..model.dynamics import mass_matrix_and_bias
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.events import Guard
-from .base import ControllerFailure
+from ..sim.controller import ControllerFailure
 from .zero_dynamics import Equilibrium, Orbit
 
 

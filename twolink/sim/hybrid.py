@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from ..control.base import Controller, ControllerFailure
+from .controller import Controller, ControllerFailure
 from ..model.contact import consistent_ground_mode, mode_dynamics
 from ..model.impact import impact_map
 from ..model.kinematics import heights
