@@ -33,10 +33,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 
 import numpy as np
 from numpy.polynomial import Polynomial
+from numpy.polynomial.polynomial import polyder, polyval
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
@@ -48,6 +49,7 @@ from ..sim.controller import ControllerFailure
 
 TWO_PI = 2.0 * math.pi
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(160)
+_GL_S = 0.5 * (_GL_NODES + 1.0)  # the nodes on s in [0, 1]
 
 
 def time_of_flight(p: RobotParameters, vy_com: float) -> float:
@@ -92,34 +94,55 @@ def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> lis
     return out
 
 
-def _hermite(theta0: float, omega0: float, theta_end: float, omega_end: float, T: float) -> Polynomial:
-    """Cubic in s = tau/T with the given values and tau-rates at s = 0 and s = 1."""
-    h00 = Polynomial([1, 0, -3, 2])
-    h10 = Polynomial([0, 1, -2, 1])
-    h01 = Polynomial([0, 0, 3, -2])
-    h11 = Polynomial([0, 0, -1, 1])
-    return theta0 * h00 + T * omega0 * h10 + theta_end * h01 + T * omega_end * h11
+#: Power-basis coefficients (ascending in s) of the cubic Hermite basis on [0, 1].
+_H00 = np.array([1.0, 0.0, -3.0, 2.0])
+_H10 = np.array([0.0, 1.0, -2.0, 1.0])
+_H01 = np.array([0.0, 0.0, 3.0, -2.0])
+_H11 = np.array([0.0, 0.0, -1.0, 1.0])
 
 
-def _quartic(theta0: float, omega0: float, acc0: float, theta_end: float, omega_end: float, T: float) -> Polynomial:
+def _hermite(theta0: float, omega0: float, theta_end: float, omega_end: float, T: float) -> np.ndarray:
+    """Cubic in s = tau/T with the given values and tau-rates at s = 0 and s = 1 (power coefficients)."""
+    return theta0 * _H00 + T * omega0 * _H10 + theta_end * _H01 + T * omega_end * _H11
+
+
+def _quartic(theta0: float, omega0: float, acc0: float, theta_end: float, omega_end: float, T: float) -> np.ndarray:
     """Quartic in s = tau/T with value, tau-rate and tau-acceleration at s = 0, value and rate at s = 1."""
     a0, a1, a2 = theta0, T * omega0, 0.5 * T * T * acc0
     r1 = theta_end - a0 - a1 - a2
     r2 = T * omega_end - a1 - 2.0 * a2
     a4 = r2 - 3.0 * r1
-    return Polynomial([a0, a1, a2, r1 - a4, a4])
+    return np.array([a0, a1, a2, r1 - a4, a4])
 
 
-def _bump(k: int, order0: int = 2) -> Polynomial:
-    """s^order0 (1 - s)^2 s^k: zero value and slope at both ends (and curvature at 0 for order0 = 3)."""
-    return Polynomial([0] * order0 + [1]) * Polynomial([1, -1]) ** 2 * Polynomial([0, 1]) ** k
+def _bump(k: int, order0: int = 2) -> np.ndarray:
+    """s^order0 (1 - s)^2 s^k = s^m - 2 s^(m+1) + s^(m+2), m = order0 + k: zero value and slope at both ends."""
+    b = np.zeros(order0 + k + 3)
+    b[order0 + k:] = (1.0, -2.0, 1.0)
+    return b
+
+
+def _coefficients(poly: np.ndarray | Polynomial) -> np.ndarray:
+    """Power-basis coefficients of a plan given as an array or a `numpy.polynomial.Polynomial`."""
+    return np.asarray(poly.coef if isinstance(poly, Polynomial) else poly, dtype=float)
+
+
+def _horner(reversed_coefficients: tuple[float, ...], s: float) -> float:
+    """A polynomial at a scalar s by Horner's rule (the order `numpy.polynomial.polynomial.polyval` uses)."""
+    acc = reversed_coefficients[0]
+    for a in reversed_coefficients[1:]:
+        acc = a + acc * s
+    return acc
 
 
 @dataclass(frozen=True)
 class FlightPlan:
     """The planned flight: when it started, how long it lasts and theta2_d(t).
 
-    All angles in rad, times in s, p_theta1 in kg m^2/s.
+    All angles in rad, times in s, p_theta1 in kg m^2/s. ``coefficients`` are the bump
+    coefficients c_k of the module docstring; ``power_coefficients`` are theta2_d's
+    coefficients in the power basis of s = (t - t_takeoff) / T, ascending:
+    theta2_d = sum_i power_coefficients[i] s^i.
     """
 
     t_takeoff: float
@@ -136,7 +159,7 @@ class FlightPlan:
     com0: tuple[float, float]
     vcom0: tuple[float, float]
     predicted_clearance: float
-    poly: Polynomial = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
+    power_coefficients: np.ndarray = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
     psi_g_quadrature: float = float("nan")
     predicted_max_torque: float = float("nan")
 
@@ -154,6 +177,11 @@ class FlightPlan:
         """Planned change of theta1 [rad] (2 pi j)."""
         return TWO_PI * self.j
 
+    @property
+    def poly(self) -> Polynomial:
+        """theta2_d as a `numpy.polynomial.Polynomial` in s (for inspection; the planner uses arrays)."""
+        return Polynomial(self.power_coefficients)
+
     def theta2_d(self, t: float) -> tuple[float, float, float]:
         """(theta2_d, dtheta2_d, ddtheta2_d) at time t.
 
@@ -161,23 +189,23 @@ class FlightPlan:
         acceleration (a late touchdown is then tracked sensibly).
         """
         s = (t - self.t_takeoff) / self.T
-        d1, d2 = self._derivatives
+        c0, c1, c2 = self._reversed
         if s < 0.0 or s > 1.0:
             edge = 0.0 if s < 0.0 else 1.0
-            rate = float(d1(edge)) / self.T
-            return float(self.poly(edge)) + rate * (s - edge) * self.T, rate, 0.0
-        return float(self.poly(s)), float(d1(s)) / self.T, float(d2(s)) / self.T**2
+            rate = _horner(c1, edge) / self.T
+            return _horner(c0, edge) + rate * (s - edge) * self.T, rate, 0.0
+        return _horner(c0, s), _horner(c1, s) / self.T, _horner(c2, s) / self.T**2
 
     @cached_property
-    def _derivatives(self) -> tuple[Polynomial, Polynomial]:
-        """First and second derivatives of the plan in s (theta2_d runs in the flight's hot path)."""
-        d1 = self.poly.deriv()
-        return d1, d1.deriv()
+    def _reversed(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """theta2_d and its first two s-derivatives, highest power first (theta2_d runs in the flight's hot path)."""
+        a = self.power_coefficients
+        return tuple(tuple(float(x) for x in d[::-1]) for d in (a, polyder(a), polyder(a, 2)))
 
     @property
     def effort(self) -> float:
         """int theta2_d''^2 dt over the flight [rad^2/s^3]."""
-        return effort(self.poly, self.T)
+        return effort(self.power_coefficients, self.T)
 
     def as_dict(self) -> dict:
         return {
@@ -194,43 +222,89 @@ class FlightPlan:
 
 def _theta2_polynomial(
     theta2_0: float, dtheta2_0: float, n: int, T: float, coeffs: np.ndarray, ddtheta2_0: float | None = None
-) -> Polynomial:
-    """theta2_d as a polynomial in s = tau / T (see the module docstring)."""
+) -> np.ndarray:
+    """theta2_d's power coefficients in s = tau / T (see the module docstring)."""
     end = theta2_0 - TWO_PI * n
     if ddtheta2_0 is None:
-        poly, order0 = _hermite(theta2_0, dtheta2_0, end, dtheta2_0, T), 2
+        base, order0 = _hermite(theta2_0, dtheta2_0, end, dtheta2_0, T), 2
     else:
-        poly, order0 = _quartic(theta2_0, dtheta2_0, ddtheta2_0, end, dtheta2_0, T), 3
+        base, order0 = _quartic(theta2_0, dtheta2_0, ddtheta2_0, end, dtheta2_0, T), 3
+    a = np.zeros(max(base.size, order0 + len(coeffs) + 2))
+    a[:base.size] = base
     for k, c in enumerate(coeffs):
-        poly = poly + c * _bump(k, order0)
-    return poly
+        b = _bump(k, order0)
+        a[:b.size] += c * b
+    return a
 
 
-def _dynamic_phase(p: RobotParameters, p_theta1: float, T: float, poly: Polynomial) -> float:
-    """D = int_0^T c1 p / (c2 + c3 - 2 c4 cos theta2_d) dt by Gauss-Legendre quadrature."""
-    s = 0.5 * (_GL_NODES + 1.0)
-    den = p.c2 + p.c3 - 2.0 * p.c4 * np.cos(poly(s))
+def _dynamic_phase(p: RobotParameters, p_theta1: float, T: float, poly: np.ndarray) -> float:
+    """D = int_0^T c1 p / (c2 + c3 - 2 c4 cos theta2_d) dt by Gauss-Legendre quadrature (Eq. 6)."""
+    den = p.c2 + p.c3 - 2.0 * p.c4 * np.cos(polyval(_GL_S, poly))
     return 0.5 * T * float(np.sum(_GL_WEIGHTS * p.c1 * p_theta1 / den))
 
 
+class _DynamicPhaseAlongBump:
+    """D(c) of Eq. 6 as a function of the first bump coefficient c, the others held, at one take-off and n.
+
+    theta2_d at the Gauss-Legendre nodes is affine in c, fixed + c bump, and both node vectors
+    are evaluated once; D is then one array expression, for a scalar c or a whole grid of them.
+    """
+
+    def __init__(self, p: RobotParameters, p_theta1: float, T: float, at_zero: np.ndarray, bump: np.ndarray):
+        self.fixed = polyval(_GL_S, at_zero)
+        self.bump = polyval(_GL_S, bump)
+        self.numerator = _GL_WEIGHTS * p.c1 * p_theta1
+        self.a, self.b, self.half_T = p.c2 + p.c3, 2.0 * p.c4, 0.5 * T
+
+    def __call__(self, c: float | np.ndarray) -> float | np.ndarray:
+        x = np.multiply.outer(c, self.bump)  # in place below: the scan's array is 1201 x 160
+        x += self.fixed
+        np.cos(x, out=x)
+        x *= -self.b
+        x += self.a  # c2 + c3 - 2 c4 cos theta2_d
+        np.divide(self.numerator, x, out=x)
+        return self.half_T * x.sum(axis=-1)
+
+
 def _predicted_angles(
-    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float, samples: int,
+    p: RobotParameters, poly: np.ndarray, T: float, p_theta1: float, theta1_0: float, samples: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(tau, theta1, theta2, dtheta1, dtheta2) along a plan: theta2 from it, theta1 from Eq. 5."""
+    coef = _coefficients(poly)
     s = np.linspace(0.0, 1.0, samples)
     tau = s * T
-    th2 = poly(s)
-    dth2 = poly.deriv()(s) / T
+    th2 = polyval(s, coef)
+    dth2 = polyval(s, polyder(coef)) / T
     rate = eq5_rates(p, p_theta1, th2, dth2)
-    th1 = theta1_0 + cumulative_simpson(rate, x=tau, initial=0.0)
+    th1 = theta1_0 + _cumulative_simpson(rate, T / (samples - 1))
     return tau, th1, th2, rate, dth2
 
 
+def _cumulative_simpson(f: np.ndarray, h: float) -> np.ndarray:
+    """Cumulative integral of samples f at spacing h from 0, by Simpson's rule on each pair of intervals.
+
+    The interval from x_i to x_i+1 is integrated with the parabola through the samples of its pair
+    (as `scipy.integrate.cumulative_simpson` does, without its generality); an odd sample count
+    is needed, otherwise scipy's is used.
+    """
+    if f.size % 2 == 0 or f.size < 3:
+        return cumulative_simpson(f, dx=h, initial=0.0)
+    f0, f1, f2 = f[:-2:2], f[1:-1:2], f[2::2]
+    pieces = np.empty(f.size)
+    pieces[0] = 0.0
+    pieces[1::2] = h / 12.0 * (5.0 * f0 + 8.0 * f1 - f2)
+    pieces[2::2] = h / 12.0 * (-f0 + 8.0 * f1 + 5.0 * f2)
+    return np.cumsum(pieces)
+
+
 def predicted_motion(
-    p: RobotParameters, plan_poly: Polynomial, plan_T: float, p_theta1: float, theta1_0: float,
+    p: RobotParameters, plan_poly: np.ndarray | Polynomial, plan_T: float, p_theta1: float, theta1_0: float,
     com0: tuple[float, float], vcom0: tuple[float, float], samples: int = 401,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(tau, theta1, heights (3, N)) predicted along a theta2 plan: Eq. 5 and the ballistic COM."""
+    """(tau, theta1, heights (3, N)) predicted along a theta2 plan: Eq. 5 and the ballistic COM.
+
+    ``plan_poly`` is theta2_d's power coefficients in s (or a `Polynomial`).
+    """
     tau, th1, th2, _, _ = _predicted_angles(p, plan_poly, plan_T, p_theta1, theta1_0, samples)
     zeros = np.zeros_like(tau)
     r = positions(p, np.array([zeros, zeros, th1, th2]))
@@ -240,22 +314,28 @@ def predicted_motion(
 
 
 def predicted_torque(
-    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float, samples: int = 201,
+    p: RobotParameters, poly: np.ndarray | Polynomial, T: float, p_theta1: float, theta1_0: float,
+    samples: int = 201,
 ) -> np.ndarray:
     """Joint torque [N m] that tracks the plan exactly, along the predicted flight (inverse dynamics).
 
-    theta2'' = f(x) + g(x) u in flight (`flight_joint_response`) at the predicted angles and
-    rates (theta1 from Eq. 5); the centre of mass's motion does not enter.
+    Relative to the centre of mass (whose ballistic motion does not enter) the flight is the
+    Lagrangian of Eq. 5, L = (den theta1'^2 + 2 (c3 - c4 cos theta2) theta1' theta2' + c3 theta2'^2) / (2 c1)
+    with den = c2 + c3 - 2 c4 cos theta2. Its theta2 equation gives the torque
+
+        u = ((c3 - c4 cos theta2) theta1'' + c3 theta2'' - c4 sin theta2 theta1'^2) / c1,
+
+    and the conservation of p_theta1 (the theta1 equation) gives theta1''. Evaluated at the
+    predicted angles and rates (theta1 from Eq. 5) for all samples at once; it equals the
+    inverse of `flight_joint_response` (a test checks this).
     """
-    tau, th1, th2, rate, dth2 = _predicted_angles(p, poly, T, p_theta1, theta1_0, samples)
-    ddth2 = poly.deriv(2)(tau / T) / T**2
-    u = np.empty(samples)
-    state = np.zeros(8)
-    for i in range(samples):
-        state[2], state[3], state[6], state[7] = th1[i], th2[i], rate[i], dth2[i]
-        f0, g = flight_joint_response(p, state)
-        u[i] = (ddth2[i] - f0) / g
-    return u
+    tau, _, th2, w1, w2 = _predicted_angles(p, poly, T, p_theta1, theta1_0, samples)
+    a2 = polyval(tau / T, polyder(_coefficients(poly), 2)) / T**2
+    cos2, sin2 = np.cos(th2), np.sin(th2)
+    den = p.c2 + p.c3 - 2.0 * p.c4 * cos2
+    coupling = p.c3 - p.c4 * cos2
+    a1 = -(2.0 * p.c4 * sin2 * w1 * w2 + coupling * a2 + p.c4 * sin2 * w2**2) / den
+    return (coupling * a1 + p.c3 * a2 - p.c4 * sin2 * w1**2) / p.c1
 
 
 #: Samples of the predicted flight used for clearance checks.
@@ -263,6 +343,8 @@ _CLEARANCE_SAMPLES = 401
 #: Slack on the foot's predicted height near take-off and landing, where it is at the ground [m]
 #: (the prediction integrates Eq. 5 by cumulative Simpson, accurate to ~1e-10 m here).
 _FOOT_SLACK = 1e-8
+_CLEARANCE_S = np.linspace(0.0, 1.0, _CLEARANCE_SAMPLES)
+_FOOT_TAPER = (4.0 * _CLEARANCE_S * (1.0 - _CLEARANCE_S)) ** 3
 
 
 def interior_minima(h: np.ndarray) -> np.ndarray:
@@ -272,7 +354,7 @@ def interior_minima(h: np.ndarray) -> np.ndarray:
 
 
 def clearance_margins(
-    p: RobotParameters, poly: Polynomial, T: float, p_theta1: float, theta1_0: float,
+    p: RobotParameters, poly: np.ndarray | Polynomial, T: float, p_theta1: float, theta1_0: float,
     com0: tuple[float, float], vcom0: tuple[float, float], margin: float,
 ) -> tuple[np.ndarray, float]:
     """(constraint vector >= 0 when the plan clears the ground by ``margin``, clearance [m]).
@@ -285,19 +367,27 @@ def clearance_margins(
     (its near-touches, not its end points).
     """
     tau, _, hts = predicted_motion(p, poly, T, p_theta1, theta1_0, com0, vcom0, samples=_CLEARANCE_SAMPLES)
-    s = tau / T
     foot, joint, tip = hts
-    cons = np.concatenate([foot - margin * (4.0 * s * (1.0 - s)) ** 3 + _FOOT_SLACK, joint - margin, tip - margin])
+    cons = np.concatenate([foot - margin * _FOOT_TAPER + _FOOT_SLACK, joint - margin, tip - margin])
     lows = interior_minima(foot)
     clearance = float(min(joint.min(), tip.min(), lows.min() if lows.size else np.inf))
     return cons, clearance
 
 
-def effort(poly: Polynomial, T: float) -> float:
-    """Integral of theta2_d''(t)^2 over the flight [rad^2/s^3], exact for the polynomial in s = t/T."""
-    acc = poly.deriv(2)
-    sq = (acc * acc).integ()
-    return float(sq(1.0) - sq(0.0)) / T**3
+def effort(poly: np.ndarray | Polynomial, T: float) -> float:
+    """Integral of theta2_d''(t)^2 over the flight [rad^2/s^3], exact for the polynomial in s = t/T.
+
+    With theta2_d'' = sum_i d_i s^i / T^2: int_0^T theta2_d''^2 dt = sum_ij d_i d_j / (i + j + 1) / T^3.
+    """
+    d = polyder(_coefficients(poly), 2)
+    i = np.arange(d.size)
+    return float(d @ (1.0 / (i[:, None] + i[None, :] + 1.0)) @ d) / T**3
+
+
+@lru_cache(maxsize=32)
+def _psi_g_quadrature(p: RobotParameters) -> float:
+    """`geometric_phase_quadrature`, once per robot (it depends on the parameters only)."""
+    return geometric_phase_quadrature(p)
 
 
 def _minimise_effort(
@@ -328,6 +418,10 @@ def _minimise_effort(
     return effort(make_poly(c), T), clearance, c
 
 
+#: The scan of the first bump coefficient for sign changes of the Eq. 6 residual.
+_SCAN = np.linspace(-600.0, 600.0, 1201)
+
+
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
     min_clearance: float = 0.01, ddtheta2_0: float | None = None, max_torque: float | None = None,
@@ -344,6 +438,9 @@ def plan_flight(
     under the same constraints. ``ddtheta2_0`` [rad/s^2], when given, is matched by
     theta2_d''(0) so the torque does not jump at take-off (then b = s^3 (1 - s)^2). With
     ``max_torque`` [N m] a plan whose exact tracking (`predicted_torque`) needs more is refused.
+
+    The scan evaluates D on the whole grid of c in one array expression per n (theta2_d at
+    the quadrature nodes is affine in c), shared by every j of that n.
 
     Raises `ControllerFailure` with outcome ``no_drift_cancellation`` when the centre of
     mass is not rising, when Eq. 6 has no solution with |n| <= n_max, or when no plan
@@ -374,31 +471,39 @@ def plan_flight(
     com0 = (float(r.com[0]), float(r.com[1]))
     vcom0 = (float(v.com[0]), vy)
     extra = np.zeros(coefficients - 1)
+    bump0 = _bump(0, 2 if ddtheta2_0 is None else 3)
+    scans: dict[int, tuple[_DynamicPhaseAlongBump, np.ndarray]] = {}  # n -> (D(c), D on the scan)
     tried = []
     torque_bound = False  # some plan cleared the ground but needed more than max_torque
     for cand in candidates:
         target = cand.dynamic_phase(psi_g)
 
-        def make_poly(c: np.ndarray, n: int = cand.n) -> Polynomial:
+        def make_poly(c: np.ndarray, n: int = cand.n) -> np.ndarray:
             return _theta2_polynomial(th2_0, w2_0, n, T, c, ddtheta2_0)
 
-        def residual(c: float) -> float:
-            return _dynamic_phase(p, p_theta1, T, make_poly(np.r_[c, extra])) - target
+        if cand.n not in scans:
+            phase = _DynamicPhaseAlongBump(p, p_theta1, T, make_poly(np.r_[0.0, extra]), bump0)
+            scans[cand.n] = (phase, phase(_SCAN))
+        phase, scanned = scans[cand.n]
 
-        grid = np.linspace(-600.0, 600.0, 1201)
-        vals = np.array([residual(c) for c in grid])
+        def residual(c: float) -> float:
+            return float(phase(c)) - target
+
+        vals = scanned - target
         roots = [
-            np.r_[brentq(residual, grid[i], grid[i + 1], xtol=1e-13, rtol=1e-14), extra]
+            np.r_[brentq(residual, _SCAN[i], _SCAN[i + 1], xtol=1e-13, rtol=1e-14), extra]
             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
         ]
-        feasible = []  # (effort, clearance, c)
+        feasible = []  # (effort, clearance, c), least effort first
         best_clearance = -np.inf
-        for c in roots:
-            poly = make_poly(c)
-            cons, clearance = clearance_margins(p, poly, T, p_theta1, th1_0, com0, vcom0, min_clearance)
+        efforts = [effort(make_poly(c), T) for c in roots]
+        for i in sorted(range(len(roots)), key=efforts.__getitem__):
+            cons, clearance = clearance_margins(p, make_poly(roots[i]), T, p_theta1, th1_0, com0, vcom0, min_clearance)
             best_clearance = max(best_clearance, float(cons.min()))
             if cons.min() >= 0.0:
-                feasible.append((effort(poly, T), clearance, c))
+                feasible.append((efforts[i], clearance, roots[i]))
+                if coefficients == 1 and max_torque is None:
+                    break  # the least effort plan that clears the ground is the plan
         if coefficients > 1:
             for c0 in [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:3]] or roots[:3]:
                 opt = _minimise_effort(p, make_poly, c0, target, min_clearance, T, p_theta1, th1_0, com0, vcom0)
@@ -426,7 +531,7 @@ def plan_flight(
         return FlightPlan(
             t, T, p_theta1, psi_g, U, cand.n, cand.j, th1_0, th2_0, w2_0,
             tuple(float(x) for x in c), com0, vcom0, clearance, make_poly(c),
-            geometric_phase_quadrature(p), best_peak,
+            _psi_g_quadrature(p), best_peak,
         )
     limit = f" within {max_torque:g} N m" if max_torque is not None else ""
     raise ControllerFailure(
