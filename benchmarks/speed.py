@@ -1,7 +1,7 @@
 """Simulated seconds per wall-clock second in each contact mode, at the spec's default tolerances.
 
-Run: ``python benchmarks/speed.py [--repeat N]`` (also part of ``benchmarks/run.py``). A benchmark, not a test: numbers depend on
-the machine. Each case is dominated by one mode; the share of simulated time spent in that
+Run: ``python benchmarks/speed.py [--repeat N]`` (also part of ``benchmarks/run.py``).
+A benchmark, not a test: numbers depend on the machine. Each case is dominated by one mode; the share of simulated time spent in that
 mode is printed next to the speed.
 """
 
