@@ -10,7 +10,7 @@ import pytest
 from click.testing import CliRunner
 
 from twolink.cli import main
-from twolink.experiment.runner import _staging
+from twolink.experiment.rundir import staging as _staging
 
 DROP = """\
 name: drop

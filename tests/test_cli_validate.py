@@ -332,11 +332,11 @@ def test_run_calls_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
 
 
 def test_run_interrupted_before_the_runner_starts(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    from twolink.experiment import build
+    from twolink.experiment import checks
 
     def interrupt(spec):  # noqa: ANN001, ANN202
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(build, "check_buildable", interrupt)
+    monkeypatch.setattr(checks, "check_buildable", interrupt)
     result = invoke("run", write(tmp_path, VALID))
     assert result.exit_code == 130 and "interrupted" in result.stderr and "Aborted" not in result.output

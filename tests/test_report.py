@@ -14,7 +14,7 @@ from click.testing import CliRunner
 from helpers import FORCES_SPEC, SWEEP_SPEC
 
 from twolink.cli import main
-from twolink.experiment import runner
+from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.experiment.loader import load_spec
 from twolink.experiment.runner import run_experiment
 from twolink.outputs.dataset import read_json
@@ -75,7 +75,7 @@ def test_report_command_reproduces_report_byte_for_byte(slide_dir: Path, monkeyp
     def no_simulation(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise AssertionError("twolink report must not simulate")
 
-    monkeypatch.setattr(runner, "simulate", no_simulation)
+    monkeypatch.setattr(simulate_kind, "simulate", no_simulation)
     result = CliRunner().invoke(main, ["report", str(slide_dir)])
     assert result.exit_code == 0, result.output
     assert snapshot(slide_dir) == before

@@ -16,9 +16,11 @@ from click.testing import CliRunner
 from helpers import FORCES_SPEC, SWEEP_SPEC
 
 from twolink.cli import main
+from twolink.control.orbit_forces import FORCE_SAMPLES
 from twolink.control.stance import orbit_ground_force
 from twolink.control.zero_dynamics import make_orbit
 from twolink.experiment import runner
+from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.experiment.build import BuildError
 from twolink.experiment.loader import load_spec
 from twolink.experiment.runner import OutputDirError, RunResult, metric_value, run_experiment
@@ -157,7 +159,7 @@ def test_interrupted_run_leaves_no_output(tmp_path: Path, monkeypatch: pytest.Mo
     def interrupted(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "simulate", interrupted)
+    monkeypatch.setattr(simulate_kind, "simulate", interrupted)
     with pytest.raises(KeyboardInterrupt):
         run(tmp_path, DROP)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["spec.yaml"]
@@ -170,7 +172,7 @@ def test_interrupted_run_keeps_previous_output(tmp_path: Path, monkeypatch: pyte
     def broken(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "write_recording", broken)
+    monkeypatch.setattr(simulate_kind, "write_recording", broken)
     with pytest.raises(KeyboardInterrupt):
         run(tmp_path, DROP, overrides=("robot.m1=3",), outputs={"report": False})
     after = {p.name: p.read_bytes() for p in first.out_dir.iterdir()}
@@ -245,7 +247,7 @@ def test_orbit_forces(tmp_path: Path) -> None:
     phi = math.pi - 0.5
 
     def min_margin_and_fy(a: float) -> tuple[float, float]:
-        _, F = orbit_ground_force(p, make_orbit(p, phi, a), runner.FORCE_SAMPLES)
+        _, F = orbit_ground_force(p, make_orbit(p, phi, a), FORCE_SAMPLES)
         return float(np.min(p.mu_s * F[:, 1] - np.abs(F[:, 0]))), float(np.min(F[:, 1]))
 
     for key, index in (("cone_exit_amplitude", 0), ("negative_fy_amplitude", 1)):
@@ -320,7 +322,7 @@ def test_cli_run_interrupted(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) ->
     def interrupted(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(runner, "simulate", interrupted)
+    monkeypatch.setattr(simulate_kind, "simulate", interrupted)
     result = cli("run", write(tmp_path, DROP), "--out", tmp_path / "out")
     assert result.exit_code == 130 and "interrupted" in result.stderr
     assert not (tmp_path / "out").exists()

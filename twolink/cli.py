@@ -50,7 +50,8 @@ def main(ctx: click.Context, quiet: bool, verbose: bool) -> None:
 
 def _load_checked(spec: str, overrides: tuple[str, ...] = ()) -> ExperimentSpec:
     """Load and validate a spec, then check that it can be built (raises SpecError)."""
-    from .experiment.build import BuildError, check_buildable
+    from .experiment.build import BuildError
+    from .experiment.checks import check_buildable
 
     loaded = load_spec(spec, overrides)
     try:
@@ -116,7 +117,7 @@ _verbose_option = click.option("-v", "--verbose", "sub_verbose", is_flag=True, h
 
 
 def _interrupt_exit_code(exc: KeyboardInterrupt) -> int:
-    """128 + the signal's number when the interrupt came from a signal handler (see runner), else 130."""
+    """128 + the signal's number when the interrupt came from a signal handler (see experiment.rundir), else 130."""
     import signal
 
     name = str(exc)
@@ -155,7 +156,8 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     target = out_dir
     from .experiment.build import BuildError
-    from .experiment.runner import OutputDirError, run_experiment
+    from .experiment.rundir import OutputDirError
+    from .experiment.runner import run_experiment
 
     try:
         loaded = _load_checked(spec, overrides)
@@ -199,7 +201,8 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
     if not run_dir.is_dir():
         click.echo(f"{run_dir}: no such run directory", err=True)
         ctx.exit(EXIT_INVALID)
-    from .experiment.runner import RunDirError, rerender_report
+    from .experiment.rundir import RunDirError
+    from .experiment.runner import rerender_report
 
     try:
         path = rerender_report(run_dir)

@@ -20,8 +20,10 @@ from pathlib import Path
 from typing import Any
 
 from ..outputs.report import format_value
-from .build import BuildError, check_buildable
+from .build import BuildError
+from .checks import check_buildable
 from .loader import SpecError, expand_specs, load_spec
+from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
 
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
 
@@ -53,7 +55,7 @@ class BatchRow:
 
 def _run_one(spec_path: str, out_dir: str) -> BatchRow:
     """Worker: load ``spec_path`` and run it quietly into ``out_dir``."""
-    from .runner import OutputDirError, key_metrics, run_experiment
+    from .runner import key_metrics, run_experiment
 
     row = BatchRow(spec=spec_path, out_dir=out_dir)
     start = time.perf_counter()
@@ -131,8 +133,6 @@ def run_batch(
             if on_result:
                 on_result(row)
     else:
-        from .runner import raise_if_interrupted, signals_as_interrupt
-
         context = multiprocessing.get_context("spawn")
         with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
@@ -154,7 +154,7 @@ def run_batch(
                             on_result(row)
             except BaseException:
                 # Stop the running workers too: SIGTERM makes each discard its staging directory
-                # (see runner.signals_as_interrupt) instead of finishing and replacing a result.
+                # (see rundir.signals_as_interrupt) instead of finishing and replacing a result.
                 for process in multiprocessing.active_children():
                     process.terminate()
                 pool.shutdown(wait=True, cancel_futures=True)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -21,9 +21,20 @@ from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.trajectory import Trajectory
 
-if TYPE_CHECKING:  # only for annotations: build and spec sit beside this module
-    from .build import Setup
+from .registry import known_metrics, known_outcomes  # noqa: F401 - kept here for callers of the old names
+
+if TYPE_CHECKING:  # only for annotations: the spec sits below this module
     from .spec import ExperimentSpec
+
+
+class BuiltRun(Protocol):
+    """What `simulate_metrics` needs of a built run (`twolink.experiment.build.Setup` has it)."""
+
+    params: RobotParameters
+    controller: Any
+    equilibrium: Equilibrium | None
+    orbit: Any
+
 
 #: Kinds of events the simulator reports (see twolink.sim.events).
 EVENT_KINDS = ("start", "cone_exit", "slip_stop", "liftoff", "touchdown", "fell", "controller_singular")
@@ -225,7 +236,7 @@ def _slide_starts(traj: Trajectory) -> list[float]:
     return [float(e.t) for e in traj.events if e.mode_after is Mode.SLIDE and e.mode_before is not Mode.SLIDE]
 
 
-def simulate_metrics(spec: ExperimentSpec, setup: Setup, traj: Trajectory) -> tuple[dict[str, Any], str]:
+def simulate_metrics(spec: ExperimentSpec, setup: BuiltRun, traj: Trajectory) -> tuple[dict[str, Any], str]:
     """Metrics and outcome of a simulated run of ``spec`` (built as ``setup``).
 
     regulator: common + tracking (after min(2 s, t_final / 2)) + slide metrics; outcome
@@ -329,18 +340,3 @@ def known_subkeys(root: str) -> frozenset[str] | None:
         "outcome_counts": SIMULATION_OUTCOMES | {"build_error"},
         "plan": PLAN_FIELDS,
     }.get(root)
-
-
-def known_metrics(kind: str, controller: str) -> frozenset[str]:
-    """Top-level metric names a run of this kind and controller type can report."""
-    if kind == "orbit_forces":
-        return ORBIT_FORCE_METRICS
-    if kind == "sweep":
-        return SWEEP_METRICS
-    extra = {"regulator": TRACKING_METRICS | SLIDE_METRICS, "hop": TRACKING_METRICS | HOP_METRICS}
-    return COMMON_METRICS | extra.get(controller, frozenset())
-
-
-def known_outcomes(kind: str) -> frozenset[str]:
-    """Outcomes a run of this kind can end with."""
-    return SIMULATION_OUTCOMES if kind == "simulate" else frozenset({"completed"})

@@ -27,10 +27,12 @@ from pydantic import (
     Field,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import make_state
+from . import registry
 
 __all__ = [
     "AnalysisSpec",
@@ -537,12 +539,22 @@ def _field_walk(spec: BaseModel, parts: list[str]) -> str | None:
     return None
 
 
+def _registered_kind(value: Any) -> Any:
+    """``kind:`` must name a kind of `registry.KINDS` (the same error as a ``Literal`` field)."""
+    names = registry.kind_names()
+    if not isinstance(value, str) or value not in names:
+        quoted = [repr(n) for n in names]
+        expected = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
+        raise PydanticCustomError("literal_error", "Input should be {expected}", {"expected": expected})
+    return value
+
+
 class ExperimentSpec(_Spec):
     """A complete experiment: robot, initial state, controller, integration, outputs."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$")]
     description: str = ""
-    kind: Literal["simulate", "orbit_forces", "sweep"] = "simulate"
+    kind: Annotated[str, BeforeValidator(_registered_kind)] = "simulate"
     robot: RobotSpec = Field(default_factory=RobotSpec)
     initial: InitialSpec
     controller: ControllerSpec

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 from .yaml_text import dump_yaml
@@ -21,6 +22,16 @@ __all__ = [
     "PAPER_CRITERIA",
     "METRIC_UNITS",
     "paper_comparison",
+    "controller_comparison",
+    "forces_comparison",
+    "ReportParts",
+    "default_parts",
+    "controller_rows",
+    "robot_rows",
+    "simulation_rows",
+    "analysis_rows",
+    "sweep_rows",
+    "sweep_section",
     "flatten_metrics",
     "format_value",
     "render_report",
@@ -281,40 +292,59 @@ def _orbit_rows(m: Mapping[str, Any]) -> list[tuple[str, str, str, str]]:
     return rows
 
 
+def controller_comparison(summary: Mapping[str, Any]) -> tuple[str, list[tuple[str, str, str, str]]]:
+    """The paper's statements about a simulated gait, chosen by the controller type.
+
+    ``regulator``: the sliding gait (Section 3.1, Figures 5-6); ``hop``: the hopping gait
+    (Section 3.2, Figures 7-8); any other controller: ``("", [])``.
+    """
+    m = summary.get("metrics") or {}
+    ctype = summary.get("controller")
+    if ctype == "regulator":
+        return "Section 3.1, Figures 5-6 (sliding gait)", _sliding_rows(m)
+    if ctype == "hop":
+        return "Section 3.2, Figures 7-8 (hopping gait)", _hopping_rows(m)
+    return "", []
+
+
+def forces_comparison(summary: Mapping[str, Any]) -> tuple[str, list[tuple[str, str, str, str]]]:
+    """The paper's statements about the ground force along orbits (Figure 4)."""
+    return "Section 3.1-3.2, Figure 4 (constraint forces along orbits)", _orbit_rows(summary.get("metrics") or {})
+
+
 def paper_comparison(summary: Mapping[str, Any]) -> tuple[str, list[tuple[str, str, str, str]]]:
-    """The paper's statements for this kind of experiment and this run's verdicts.
+    """The paper's statements for a saved summary of the shipped kinds and this run's verdicts.
 
     Returns ``(section, rows)`` with rows ``(statement, measured, verdict, criterion)``;
     verdict is ``agrees``, ``differs`` or ``n.a.``. Empty rows when the paper has no
-    statement for the experiment.
+    statement for the experiment. A convenience over `forces_comparison` and
+    `controller_comparison`; the report takes its comparison from the run's kind.
     """
-    m = summary.get("metrics") or {}
-    kind, ctype = summary.get("kind"), summary.get("controller")
+    kind = summary.get("kind")
     if kind == "orbit_forces":
-        return "Section 3.1-3.2, Figure 4 (constraint forces along orbits)", _orbit_rows(m)
-    if kind == "simulate" and ctype == "regulator":
-        return "Section 3.1, Figures 5-6 (sliding gait)", _sliding_rows(m)
-    if kind == "simulate" and ctype == "hop":
-        return "Section 3.2, Figures 7-8 (hopping gait)", _hopping_rows(m)
+        return forces_comparison(summary)
+    if kind == "simulate":
+        return controller_comparison(summary)
     return "", []
 
 
 # --------------------------------------------------------------------------- sections
 
 
-def _run_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tuple[str, str]]:
-    rows: list[tuple[str, str]] = [("kind", str(spec.get("kind", summary.get("kind"))))]
+def controller_rows(summary: Mapping[str, Any], spec: Mapping[str, Any], orbit: bool = True) -> list[tuple[str, str]]:
+    """"What was run" rows of the controller (with its orbit, poles and limits when ``orbit``)."""
+    rows: list[tuple[str, str]] = []
     c = spec.get("controller") or {}
     ctype = c.get("type", summary.get("controller"))
     rows.append(("controller", str(ctype)))
     if ctype == "constant":
         rows.append(("torque", _with_unit(c.get("torque"), "N m")))
     if ctype in ("regulator", "hop"):
-        orbit = c.get("orbit") or {}
+        o = c.get("orbit") or {}
         rows.append(("phi (2θ1 + θ2)", _with_unit(c.get("phi"), "rad")))
-        if spec.get("kind") != "orbit_forces":
-            rows.append(("orbit", f"amplitude {format_value(orbit.get('amplitude'))} rad, "
-                                  f"phase {format_value(orbit.get('phase'))} rad"))
+        if orbit:
+            rows.append(("orbit", f"amplitude {format_value(o.get('amplitude'))} rad, "
+                                  f"phase {format_value(o.get('phase'))} rad"))
             rows.append(("regulator poles", _with_unit(c.get("poles"), "1/s")))
             if c.get("torque_limit") is not None:
                 rows.append(("torque limit", _with_unit(c.get("torque_limit"), "N m")))
@@ -322,35 +352,82 @@ def _run_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tuple
         f = c.get("flight") or {}
         rows.append(("flight", f"n_max {format_value(f.get('n_max'))}, tracker alpha1 "
                                f"{format_value(f.get('alpha1'))}, alpha2 {format_value(f.get('alpha2'))}"))
+    return rows
+
+
+def robot_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The "robot" row: masses, lengths, friction and gravity with units."""
     robot = dict(summary.get("robot") or spec.get("robot") or {})
     robot = {k: robot[k] for k in [*_ROBOT_UNITS, *sorted(robot)] if k in robot}
-    rows.append(("robot", ", ".join(f"{k} = {_with_unit(v, _ROBOT_UNITS.get(k, ''))}" for k, v in robot.items())))
-    kind = spec.get("kind")
-    if kind in ("simulate", "sweep"):
-        init = spec.get("initial") or {}
-        if init.get("equilibrium"):
-            start = f"standing equilibrium at x = {format_value(init.get('x'))} m"
-        elif init.get("on_orbit"):
-            start = f"on the reference orbit at t = 0, foot at rest at x = {format_value(init.get('x'))} m"
-        else:
-            start = ", ".join(f"{k} = {format_value(init.get(k))}" for k in ("x", "y", "theta1", "theta2"))
-        rates = {k: init.get(k) for k in ("dx", "dy", "dtheta1", "dtheta2") if init.get(k)}
-        if rates:
-            start += "; " + ", ".join(f"{k} = {format_value(v)}" for k, v in rates.items())
-        rows.append(("initial state", start))
-        s = spec.get("simulation") or {}
-        rows.append(("simulation", f"t_final {format_value(s.get('t_final'))} s, {s.get('method')}, rtol "
-                                   f"{format_value(s.get('rtol'))}, atol {format_value(s.get('atol'))}, max_step "
-                                   f"{format_value(s.get('max_step'))} s, {format_value(s.get('sample_rate'))} Hz"))
-    if kind == "orbit_forces":
-        a = spec.get("analysis") or {}
-        scan = a.get("scan") or {}
-        rows.append(("amplitudes", _with_unit(a.get("amplitudes"), "rad")))
-        rows.append(("scan", f"{format_value(scan.get('steps'))} amplitudes from {format_value(scan.get('min'))} "
-                             f"to {format_value(scan.get('max'))} rad"))
-    if kind == "sweep":
-        sw = spec.get("sweep") or {}
-        rows.append(("sweep", f"{sw.get('parameter')} over {format_value(sw.get('values'))}"))
+    return [("robot", ", ".join(f"{k} = {_with_unit(v, _ROBOT_UNITS.get(k, ''))}" for k, v in robot.items()))]
+
+
+def simulation_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The "initial state" and "simulation" (integrator settings) rows."""
+    init = spec.get("initial") or {}
+    if init.get("equilibrium"):
+        start = f"standing equilibrium at x = {format_value(init.get('x'))} m"
+    elif init.get("on_orbit"):
+        start = f"on the reference orbit at t = 0, foot at rest at x = {format_value(init.get('x'))} m"
+    else:
+        start = ", ".join(f"{k} = {format_value(init.get(k))}" for k in ("x", "y", "theta1", "theta2"))
+    rates = {k: init.get(k) for k in ("dx", "dy", "dtheta1", "dtheta2") if init.get(k)}
+    if rates:
+        start += "; " + ", ".join(f"{k} = {format_value(v)}" for k, v in rates.items())
+    s = spec.get("simulation") or {}
+    return [("initial state", start),
+            ("simulation", f"t_final {format_value(s.get('t_final'))} s, {s.get('method')}, rtol "
+                           f"{format_value(s.get('rtol'))}, atol {format_value(s.get('atol'))}, max_step "
+                           f"{format_value(s.get('max_step'))} s, {format_value(s.get('sample_rate'))} Hz")]
+
+
+def analysis_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The "amplitudes" and "scan" rows of an orbit-force analysis."""
+    a = spec.get("analysis") or {}
+    scan = a.get("scan") or {}
+    return [("amplitudes", _with_unit(a.get("amplitudes"), "rad")),
+            ("scan", f"{format_value(scan.get('steps'))} amplitudes from {format_value(scan.get('min'))} "
+                     f"to {format_value(scan.get('max'))} rad")]
+
+
+def sweep_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
+    """The "sweep" row: the swept key and its values."""
+    sw = spec.get("sweep") or {}
+    return [("sweep", f"{sw.get('parameter')} over {format_value(sw.get('values'))}")]
+
+
+@dataclass(frozen=True)
+class ReportParts:
+    """What an experiment kind puts into the report (the rest is the same for every kind).
+
+    Attributes
+    ----------
+    run_rows : sequence of (str, str)
+        "What was run" rows between the ``kind`` row and the overrides.
+    comparison : (str, rows)
+        The paper's section and the statement rows (see `paper_comparison`); ``("", [])``
+        when the paper says nothing about the experiment.
+    sections : sequence of (title, lines)
+        Markdown sections of the kind, after the comparison (e.g. the sweep's points).
+    hidden_metrics : frozenset of str
+        Top-level metrics left out of the metrics table (shown in a section instead).
+    """
+
+    run_rows: Sequence[tuple[str, str]] = ()
+    comparison: tuple[str, Sequence[tuple[str, str, str, str]]] = ("", ())
+    sections: Sequence[tuple[str, Sequence[str]]] = ()
+    hidden_metrics: frozenset[str] = frozenset()
+
+
+def default_parts(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> ReportParts:
+    """The parts of a simulated run: controller, robot and integration rows; the gait's comparison."""
+    return ReportParts(run_rows=[*controller_rows(summary, spec), *robot_rows(summary, spec), *simulation_rows(spec)],
+                       comparison=controller_comparison(summary))
+
+
+def _run_rows(summary: Mapping[str, Any], spec: Mapping[str, Any], parts: ReportParts) -> list[tuple[str, str]]:
+    rows: list[tuple[str, str]] = [("kind", str(spec.get("kind", summary.get("kind"))))]
+    rows += parts.run_rows
     overrides = summary.get("overrides") or []
     rows.append(("overrides", ", ".join(f"`{o}`" for o in overrides) if overrides else "none"))
     if summary.get("spec_path"):
@@ -385,7 +462,8 @@ def _events_section(events: Sequence[Mapping[str, Any]]) -> list[str]:
     return _table(["t [s]", "event", "mode before → after", "details"], rows)
 
 
-def _sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
+def sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
+    """Table of a sweep's points (from its ``points`` metric), linking each point's report."""
     points = m.get("points") or []
     if not points:
         return ["No points."]
@@ -410,6 +488,7 @@ def render_report(
     spec_dict: Mapping[str, Any],
     events: Sequence[Mapping[str, Any]],
     figures: Sequence[tuple[str, str]],
+    parts: ReportParts | None = None,
 ) -> str:
     """The run's ``report.md`` as text.
 
@@ -424,12 +503,16 @@ def render_report(
         ``events.json`` records (empty for analyses and sweeps).
     figures : sequence of (caption, filename)
         PNGs next to the report, in display order.
+    parts : ReportParts, optional
+        The experiment kind's rows, comparison and sections (default: `default_parts`).
 
     Returns
     -------
     str
         Deterministic markdown (ends with a newline).
     """
+    if parts is None:
+        parts = default_parts(summary, spec_dict)
     name = spec_dict.get("name") or summary.get("name", "run")
     out: list[str] = [f"# {name}", ""]
     description = spec_dict.get("description") or summary.get("description")
@@ -437,7 +520,7 @@ def render_report(
         out += [str(description).strip(), ""]
 
     out += ["## What was run", ""]
-    out += _table(["", ""], _run_rows(summary, spec_dict))
+    out += _table(["", ""], _run_rows(summary, spec_dict, parts))
     out.append("")
 
     out += ["## Outcome", ""]
@@ -453,7 +536,7 @@ def render_report(
                 + ("." if not failed else f"; **{len(failed)} failed**."), ""]
 
     metrics = summary.get("metrics") or {}
-    section, comparison = paper_comparison(summary)
+    section, comparison = parts.comparison
     out += ["## Compared with the paper", ""]
     if comparison:
         out += [f"Paper: {section}. Criteria in the last column are this report's tolerances.", ""]
@@ -464,9 +547,9 @@ def render_report(
         out.append("The paper makes no statement about this experiment.")
     out.append("")
 
-    if summary.get("kind") == "sweep":
-        out += ["## Sweep points", ""]
-        out += _sweep_section(metrics, bool((spec_dict.get("outputs") or {}).get("report", True)))
+    for title, lines in parts.sections:
+        out += [f"## {title}", ""]
+        out += lines
         out.append("")
 
     if events:
@@ -475,7 +558,7 @@ def render_report(
         out.append("")
 
     out += ["## Metrics", ""]
-    skip = {"points", "point_columns"} if summary.get("kind") == "sweep" else set()
+    skip = parts.hidden_metrics
     rows = [(n, format_value(v), _unit_of(n)) for n, v in flatten_metrics(
         {k: v for k, v in metrics.items() if k not in skip and k != "message"})]
     out += _table(["metric", "value", "unit"], rows) if rows else ["No metrics."]

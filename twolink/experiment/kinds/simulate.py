@@ -1,0 +1,200 @@
+"""``kind: simulate``: build the robot and controller, simulate, save the dataset and draw Figures 5-8.
+
+Data files (by ``outputs.*``): ``trajectory.parquet`` and ``events.json`` (dataset),
+``recording.rrd`` (recording). Figures: the configuration variables (Fig. 5 / Fig. 7), the
+robot frames over a slide or the hop (Fig. 6 / Fig. 8) and the ground force against time,
+all drawn from the trajectory as saved, which is what ``twolink report`` reads back.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from ...model.parameters import RobotParameters
+from ...model.state import Mode
+from ...outputs.dataset import (
+    events_records,
+    read_json,
+    read_trajectory,
+    trajectory_from_table,
+    trajectory_table,
+    write_json,
+)
+from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure, save_figure
+from ...outputs.recording import write_recording
+from ...outputs.report import ReportParts, default_parts
+from ...sim.hybrid import simulate
+from ...sim.trajectory import Trajectory
+from ..build import build
+from ..metrics import COMMON_METRICS, HOP_METRICS, SIMULATION_OUTCOMES, SLIDE_METRICS, TRACKING_METRICS, simulate_metrics
+from ..rundir import raise_if_interrupted, read_run_file
+from ..spec import ExperimentSpec
+from .base import BaseKind, Figures, KindResult, RunContext, normalize
+
+__all__ = ["KIND", "SimulateKind", "SimulateData", "simulate_figures", "MAX_FRAMES"]
+
+#: Most robot frames drawn in one frames figure.
+MAX_FRAMES = 150
+_NO_DATASET = "deleted, or the run had outputs.dataset: false"
+
+
+@dataclass
+class SimulateData:
+    """A simulate run's data as saved: the trajectory (from its table) and the event records."""
+
+    trajectory: Trajectory
+    events: list[dict[str, Any]]
+
+
+def _slide_episodes(traj: Trajectory) -> list[tuple[float, float]]:
+    episodes: list[tuple[float, float]] = []
+    start = None
+    for e in traj.events:
+        if e.mode_after is Mode.SLIDE and e.mode_before is not Mode.SLIDE:
+            start = float(e.t)
+        elif start is not None and e.mode_before is Mode.SLIDE and e.mode_after is not Mode.SLIDE:
+            episodes.append((start, float(e.t)))
+            start = None
+    if start is not None:
+        episodes.append((start, float(traj.t[-1])))
+    return episodes
+
+
+def simulate_figures(
+    dest: Path, traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
+) -> Figures:
+    """Draw the configuration, frames and forces-vs-time figures of a simulate run into ``dest``."""
+    with warnings.catch_warnings():
+        # A run that ends at its first sample (e.g. a take-off at t = 0) has a zero-width time axis.
+        warnings.filterwarnings("ignore", message="Attempting to set identical low and high xlims")
+        return _simulate_figures(dest, traj, p, spec, summary)
+
+
+def _simulate_figures(
+    dest: Path, traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
+) -> Figures:
+    ctype = spec["controller"]["type"]
+    spacing = float(spec["outputs"]["frame_spacing"])
+    m = summary.get("metrics") or {}
+    t0, t1 = float(traj.t[0]), float(traj.t[-1])
+    figures: Figures = []
+
+    if ctype == "hop":
+        fig = configuration_figure(traj, wrap=True, reference_after="equilibrium",
+                                   title="Configuration variables, hopping gait (cf. paper Fig. 7)")
+        caption = ("θ1 and θ2 (mod 2π) and foot x versus t; dashed: the orbit the regulator follows before "
+                   "take-off and the equilibrium it steers to after landing (cf. paper Fig. 7)")
+    elif ctype == "regulator":
+        fig = configuration_figure(traj, title="Configuration variables, sliding gait (cf. paper Fig. 5)")
+        caption = "θ1, θ2 and foot x versus t; dashed: the desired orbit (cf. paper Fig. 5)"
+    else:
+        fig = configuration_figure(traj, title=f"Configuration variables ({ctype} controller)")
+        caption = "θ1, θ2 and foot x versus t"
+    save_figure(fig, dest / "configuration.png")
+    figures.append((caption, "configuration.png"))
+
+    if ctype == "hop" and m.get("takeoff_time") is not None:
+        lo = max(t0, float(m["takeoff_time"]) - 0.16)
+        land = m.get("landing_time")
+        hi = min(t1, float(land) + 0.4) if land is not None else t1
+        what = (f"from 0.16 s before take-off to 0.4 s after landing (t = {lo:.3f} to {hi:.3f} s)"
+                if land is not None else f"from 0.16 s before take-off to the end (t = {lo:.3f} to {hi:.3f} s)")
+        ref = " (cf. paper Fig. 8)"
+    elif ctype == "regulator" and _slide_episodes(traj):
+        episodes = _slide_episodes(traj)
+        k = 1 if len(episodes) >= 2 else 0
+        a, b = episodes[k]
+        lo, hi = max(t0, a - 2 * spacing), min(t1, b + 2 * spacing)
+        what = (f"over the {'second' if k else 'first'} sliding episode (t = {a:.3f} to {b:.3f} s) "
+                f"padded by two frame spacings")
+        ref = " (cf. paper Fig. 6)"
+    else:
+        lo, hi = t0, t1
+        what = "over the whole run" + (" (no hop)" if ctype == "hop" else " (no slide)" if ctype == "regulator" else "")
+        ref = ""
+    if (hi - lo) / spacing > MAX_FRAMES:  # a tiny spacing would draw (and take) forever
+        asked, spacing = spacing, (hi - lo) / MAX_FRAMES
+        what += f" (outputs.frame_spacing {asked:g} s widened to draw at most {MAX_FRAMES} frames)"
+    fig = frames_figure(traj, p, spacing=spacing, t_start=lo, t_end=hi,
+                        title=f"frames every {spacing:.3g} s{ref}")
+    save_figure(fig, dest / "frames.png")
+    figures.append((f"The robot every {spacing:.3g} s {what}{ref}", "frames.png"))
+
+    fig = forces_time_figure(traj, p, title="Ground reaction force, cone margin and torque")
+    save_figure(fig, dest / "forces_time.png")
+    figures.append(("Ground reaction force Fx, Fy, friction-cone margin μs Fy − |Fx| (negative: outside the "
+                    "static cone) and joint torque u versus t", "forces_time.png"))
+    return figures
+
+
+class SimulateKind(BaseKind):
+    """One simulation of the hybrid model from the spec's initial state under its controller."""
+
+    name = "simulate"
+    shows_progress = True
+    outcomes = SIMULATION_OUTCOMES
+
+    def check(self, spec: ExperimentSpec) -> None:
+        build(spec)
+
+    def metric_names(self, controller: str) -> frozenset[str]:
+        extra = {"regulator": TRACKING_METRICS | SLIDE_METRICS, "hop": TRACKING_METRICS | HOP_METRICS}
+        return COMMON_METRICS | extra.get(controller, frozenset())
+
+    def run_label(self, controller: str) -> str:
+        return f"{controller} run"
+
+    def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
+        setup = build(spec)
+        progress = ctx.progress
+        try:
+            shown = progress if progress is not None and progress.enabled else None
+            traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=shown)
+        finally:
+            if progress is not None:
+                progress.close()
+        raise_if_interrupted()
+        metrics, outcome = simulate_metrics(spec, setup, traj)
+        p = setup.params
+        records = normalize(events_records(traj))
+        table = trajectory_table(traj, p)
+        if spec.outputs.dataset:
+            pq.write_table(table, str(dest / "trajectory.parquet"))
+            write_json(dest / "events.json", records)
+        if spec.outputs.recording:
+            write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
+        # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
+        saved = SimulateData(trajectory_from_table(table, records), records)
+        return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
+
+    def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
+        events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
+        table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
+        return SimulateData(trajectory_from_table(table, events), events)
+
+    def figures(self, dest: Path, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],
+                summary: Mapping[str, Any]) -> Figures:
+        return simulate_figures(dest, data.trajectory, p, spec_dict, summary)
+
+    def report_events(self, data: SimulateData) -> Sequence[Mapping[str, Any]]:
+        return data.events
+
+    def report_parts(self, summary: Mapping[str, Any], spec_dict: Mapping[str, Any], data: Any) -> ReportParts:
+        return default_parts(summary, spec_dict)
+
+    def key_metrics(self, summary: Mapping[str, Any]) -> Sequence[str]:
+        ctype = summary.get("controller")
+        if ctype == "regulator":
+            return ["slide_count", "slide_direction", "distance_per_cycle", "max_tracking_error_theta1"]
+        if ctype == "hop":
+            return ["takeoff_time", "n", "advance", "landing_error_theta1", "landing_error_theta2"]
+        return ["t_end", "x_final", "max_foot_height", "energy_final"]
+
+
+KIND = SimulateKind()

@@ -1,0 +1,167 @@
+"""``kind: sweep``: one simulate run per value of one spec key, and a table and figure over them.
+
+Each point is the spec with ``sweep.parameter`` set to one value (`sweep_points`), run as a
+child run into ``points/<i>-<value>/`` without expectations; a point whose spec cannot be
+built (`BuildError`) is a ``build_error`` row with an ``error.txt`` and the sweep goes on.
+Data files: ``sweep.json`` and ``sweep.csv`` (one row per point). The sweep's own ``expect``
+is checked against its summary (``outcome_counts.hopped``, ``points.3.outcome`` ...).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from ...model.parameters import RobotParameters
+from ...outputs.dataset import read_json, write_json
+from ...outputs.figures import save_figure, sweep_figure
+from ...outputs.report import (
+    METRIC_UNITS,
+    ReportParts,
+    controller_rows,
+    format_value,
+    robot_rows,
+    simulation_rows,
+    sweep_rows,
+    sweep_section,
+)
+from ..build import BuildError
+from ..loader import sweep_points
+from ..metrics import SIMULATION_OUTCOMES, SWEEP_METRICS
+from ..rundir import raise_if_interrupted, read_run_file
+from ..spec import ExperimentSpec
+from .base import BaseKind, Figures, KindResult, RunContext, normalize
+
+__all__ = ["KIND", "SweepKind", "sweep_figures", "SWEEP_COLUMNS"]
+
+#: Point metrics copied into each row of ``sweep.json`` / ``sweep.csv`` (None when absent).
+SWEEP_COLUMNS = ("reason", "takeoff_time", "advance", "n", "landing_error_theta1", "landing_error_theta2",
+                 "slide_count", "distance_per_cycle", "max_tracking_error_theta1", "x_final",
+                 "energy_final", "t_end")
+
+
+def _slug(value: Any) -> str:
+    text = format_value(value) if not isinstance(value, str) else value
+    text = "".join(c if c.isalnum() or c in ".-_" else "_" for c in text.replace(", ", ","))
+    return text.strip("_")[:40] or "value"
+
+
+def _sweep_metric(ctype: str, rows: Sequence[Mapping[str, Any]]) -> str:
+    prefs = {"hop": ["advance", "takeoff_time"], "regulator": ["distance_per_cycle", "slide_count"]}
+    for name in [*prefs.get(ctype, []), "x_final", "energy_final"]:
+        if any(r.get(name) is not None for r in rows):
+            return name
+    return "t_end"
+
+
+def sweep_figures(dest: Path, sweep: Mapping[str, Any]) -> Figures:
+    """Outcome and a key metric versus the swept value, into ``dest``."""
+    rows = sweep["rows"]
+    parameter = sweep["parameter"]
+    values = [r["value"] for r in rows]
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+    xs = values if numeric else [r["index"] for r in rows]
+    label = parameter if numeric else f"point index ({parameter})"
+    metric = _sweep_metric(sweep.get("controller", ""), rows)
+    unit = METRIC_UNITS.get(metric, "")
+    fig = sweep_figure(xs, [r["outcome"] for r in rows], [r.get(metric) for r in rows],
+                       parameter_label=label, metric_label=f"{metric} [{unit}]" if unit else metric,
+                       title=f"Sweep of {parameter}")
+    save_figure(fig, dest / "sweep.png")
+    return [(f"Outcome and {metric} of each point versus {label}", "sweep.png")]
+
+
+def _write_sweep_table(dest: Path, sweep: Mapping[str, Any]) -> None:
+    write_json(dest / "sweep.json", sweep)
+    rows = sweep["rows"]
+    header = ["index", "value", "outcome", *SWEEP_COLUMNS, "message", "dir"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(header)
+    for r in rows:
+        w.writerow(["" if r.get(k) is None else json.dumps(r[k]) if isinstance(r.get(k), (list, dict))
+                    else r[k] for k in header])
+    (dest / "sweep.csv").write_text(buf.getvalue(), encoding="utf-8")
+
+
+class SweepKind(BaseKind):
+    """A one-parameter sweep of simulate runs."""
+
+    name = "sweep"
+    shows_progress = True
+
+    def metric_names(self, controller: str) -> frozenset[str]:
+        return SWEEP_METRICS
+
+    def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
+        points = sweep_points(spec, ctx.spec_path or "<spec>")
+        progress = ctx.progress
+        rows = []
+        counts: dict[str, int] = {}
+        for i, point in enumerate(points):
+            raise_if_interrupted()
+            value = spec.sweep.values[i]
+            rel = f"points/{i}-{_slug(value)}"
+            pdir = dest / rel
+            pdir.mkdir(parents=True)
+            point = point.model_copy(update={"expect": []})
+            if progress is not None:
+                progress.restart(f"{spec.name} [{i + 1}/{len(points)}] {spec.sweep.parameter}={format_value(value)}",
+                                 point.simulation.t_final)
+            row: dict[str, Any] = {"index": i, "value": value}
+            try:
+                psum = ctx.run_child(point, pdir, [*ctx.overrides,
+                                                   f"{spec.sweep.parameter}={json.dumps(normalize(value))}"])
+            except BuildError as err:
+                (pdir / "error.txt").write_text(f"{err.key}: {err.message}\n", encoding="utf-8")
+                row.update({"outcome": "build_error", "message": f"{err.key}: {err.message}"})
+                row.update({k: None for k in SWEEP_COLUMNS})
+            else:
+                row["outcome"] = psum["outcome"]
+                row.update({k: psum["metrics"].get(k) for k in SWEEP_COLUMNS})
+                row["message"] = psum["message"]
+            row["dir"] = rel
+            counts[row["outcome"]] = counts.get(row["outcome"], 0) + 1
+            rows.append(row)
+        sweep = normalize({"parameter": spec.sweep.parameter, "controller": spec.controller.type, "rows": rows})
+        _write_sweep_table(dest, sweep)
+        shown = [k for k in SWEEP_COLUMNS if k != "t_end" and any(r.get(k) is not None for r in rows)][:6]
+        metrics = {
+            "parameter": spec.sweep.parameter,
+            "n_points": len(rows),
+            "point_columns": shown,
+            "outcome_counts": {o: counts.get(o, 0)
+                               for o in sorted(SIMULATION_OUTCOMES | {"build_error"} | set(counts))},
+            "values_by_outcome": {o: [row["value"] for row in rows if row["outcome"] == o] for o in sorted(counts)},
+            "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
+        }
+        return KindResult("completed", f"{len(rows)} points of {spec.sweep.parameter}", metrics,
+                          spec.robot.to_parameters().as_dict(), data=read_json(dest / "sweep.json"))
+
+    def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> Any:
+        return read_run_file(run_dir, "sweep.json", read_json)
+
+    def child_runs(self, run_dir: Path, data: Any) -> list[Path]:
+        return [run_dir / row["dir"] for row in data["rows"]]
+
+    def figures(self, dest: Path, data: Any, p: RobotParameters, spec_dict: Mapping[str, Any],
+                summary: Mapping[str, Any]) -> Figures:
+        return sweep_figures(dest, data)
+
+    def report_parts(self, summary: Mapping[str, Any], spec_dict: Mapping[str, Any], data: Any) -> ReportParts:
+        rows = [*controller_rows(summary, spec_dict), *robot_rows(summary, spec_dict), *simulation_rows(spec_dict),
+                *sweep_rows(spec_dict)]
+        with_reports = bool((spec_dict.get("outputs") or {}).get("report", True))
+        return ReportParts(run_rows=rows, sections=[("Sweep points", sweep_section(summary.get("metrics") or {},
+                                                                                   with_reports))],
+                           hidden_metrics=frozenset({"points", "point_columns"}))
+
+    def key_metrics(self, summary: Mapping[str, Any]) -> Sequence[str]:
+        return ["n_points", "outcome_counts"]
+
+
+KIND = SweepKind()
