@@ -24,6 +24,7 @@ from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.experiment.build import BuildError
 from twolink.experiment.loader import load_spec
 from twolink.experiment.runner import OutputDirError, RunResult, metric_value, run_experiment
+from twolink.outputs import recording
 from twolink.outputs.dataset import COLUMNS, REFERENCE_COLUMNS, read_json
 
 DROP = """\
@@ -172,7 +173,7 @@ def test_interrupted_run_keeps_previous_output(tmp_path: Path, monkeypatch: pyte
     def broken(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(simulate_kind, "write_recording", broken)
+    monkeypatch.setattr(recording, "write_recording", broken)
     with pytest.raises(KeyboardInterrupt):
         run(tmp_path, DROP, overrides=("robot.m1=3",), outputs={"report": False})
     after = {p.name: p.read_bytes() for p in first.out_dir.iterdir()}

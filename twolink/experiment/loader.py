@@ -21,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from ..outputs.yaml_text import dump_yaml
+from . import registry
 from .spec import CONTROLLER_TYPES, ExperimentSpec, FieldProblems
 
 __all__ = [
@@ -468,8 +469,7 @@ def validate_mapping(
         spec = ExperimentSpec.model_validate(merged)
     except ValidationError as exc:
         raise SpecError([_from_override(p, applied) for p in _problems(exc, file)]) from None
-    if spec.kind == "sweep":
-        sweep_points(spec, file)
+    registry.get_kind(spec.kind).check_spec(spec, file)
     return spec
 
 

@@ -34,6 +34,9 @@ from .. import __version__
 __all__ = [
     "RunDirError",
     "OutputDirError",
+    "SPEC_FILE",
+    "SUMMARY_FILE",
+    "REPORT_FILE",
     "RUN_MARKERS",
     "PROVENANCE_PACKAGES",
     "is_replaceable",
@@ -47,8 +50,10 @@ __all__ = [
 
 #: Package versions recorded in the provenance (distribution names).
 PROVENANCE_PACKAGES = ("numpy", "scipy", "pydantic", "rerun-sdk", "matplotlib", "pyarrow")
+#: The files every run directory has (the report only with ``outputs.report``); a kind adds its own.
+SPEC_FILE, SUMMARY_FILE, REPORT_FILE = "spec.yaml", "summary.json", "report.md"
 #: Files that mark a directory as a previous run (only such directories, or empty ones, are replaced).
-RUN_MARKERS = ("summary.json", "spec.yaml")
+RUN_MARKERS = (SUMMARY_FILE, SPEC_FILE)
 #: Infixes of the temporary siblings `staging` creates next to ``<out>``.
 _STAGING_INFIX, _OLD_INFIX = ".tmp-", ".old-"
 

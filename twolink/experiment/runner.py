@@ -48,6 +48,9 @@ from .loader import dump_resolved_yaml
 from .registry import get_kind
 from .rundir import (
     PROVENANCE_PACKAGES,
+    REPORT_FILE,
+    SPEC_FILE,
+    SUMMARY_FILE,
     OutputDirError,
     RunDirError,
     provenance,
@@ -192,7 +195,7 @@ def _write_report(kind: Kind, dest: Path, data: Any, summary: Mapping[str, Any],
     figures = kind.figures(dest, data, p, spec_dict, summary)
     parts = kind.report_parts(summary, spec_dict, data)
     text = render_report(summary, spec_dict, kind.report_events(data), figures, parts)
-    (dest / "report.md").write_text(text, encoding="utf-8")
+    (dest / REPORT_FILE).write_text(text, encoding="utf-8")
 
 
 def execute(
@@ -210,7 +213,7 @@ def execute(
     t_start = time.perf_counter() if t_start is None else t_start
     kind = get_kind(spec.kind)
     spec_dict = normalize(spec.resolved_dict(), sort=False)  # key order as in spec.yaml
-    (dest / "spec.yaml").write_text(dump_resolved_yaml(spec), encoding="utf-8")
+    (dest / SPEC_FILE).write_text(dump_resolved_yaml(spec), encoding="utf-8")
 
     def run_child(child: ExperimentSpec, child_dest: Path, child_overrides: Sequence[str],
                   report: bool = True) -> dict[str, Any]:
@@ -222,9 +225,9 @@ def execute(
     summary = _summary(spec, result.outcome, result.message, result.metrics, result.robot, spec_path, overrides,
                        time.perf_counter() - t_start, started)
     summary.update(normalize(result.summary_extra))
-    write_json(dest / "summary.json", summary)
+    write_json(dest / SUMMARY_FILE, summary)
     if spec.outputs.report and report:
-        summary = read_json(dest / "summary.json")  # the report shows exactly what was saved
+        summary = read_json(dest / SUMMARY_FILE)  # the report shows exactly what was saved
         _write_report(kind, dest, result.data, summary, spec_dict)
     return summary, result.events
 
@@ -325,8 +328,8 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
         A needed file is missing or damaged (the message names it).
     """
     run_dir = Path(run_dir)
-    summary = read_run_file(run_dir, "summary.json", read_json, "not a twolink run directory")
-    spec_dict = read_run_file(run_dir, "spec.yaml", lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
+    summary = read_run_file(run_dir, SUMMARY_FILE, read_json, "not a twolink run directory")
+    spec_dict = read_run_file(run_dir, SPEC_FILE, lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
                               "not a twolink run directory")
     try:
         RobotParameters(**summary["robot"])
@@ -340,11 +343,11 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     try:
         data = kind.load(run_dir, spec_dict, summary)
         for child in kind.child_runs(run_dir, data):
-            if (child / "summary.json").is_file():
+            if (child / SUMMARY_FILE).is_file():
                 rerender_report(child)
         _write_report(kind, run_dir, data, summary, spec_dict)
     except (KeyError, TypeError, ValueError) as err:
         if isinstance(err, RunDirError):
             raise
         raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
-    return run_dir / "report.md"
+    return run_dir / REPORT_FILE

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 from ...model.parameters import RobotParameters
-from ...outputs.dataset import _jsonable
 from ...outputs.report import ReportParts, default_parts
 from ..spec import ExperimentSpec
 
@@ -34,6 +33,8 @@ Figures = list[tuple[str, str]]
 def normalize(obj: Any, sort: bool = True) -> Any:
     """``obj`` as `write_json` + `read_json` give it back (numpy -> python, tuples -> lists,
     NaN -> None, mapping keys sorted unless ``sort`` is false)."""
+    from ...outputs.dataset import _jsonable  # pyarrow: not needed by ``twolink validate``
+
     return json.loads(json.dumps(_jsonable(obj), allow_nan=False, sort_keys=sort))
 
 
@@ -147,6 +148,10 @@ class Kind:
     name: str
     shows_progress: bool
     outcomes: frozenset[str]
+
+    def check_spec(self, spec: ExperimentSpec, file: str) -> None:
+        """Raise `SpecError` for problems of a schema-valid spec that only this kind can see
+        (run while loading, so they are spec problems with a key path in ``file``)."""
 
     def check(self, spec: ExperimentSpec) -> None:
         """Raise `BuildError` when the valid ``spec`` cannot be run (``twolink validate`` refuses it)."""

@@ -4,7 +4,8 @@ No simulation: for each ``analysis.amplitudes`` orbit of Eqs. 1-4 the force (Fx,
 pinned foot over one period, and a scan over ``analysis.scan`` for the amplitudes where the
 force first leaves the static friction cone and first needs Fy < 0. Data file:
 ``forces.parquet`` (columns amplitude, t, Fx, Fy; ``outputs.dataset``); without it,
-``twolink report`` recomputes the curves from the spec.
+``twolink report`` recomputes the curves from the spec. pyarrow and matplotlib are imported
+where they are used (``twolink validate`` loads this module without them).
 """
 
 from __future__ import annotations
@@ -14,14 +15,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from ...control.orbit_forces import FORCE_SAMPLES, amplitude_scan, force_stats
 from ...control.stance import orbit_ground_force
 from ...control.zero_dynamics import OrbitError, equilibrium, make_orbit
 from ...model.parameters import RobotParameters
-from ...outputs.figures import forces_figure, save_figure
 from ...outputs.report import ReportParts, analysis_rows, controller_rows, forces_comparison, robot_rows
 from ..build import BuildError
 from ..metrics import ORBIT_FORCE_METRICS
@@ -63,6 +61,9 @@ def _scan(spec: ExperimentSpec) -> tuple[dict[str, Any], dict[str, list]]:
 
 
 def _write_forces(path: Path, curves: Sequence[Curve]) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
     cols = {"amplitude": ("rad", "orbit amplitude"), "t": ("s", "time along the orbit"),
             "Fx": ("N", "horizontal ground force on the pinned foot"),
             "Fy": ("N", "normal ground force on the pinned foot")}
@@ -77,6 +78,8 @@ def _write_forces(path: Path, curves: Sequence[Curve]) -> None:
 
 
 def _read_forces(path: Path) -> list[Curve]:
+    import pyarrow.parquet as pq
+
     table = pq.read_table(str(path))
     a = table.column("amplitude").to_numpy()
     t, fx, fy = (table.column(n).to_numpy() for n in ("t", "Fx", "Fy"))
@@ -89,6 +92,8 @@ def _read_forces(path: Path) -> list[Curve]:
 
 def orbit_figures(dest: Path, curves: Sequence[Curve], p: RobotParameters) -> Figures:
     """The Figure 4 plot of Fy against Fx for each orbit, into ``dest``."""
+    from ...outputs.figures import forces_figure, save_figure
+
     ordered = sorted(curves, key=lambda c: c[0])
     fig = forces_figure([(f"amplitude {a:g} rad", F[:, 0], F[:, 1]) for a, _, F in ordered], p,
                         title="Constraint force on the foot along orbits (cf. paper Fig. 4)")

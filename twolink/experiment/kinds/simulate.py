@@ -4,6 +4,9 @@ Data files (by ``outputs.*``): ``trajectory.parquet`` and ``events.json`` (datas
 ``recording.rrd`` (recording). Figures: the configuration variables (Fig. 5 / Fig. 7), the
 robot frames over a slide or the hop (Fig. 6 / Fig. 8) and the ground force against time,
 all drawn from the trajectory as saved, which is what ``twolink report`` reads back.
+
+pyarrow, matplotlib and rerun are imported where they are used, so that ``twolink validate``
+(which asks this module what a simulate run can report) does not load them.
 """
 
 from __future__ import annotations
@@ -14,20 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
 from ...model.parameters import RobotParameters
 from ...model.state import Mode
-from ...outputs.dataset import (
-    events_records,
-    read_json,
-    read_trajectory,
-    trajectory_from_table,
-    trajectory_table,
-    write_json,
-)
-from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure, save_figure
-from ...outputs.recording import write_recording
 from ...outputs.report import ReportParts, default_parts
 from ...sim.hybrid import simulate
 from ...sim.trajectory import Trajectory
@@ -79,6 +70,8 @@ def simulate_figures(
 def _simulate_figures(
     dest: Path, traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
 ) -> Figures:
+    from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure, save_figure
+
     ctype = spec["controller"]["type"]
     spacing = float(spec["outputs"]["frame_spacing"])
     m = summary.get("metrics") or {}
@@ -151,6 +144,10 @@ class SimulateKind(BaseKind):
         return f"{controller} run"
 
     def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
+        import pyarrow.parquet as pq
+
+        from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
+
         setup = build(spec)
         progress = ctx.progress
         try:
@@ -168,12 +165,16 @@ class SimulateKind(BaseKind):
             pq.write_table(table, str(dest / "trajectory.parquet"))
             write_json(dest / "events.json", records)
         if spec.outputs.recording:
+            from ...outputs.recording import write_recording
+
             write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
         # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
         saved = SimulateData(trajectory_from_table(table, records), records)
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
+        from ...outputs.dataset import read_json, read_trajectory, trajectory_from_table
+
         events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
         table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
         return SimulateData(trajectory_from_table(table, events), events)

@@ -5,6 +5,7 @@ child run into ``points/<i>-<value>/`` without expectations; a point whose spec 
 built (`BuildError`) is a ``build_error`` row with an ``error.txt`` and the sweep goes on.
 Data files: ``sweep.json`` and ``sweep.csv`` (one row per point). The sweep's own ``expect``
 is checked against its summary (``outcome_counts.hopped``, ``points.3.outcome`` ...).
+The outputs' pyarrow and matplotlib users are imported where used (not by ``twolink validate``).
 """
 
 from __future__ import annotations
@@ -17,8 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from ...model.parameters import RobotParameters
-from ...outputs.dataset import read_json, write_json
-from ...outputs.figures import save_figure, sweep_figure
 from ...outputs.report import (
     METRIC_UNITS,
     ReportParts,
@@ -60,6 +59,8 @@ def _sweep_metric(ctype: str, rows: Sequence[Mapping[str, Any]]) -> str:
 
 def sweep_figures(dest: Path, sweep: Mapping[str, Any]) -> Figures:
     """Outcome and a key metric versus the swept value, into ``dest``."""
+    from ...outputs.figures import save_figure, sweep_figure
+
     rows = sweep["rows"]
     parameter = sweep["parameter"]
     values = [r["value"] for r in rows]
@@ -76,6 +77,8 @@ def sweep_figures(dest: Path, sweep: Mapping[str, Any]) -> Figures:
 
 
 def _write_sweep_table(dest: Path, sweep: Mapping[str, Any]) -> None:
+    from ...outputs.dataset import write_json
+
     write_json(dest / "sweep.json", sweep)
     rows = sweep["rows"]
     header = ["index", "value", "outcome", *SWEEP_COLUMNS, "message", "dir"]
@@ -93,6 +96,9 @@ class SweepKind(BaseKind):
 
     name = "sweep"
     shows_progress = True
+
+    def check_spec(self, spec: ExperimentSpec, file: str) -> None:
+        sweep_points(spec, file)  # every value must make a valid point spec
 
     def metric_names(self, controller: str) -> frozenset[str]:
         return SWEEP_METRICS
@@ -139,10 +145,14 @@ class SweepKind(BaseKind):
             "values_by_outcome": {o: [row["value"] for row in rows if row["outcome"] == o] for o in sorted(counts)},
             "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
         }
+        from ...outputs.dataset import read_json
+
         return KindResult("completed", f"{len(rows)} points of {spec.sweep.parameter}", metrics,
                           spec.robot.to_parameters().as_dict(), data=read_json(dest / "sweep.json"))
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> Any:
+        from ...outputs.dataset import read_json
+
         return read_run_file(run_dir, "sweep.json", read_json)
 
     def child_runs(self, run_dir: Path, data: Any) -> list[Path]:

@@ -1,0 +1,42 @@
+"""The run-directory module: what it replaces, what it refuses and what a killed run leaves."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from twolink.experiment.rundir import OutputDirError, RunDirError, leftovers, read_run_file, staging
+
+
+def test_staging_replaces_a_previous_run_and_leaves_nothing_beside_it(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    for text in ("first", "second"):
+        with staging(out) as tmp:
+            assert tmp.parent == tmp_path and tmp.name.startswith("run.tmp-")
+            (tmp / "summary.json").write_text(text)
+    assert (out / "summary.json").read_text() == "second"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"] and leftovers(out) == []
+
+
+def test_staging_refuses_a_directory_that_is_not_a_run(tmp_path: Path) -> None:
+    (tmp_path / "notes").mkdir()
+    (tmp_path / "notes" / "thesis.tex").write_text("keep me")
+    with pytest.raises(OutputDirError, match="not a twolink run directory"):
+        with staging(tmp_path / "notes"):
+            raise AssertionError("must not start")
+    assert (tmp_path / "notes" / "thesis.tex").read_text() == "keep me" and leftovers(tmp_path / "notes") == []
+
+
+def test_leftovers_are_the_staging_and_replaced_siblings_of_a_killed_run(tmp_path: Path) -> None:
+    for name in ("run", "run.tmp-abc123", "run.old-0123abcd", "run2.tmp-x", "running", "other.tmp-y"):
+        (tmp_path / name).mkdir()
+    assert [p.name for p in leftovers(tmp_path / "run")] == ["run.old-0123abcd", "run.tmp-abc123"]
+
+
+def test_read_run_file_names_the_file(tmp_path: Path) -> None:
+    with pytest.raises(RunDirError, match=r"summary\.json: missing \(not a run\)"):
+        read_run_file(tmp_path, "summary.json", Path.read_text, "not a run")
+    (tmp_path / "summary.json").write_text("{")
+    with pytest.raises(RunDirError, match=r"summary\.json: cannot be read: ValueError: bad"):
+        read_run_file(tmp_path, "summary.json", lambda p: (_ for _ in ()).throw(ValueError("bad")))
