@@ -126,12 +126,13 @@ def test_toy_kind_runs_through_run_and_report(tmp_path: Path, toy_kind: None) ->
     assert not (out / "child" / "report.md").exists()  # not one of the kind's child_runs: left alone
 
 
-def test_toy_kind_runs_through_batch(tmp_path: Path, toy_kind: None) -> None:
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_toy_kind_runs_through_batch(tmp_path: Path, toy_kind: None, jobs: int) -> None:
     specs = tmp_path / "specs"
     specs.mkdir()
     (specs / "toy.yaml").write_text(SPEC)
     (specs / "wrong.yaml").write_text(SPEC.replace("name: toy", "name: wrong").replace("min: 0.0", "max: 0.0"))
-    result = invoke("batch", specs, "--out-root", tmp_path / "reports")
+    result = invoke("batch", specs, "--out-root", tmp_path / "reports", "--jobs", jobs)
     assert result.exit_code == 1, result.output
     assert "2 spec(s): 1 passed, 1 failed:" in result.output
     assert f"energy_initial {expected_energy():.4g}" in result.output

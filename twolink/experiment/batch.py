@@ -13,13 +13,14 @@ import multiprocessing
 import os
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from ..outputs.report import format_value
+from . import registry
 from .build import BuildError
 from .checks import check_buildable
 from .loader import SpecError, expand_specs, load_spec
@@ -53,10 +54,17 @@ class BatchRow:
         return self.status == PASSED
 
 
-def _run_one(spec_path: str, out_dir: str) -> BatchRow:
-    """Worker: load ``spec_path`` and run it quietly into ``out_dir``."""
+def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = None) -> BatchRow:
+    """Worker: load ``spec_path`` and run it quietly into ``out_dir``.
+
+    ``kinds``: kinds registered at run time in the parent process (`registry.registered`),
+    registered here too when this is a fresh worker process.
+    """
     from .runner import key_metrics, run_experiment
 
+    for name, kind in (kinds or {}).items():
+        if name not in registry.KINDS:
+            registry.register(name, kind)
     row = BatchRow(spec=spec_path, out_dir=out_dir)
     start = time.perf_counter()
     try:
@@ -136,7 +144,8 @@ def run_batch(
         context = multiprocessing.get_context("spawn")
         with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
-                pool.submit(_run_one, spec_path, out_dir): spec_path for spec_path, out_dir in targets
+                pool.submit(_run_one, spec_path, out_dir, registry.registered()): spec_path
+                for spec_path, out_dir in targets
             }
             try:
                 pending = set(futures)

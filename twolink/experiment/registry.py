@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["KINDS", "kind_names", "get_kind", "register", "unregister", "known_metrics", "known_outcomes"]
+__all__ = ["KINDS", "kind_names", "get_kind", "register", "unregister", "registered", "known_metrics", "known_outcomes"]
 
 #: ``kind:`` name -> module defining ``KIND`` (or, for kinds registered at run time, the object).
 KINDS: dict[str, Any] = {
@@ -20,6 +20,7 @@ KINDS: dict[str, Any] = {
     "orbit_forces": "twolink.experiment.kinds.orbit_forces",
     "sweep": "twolink.experiment.kinds.sweep",
 }
+_SHIPPED = frozenset(KINDS)
 
 
 def kind_names() -> tuple[str, ...]:
@@ -55,7 +56,14 @@ def register(name: str, kind: Any) -> None:
 
 def unregister(name: str) -> None:
     """Remove a kind added with `register`."""
+    if name in _SHIPPED:
+        raise ValueError(f"kind {name!r} ships with twolink and cannot be unregistered")
     del KINDS[name]
+
+
+def registered() -> dict[str, Any]:
+    """The kinds added with `register` (name -> entry), e.g. to hand to worker processes."""
+    return {name: entry for name, entry in KINDS.items() if name not in _SHIPPED}
 
 
 def known_metrics(kind: str, controller: str) -> frozenset[str]:
