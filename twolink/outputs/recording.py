@@ -200,10 +200,13 @@ def log_contact_force(
 
 
 def log_phase_label(rec: rr.RecordingStream, t: np.ndarray, foot: np.ndarray, modes: Sequence[Mode]) -> None:
-    """The contact mode written beside the foot in the robot view (``foot`` is (2, N))."""
-    _static(rec, "robot/phase", rr.Points2D.from_fields(radii=0.0, colors=(255, 255, 255), show_labels=True))
+    """The contact mode written beside the foot in the robot view, in its lane colour (``foot`` is (2, N))."""
+    _static(rec, "robot/phase", rr.Points2D.from_fields(radii=0.0, show_labels=True))
     if len(t):
-        cols = rr.Points2D.columns(positions=foot.T, labels=[Mode(m).value for m in modes])
+        modes = [Mode(m) for m in modes]
+        darker = {m: tuple(int(0.6 * c) for c in rgb) for m, rgb in PHASE_COLORS.items()}  # text on light grey
+        colors = np.array([_rgba(darker[m]) for m in modes], dtype=np.uint32)
+        cols = rr.Points2D.columns(positions=foot.T, labels=[m.value for m in modes], colors=colors)
         _send(rec, "robot/phase", t, cols)
 
 
