@@ -20,8 +20,8 @@ Entities (SI units)
 ``angles/{theta1,theta2}`` [rad], ``rates/{dtheta1,dtheta2}`` [rad/s], each with a
 dashed ``<name>_ref`` beside it when the controller supplied a reference (NaN, a gap,
 where it supplied none; angle references are shifted by whole turns onto the state's
-branch, see `angle_reference_on_branch`); ``position/{x,y}`` (the foot) and ``position/{com_x,com_y}``
-[m]; ``velocity/{dx,dy}`` [m/s]; ``forces/{Fx,Fy}`` [N] and ``forces/cone_margin``
+branch, see `angle_reference_on_branch`); ``position/{x,y}`` (the foot) and
+``position/{com_x,com_y}`` [m]; ``velocity/{dx,dy}`` [m/s]; ``forces/{Fx,Fy}`` [N] and ``forces/cone_margin``
 (mu_s Fy - |Fx| [N], ground samples only); ``control/u`` [N m]; ``mode`` (0 stance,
 1 slide, 2 flight, a step series); ``phase`` (a `rerun.StateChange` at each mode
 change, drawn as labelled lanes by the "Phase" state-timeline view); ``events`` (one
@@ -30,7 +30,8 @@ text-log entry per event).
 A reference is dashed by its colour: every sample carries a colour that is opaque for
 the first 60 % of each dash period and transparent for the rest (rerun 0.41's
 `rerun.SeriesLines` has no dash style; the viewer starts a new line segment where the
-colour changes). The logged values are the reference itself, complete.
+colour changes). The logged values are the reference's, sample for sample (rates
+exactly, angles up to whole turns).
 
 Rerun's 2D views draw +y downward; ``robot`` and ``world`` therefore carry a static
 ``Transform3D(scale=(1, -1, 1))`` so the ground is at the bottom of the view, while the
@@ -41,8 +42,8 @@ from __future__ import annotations
 
 import os
 import uuid
-from dataclasses import replace
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -405,8 +406,10 @@ def blueprint() -> rrb.Blueprint:
     events = rrb.TextLogView(
         name="Events",
         origin="/events",
-        columns=rrb.TextLogColumns(
-            text_log_columns=[TextLogColumn("LogLevel"), TextLogColumn("Body"), TextLogColumn("EntityPath", visible=False)]
+        columns=rrb.TextLogColumns(  # the entity path column would only repeat "/events"
+            text_log_columns=[
+                TextLogColumn("LogLevel"), TextLogColumn("Body"), TextLogColumn("EntityPath", visible=False),
+            ]
         ),
     )
     return rrb.Blueprint(
