@@ -39,3 +39,52 @@ def point_kinematics(p: RobotParameters, s: np.ndarray):
     vj = vf + p.l1 * w1 * np.array([-math.cos(t1), -math.sin(t1)])
     vt = vj + p.l2 * (w1 + w2) * np.array([math.cos(t1 + t2), math.sin(t1 + t2)])
     return (foot, joint, tip), (vf, vj, vt)
+
+
+def cross2(a, b) -> float:
+    """z-component of the 2-D cross product a x b."""
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def point_momenta(p: RobotParameters, s: np.ndarray, point: np.ndarray) -> tuple[np.ndarray, float, float]:
+    """(linear momentum, angular momentum about ``point``, angular momentum of the tip about the joint).
+
+    Written out from `point_kinematics`: the balances an impulsive foot impact must satisfy.
+    """
+    rs, vs = point_kinematics(p, s)
+    ms = (p.m1, p.m2, p.m3)
+    P = sum(m * v for m, v in zip(ms, vs))
+    L = sum(m * cross2(r - point, v) for m, r, v in zip(ms, rs, vs))
+    return P, L, p.m3 * cross2(rs[2] - rs[1], vs[2])
+
+
+def sticking_impulse(p: RobotParameters, pre: np.ndarray) -> np.ndarray:
+    """Foot impulse (Lx, Ly) [N s] that stops the foot, from the momentum balances alone.
+
+    Angular momentum about the contact point and of the tip about the joint are conserved
+    through the impact; with the foot at rest afterwards they fix the post-impact rates, and the
+    impulse is the change of linear momentum.
+    """
+    foot = pre[:2].copy()
+    P0, L0, L30 = point_momenta(p, pre, foot)
+
+    def residuals(w):
+        post = pre.copy()
+        post[4:6] = 0.0
+        post[6:8] = w
+        _, L, L3 = point_momenta(p, post, foot)
+        return np.array([L - L0, L3 - L30])
+
+    r0 = residuals(np.zeros(2))  # affine in w: three evaluations solve it exactly
+    A = np.column_stack([residuals(np.array([1.0, 0.0])) - r0, residuals(np.array([0.0, 1.0])) - r0])
+    post = pre.copy()
+    post[4:6] = 0.0
+    post[6:8] = np.linalg.solve(A, -r0)
+    return point_momenta(p, post, foot)[0] - P0
+
+
+def energy_independent(p: RobotParameters, s: np.ndarray) -> float:
+    """Kinetic + potential energy [J] of the three point masses, from `point_kinematics`."""
+    rs, vs = point_kinematics(p, s)
+    ms = (p.m1, p.m2, p.m3)
+    return sum(0.5 * m * v @ v + m * p.g * r[1] for m, r, v in zip(ms, rs, vs))

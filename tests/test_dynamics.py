@@ -348,9 +348,10 @@ def test_ground_mode_outside_cone_slides_consistently() -> None:
         # and the other direction is inconsistent
         ds2, (_, fy2) = slide_dynamics(P, s, u, -d)
         assert not (fy2 > 0 and -d * ds2[4] >= 0)
-    # sticking not allowed at the cone boundary: a point inside the cone must not return stance
-    mode, _ = consistent_ground_mode(P, s, u_hold, allow_stance=False)
-    assert mode is not Mode.STANCE
+    # Sticking deferred (the cone-boundary case) at the standing equilibrium: Fx = 0, so neither
+    # slide is consistent (friction would drive the foot against its slip) and flight would need
+    # the ground to pull; sticking is the only consistent mode.
+    assert consistent_ground_mode(P, s, u_hold, allow_stance=False) == (Mode.STANCE, 0)
 
 
 def test_ground_mode_pulling_foot_flies() -> None:

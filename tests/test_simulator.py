@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import signal
 import time
 
 import numpy as np
@@ -265,6 +264,7 @@ class _PullPush:
         return self.u_hold - self.du if mode is not Mode.FLIGHT else self.u_hold + self.du
 
 
+@pytest.mark.timeout(20)  # simulate must return: a failing chatter guard hangs instead
 def test_chatter_guard_ends_run() -> None:
     s0, u_hold = equilibrium()
     ctrl = _PullPush(u_hold, 100.0)
@@ -275,19 +275,10 @@ def test_chatter_guard_ends_run() -> None:
         _, (_, fy_slide) = slide_dynamics(P, s0, u_hold - 100.0, d)
         assert fy_slide <= 0
 
-    def on_alarm(signum, frame):
-        raise TimeoutError("simulate did not return: chatter guard failed")
-
-    old = signal.signal(signal.SIGALRM, on_alarm)
-    signal.alarm(20)
-    try:
-        t0 = time.perf_counter()
-        opts = SimulationOptions(t_final=0.5)
-        traj = simulate(P, ctrl, s0, opts)
-        elapsed = time.perf_counter() - t0
-    finally:
-        signal.alarm(0)
-        signal.signal(signal.SIGALRM, old)
+    t0 = time.perf_counter()
+    opts = SimulationOptions(t_final=0.5)
+    traj = simulate(P, ctrl, s0, opts)
+    elapsed = time.perf_counter() - t0
     assert traj.outcome == "chattering", traj.message
     assert elapsed < 10.0
     switches = traj.events[1:]

@@ -151,11 +151,20 @@ def consistent_ground_mode(
     Returns ``(mode, direction)``. A moving foot slides in its direction of motion if the
     normal force that needs is positive, and flies otherwise. A foot at rest
 
-    1. sticks when the force that pins it lies in the static cone (``allow_stance``);
+    1. sticks when the force that pins it lies in the static cone, |Fx| <= mu_s Fy
+       (Coulomb: static friction holds anything up to mu_s Fy, so a force ratio between
+       mu_d and mu_s sticks);
     2. else slides in a direction s whose slide dynamics are consistent: normal force
        Fy >= 0 and slip acceleration along s (s = -sign(Fx_stance) is tried first);
-    3. else flies (the free foot then accelerates upward or the contact problem has no
+    3. else, when sticking was deferred (``allow_stance=False``) and the pinning force lies
+       in the static cone, sticks after all: no slide is consistent, so sticking is the
+       only consistent mode (a robot standing at rest in equilibrium stays standing);
+    4. else flies (the free foot then accelerates upward or the contact problem has no
        consistent solution, which is reported by the caller's chatter guard).
+
+    ``allow_stance=False`` is for a foot on the cone boundary (the simulator's
+    ``cone_exit``), where the sticking margin is zero to rounding: a consistent slide is
+    preferred to sticking there, but sticking is not ruled out when nothing else is consistent.
     """
     dx = state[4]
     if abs(dx) > slip_tol:
@@ -163,7 +172,8 @@ def consistent_ground_mode(
         _, (_, fy) = slide_dynamics(p, state, u, s)
         return (Mode.SLIDE, s) if fy > 0.0 else (Mode.FLIGHT, 0)
     _, (fx, fy) = stance_dynamics(p, state, u)
-    if allow_stance and fy >= 0.0 and abs(fx) <= p.mu_s * fy:
+    in_cone = fy >= 0.0 and abs(fx) <= p.mu_s * fy
+    if allow_stance and in_cone:
         return Mode.STANCE, 0
     first = -1 if fx > 0 else 1
     # At the cone boundary with mu_d = mu_s the consistent slip acceleration is zero; allow rounding.
@@ -172,6 +182,8 @@ def consistent_ground_mode(
         dstate, (_, fy_slide) = slide_dynamics(p, state, u, s)
         if fy_slide > 0.0 and s * dstate[4] >= -acc_tol:
             return Mode.SLIDE, s
+    if in_cone:
+        return Mode.STANCE, 0
     return Mode.FLIGHT, 0
 
 
