@@ -206,3 +206,57 @@ def test_vertical_drop_of_symmetric_robot_sticks_with_vertical_impulse() -> None
     assert r.impulse[0] == pytest.approx(0.0, abs=1e-12)
     assert r.impulse[1] == pytest.approx(2.0 * P.total_mass, rel=1e-12)
     np.testing.assert_allclose(r.state[4:], 0.0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------------------
+# The slide branch never reverses the slip (why impact_map needs no fallback for it)
+# ----------------------------------------------------------------------------------------
+
+
+def _random_robot(rng: np.random.Generator) -> RobotParameters:
+    """Random robot and friction pair (mu_d <= mu_s), light feet included."""
+    mu_s = rng.uniform(0.1, 1.2)
+    return RobotParameters(m1=rng.uniform(0.05, 4.0), m2=rng.uniform(0.5, 10.0), m3=rng.uniform(0.5, 10.0),
+                           l1=rng.uniform(0.2, 1.5), l2=rng.uniform(0.2, 1.5),
+                           mu_s=mu_s, mu_d=mu_s * rng.uniform(0.2, 1.0))
+
+
+def test_sliding_impulse_pushes_and_never_reverses_the_slip_on_random_robots() -> None:
+    """impact_map's docstring proves, for mu_d <= mu_s, that the sliding impulse has Ly > 0 and
+    leaves the foot slipping along its direction; and that where 1 + k mu_d <= 0 (k = s K10/K00,
+    K the foot's effective mass, here from the momentum balances) the impact sticks. Both are
+    checked on random robots, including light feet where 1 + k mu_d <= 0 does occur."""
+    from helpers import sticking_impulse
+
+    rng = np.random.default_rng(14)
+    slides = painleve_geometry = 0
+    for _ in range(1500):
+        p = _random_robot(rng)
+        pre = random_pre_impact(rng, p)
+        lam = sticking_impulse(p, pre)
+        r = impact_map(p, pre)
+        unit = []
+        for v in ([1.0, 0.0], [0.0, 1.0]):
+            q = pre.copy()
+            q[4:6] = v
+            unit.append(-sticking_impulse(p, q))
+        K = np.column_stack(unit)
+        s = -1 if lam[0] > 0 else 1
+        if 1.0 + s * K[1, 0] / K[0, 0] * p.mu_d <= 0.0:
+            painleve_geometry += 1
+            assert r.mode is Mode.STANCE, (p, pre)
+            assert abs(lam[0]) <= p.mu_s * lam[1]
+        if r.mode is Mode.SLIDE:
+            slides += 1
+            assert r.direction == s
+            assert r.impulse[1] > 0.0
+            assert r.state[4] * s > 0.0
+            assert r.impulse[0] == pytest.approx(-s * p.mu_d * r.impulse[1], rel=1e-12)
+            assert ke(p, r.state) <= ke(p, pre) * (1 + 1e-12)
+    assert slides > 300 and painleve_geometry > 20
+
+
+def test_dynamic_friction_above_static_is_refused() -> None:
+    pre = np.array([0.0, 0.0, 0.3, 2.0, 0.5, -1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="mu_d <= mu_s"):
+        impact_map(RobotParameters(mu_s=0.3, mu_d=0.5), pre)

@@ -48,8 +48,20 @@ def impact_map(p: RobotParameters, state: np.ndarray) -> ImpactResult:
     Lambda = -W^{-1} v_foot with W = J M^{-1} J^T; it is accepted when it lies in the
     static cone |Lx| <= mu_s Ly. Otherwise the foot slides from the impact: Ly makes the
     vertical foot velocity zero and Lx = -mu_d Ly s opposes the slip direction
-    s = -sign(Lx_stick). If that impulse would reverse the slip (possible only for odd
-    parameters), the foot sticks instead: dynamic friction could then have stopped it.
+    s = -sign(Lx_stick).
+
+    The sliding impulse always has Ly > 0 and leaves the foot slipping along s (so no
+    fallback for a reversed slip is needed). Write K = W^{-1}, a = |Lx_stick|, b = Ly_stick,
+    k = s K_10 / K_00. The post-impact foot velocity is W (Lambda - Lambda_stick) = (v+_x, 0),
+    so Lambda - Lambda_stick = v+_x K e_x, which gives
+
+        s v+_x = (a - mu_d Ly) / K_00,    Ly = (b + k a) / (1 + k mu_d),
+
+    and a foot moving down (v_y < 0) means b + k a > 0. If 1 + k mu_d <= 0, then k < 0 and
+    b > |k| a >= a / mu_d >= a / mu_s: the sticking impulse is inside the cone, so the slide
+    branch is not reached. Hence in the slide branch 1 + k mu_d > 0 and Ly > 0, and a reversed
+    slip (s v+_x <= 0) would need a <= mu_d b, which contradicts a > mu_s b >= mu_d b (or
+    b < 0). This needs mu_d <= mu_s, which is therefore required.
 
     Kinetic energy never increases: both impulses do non-positive work.
 
@@ -57,7 +69,14 @@ def impact_map(p: RobotParameters, state: np.ndarray) -> ImpactResult:
     as the paper describes; it does not resolve slip that stops or reverses *during* the
     collision (Routh's or Stronge's incremental treatment), which matters only for a foot
     landing with a large sideways velocity.
+
+    Raises
+    ------
+    ValueError
+        When mu_d > mu_s (dynamic friction above static friction is not Coulomb friction).
     """
+    if p.mu_d > p.mu_s:
+        raise ValueError(f"impact_map needs mu_d <= mu_s (got mu_d = {p.mu_d:g}, mu_s = {p.mu_s:g})")
     M, _ = mass_matrix_and_bias(p, state)
     Minv = np.linalg.inv(M)
     W = Minv[0:2, 0:2]
@@ -72,11 +91,6 @@ def impact_map(p: RobotParameters, state: np.ndarray) -> ImpactResult:
     direction_vec = np.array([-p.mu_d * s, 1.0])
     ly = -v_foot[1] / float(W[1] @ direction_vec)
     impulse = direction_vec * ly
-    dq = state[4:8] + Minv[:, 0:2] @ impulse
-    if dq[0] * s <= 0.0:
-        post[4:8] = state[4:8] + Minv[:, 0:2] @ stick
-        post[4:6] = 0.0
-        return ImpactResult(post, (float(stick[0]), float(stick[1])), Mode.STANCE, 0)
-    post[4:8] = dq
+    post[4:8] = state[4:8] + Minv[:, 0:2] @ impulse
     post[5] = 0.0
     return ImpactResult(post, (float(impulse[0]), float(impulse[1])), Mode.SLIDE, s)
