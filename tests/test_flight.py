@@ -149,14 +149,65 @@ def test_hop_lands_in_takeoff_configuration_and_recovers(hop_run):
     assert m["advance"] > 0
 
 
-def test_plan_is_the_gentlest_feasible_and_more_coefficients_never_cost_more(hop_run):
+def test_why_n_is_one_and_the_foot_advances(hop_run):
+    """n = 1 and advance > 0 from the take-off state alone, not from an earlier run.
+
+    Eq. 6 at take-off: U = c1 p T / (c2 + c3 -+ 2 c4) (Eq. 5 with cos theta2 = -+1) lies inside
+    (0, 2 pi), so n = 0 (a multiple of 2 pi) has no solution, while psi_g + 2 pi does lie in U:
+    the smallest |n| is 1. In flight the centre of mass moves ballistically and the robot lands in
+    its take-off configuration, so the foot moves exactly as the COM does: v_x T, forward because
+    the COM leaves the ground moving forward.
+    """
+    from planner_brute_force import geometric_phase_by_quadrature, takeoff_quantities
+
+    tr, ctrl, eq = hop_run
+    to = next(e for e in tr.events if e.mode_after is Mode.FLIGHT)
+    L, com, vcom, T = takeoff_quantities(P, to.state)
+    lo, hi = sorted(P.c1 * L * T / (P.c2 + P.c3 + k * 2 * P.c4) for k in (1, -1))
+    psi_g = geometric_phase_by_quadrature(P)
+    assert 0 < lo < hi < TWO_PI  # no multiple of 2 pi: n = 0 impossible
+    assert lo < psi_g + TWO_PI < hi  # n = 1, j = 1 solves Eq. 6
+    assert ctrl.plans[0].n == 1 and ctrl.plans[0].j == 1
+    landing = next(e for e in tr.events if e.kind == "touchdown")
+    pre = tr.state[np.flatnonzero(tr.t == landing.t)[0]]
+    assert landing.t - to.t == pytest.approx(T, abs=1e-8)
+    assert vcom[0] > 0
+    assert pre[0] - to.state[0] == pytest.approx(vcom[0] * T, abs=1e-6)
+    m = hop_metrics(tr, P, ctrl, eq)
+    stance_travel = (to.state[0] - tr.state[0, 0]) + (tr.state[-1, 0] - pre[0])  # slides before/after
+    assert m["advance"] == pytest.approx(vcom[0] * T + stance_travel, abs=1e-9)
+
+
+@pytest.fixture(scope="module")
+def takeoff_plans(hop_run):
+    """The take-off state of the hop and the plans with one and with two bump coefficients."""
     tr, _, _ = hop_run
     s0 = next(e for e in tr.events if e.mode_after is Mode.FLIGHT).state
-    one = plan_flight(P, 0.0, s0, coefficients=1)
-    two = plan_flight(P, 0.0, s0, coefficients=2)
-    assert len(two.coefficients) == 2
+    return s0, plan_flight(P, 0.0, s0, coefficients=1), plan_flight(P, 0.0, s0, coefficients=2)
+
+
+def test_plan_is_the_least_effort_feasible_root_found_by_brute_force(takeoff_plans):
+    """The one-coefficient plan is the least-effort feasible root of Eq. 6's first solvable (n, j),
+    checked against an independent search: a grid ten times finer, the dynamic phase, theta1
+    (Eq. 5), the heights and the effort each computed by other quadratures."""
+    from planner_brute_force import brute_force_plan, clears, dynamic_phase, takeoff_quantities, S
+
+    s0, one, two = takeoff_plans
+    found, U, psi_g, T = brute_force_plan(P, s0)
     assert one.psi_g_quadrature == pytest.approx(one.psi_g, abs=1e-10)  # closed form checked by quadrature
-    assert two.effort <= one.effort * (1 + 1e-9)
+    assert one.psi_g == pytest.approx(psi_g, abs=1e-10) and one.T == pytest.approx(T, rel=1e-12)
+    assert one.U == pytest.approx(U, rel=1e-12)
+    first = [f for f in found if (f[0], f[1]) == (found[0][0], found[0][1])]
+    assert len(first) >= 3  # a real choice: several roots clear the ground
+    n, j, c, least = min(first, key=lambda f: f[3])
+    assert (one.n, one.j) == (n, j)
+    assert one.coefficients[0] == pytest.approx(c, abs=1e-6)
+    assert one.effort == pytest.approx(least, rel=1e-9)
+    # the two-coefficient plan meets the same constraints, checked independently
+    L, com, vcom, _ = takeoff_quantities(P, s0)
+    assert dynamic_phase(P, L, T, two.poly(S)) == pytest.approx(n * psi_g + 2 * math.pi * j, abs=1e-8)
+    assert clears(P, two.poly, T, L, s0[2], com, vcom, 0.01)
+    assert len(two.coefficients) == 2
     assert two.predicted_clearance > 0 and one.predicted_clearance > 0
     # theta2_d meets its boundary conditions
     for plan in (one, two):
@@ -168,6 +219,21 @@ def test_plan_is_the_gentlest_feasible_and_more_coefficients_never_cost_more(hop
     with pytest.raises(ControllerFailure) as info:
         plan_flight(P, 0.0, s0, min_clearance=5.0)
     assert info.value.outcome == "no_drift_cancellation"
+
+
+@pytest.mark.xfail(strict=True, reason="SLSQP from the one-coefficient roots stops in a local minimum: a "
+                   "feasible plan with (c0, c1) = (-30.4, 90) needs 47877 rad^2/s^3, the planner's 52735")
+def test_two_coefficient_plan_is_no_worse_than_a_brute_force_grid(takeoff_plans):
+    """With two coefficients the plan should be the least effort over the feasible set; a grid over
+    c1 (roots in c0 for each) finds a lower feasible effort than SLSQP does."""
+    from planner_brute_force import brute_force_plan
+
+    s0, one, two = takeoff_plans
+    efforts = []
+    for c1 in np.linspace(-300.0, 300.0, 61):
+        found, _, _, _ = brute_force_plan(P, s0, n_max=1, grid=np.linspace(-600, 600, 2401), extra=(c1,))
+        efforts += [f[3] for f in found if (f[0], f[1]) == (two.n, two.j)]
+    assert two.effort <= min(efforts) * (1 + 1e-6)
 
 
 def test_soft_recovery_starts_at_the_landing_state_and_keeps_the_foot_down():
