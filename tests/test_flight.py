@@ -320,3 +320,38 @@ def test_predicted_torque_matches_the_tracked_flight_and_limits_refuse_plans(hop
     with pytest.raises(ControllerFailure) as info:
         plan_flight(P, plan.t_takeoff, s0, max_torque=0.5 * plan.predicted_max_torque)
     assert info.value.outcome == "no_drift_cancellation" and info.value.reason == "torque_limit"
+
+
+def test_hop_metrics_values_against_the_trajectory(hop_run):
+    """hop_metrics' numbers recomputed directly from the rows and events of the run."""
+    from helpers import point_kinematics
+
+    tr, ctrl, eq = hop_run
+    m = hop_metrics(tr, P, ctrl, eq)
+    to = next(e for e in tr.events if e.mode_after is Mode.FLIGHT and e.mode_before is not Mode.FLIGHT)
+    td = next(e for e in tr.events if e.kind == "touchdown" and e.t > to.t)
+    i0, i1 = np.flatnonzero(tr.t == to.t)[-1], np.flatnonzero(tr.t == td.t)[0]
+    assert m["takeoff_time"] == to.t and m["landing_time"] == td.t
+    assert m["time_of_flight"] == pytest.approx(td.t - to.t, abs=0)
+    assert m["delta_theta1"] == pytest.approx(tr.state[i1, 2] - to.state[2], abs=1e-15)
+    assert m["delta_theta2"] == pytest.approx(tr.state[i1, 3] - to.state[3], abs=1e-15)
+    wrapped = lambda a: abs((a + math.pi) % TWO_PI - math.pi)
+    assert m["landing_error_theta1"] == pytest.approx(wrapped(m["delta_theta1"]), abs=1e-15)
+    assert m["landing_error_theta2"] == pytest.approx(wrapped(m["delta_theta2"]), abs=1e-15)
+    assert m["advance"] == pytest.approx(tr.state[-1, 0] - tr.state[0, 0], abs=1e-15)
+    assert m["landing_mode"] == td.mode_after.value and m["landing_impulse"] == td.detail["impulse"]
+    assert m["max_torque_flight"] == pytest.approx(np.abs(tr.u[i0:i1 + 1]).max(), abs=0)
+    assert m["hops"] == len(ctrl.plans) == 1 and m["landings"] == len(ctrl.landings) == 1
+    later = [e for e in tr.events if e.t >= td.t and e.mode_after is Mode.FLIGHT]
+    assert m["bounces_after_landing"] == len(later)
+    final = tr.state[-1]
+    assert m["final_distance_from_equilibrium"] == pytest.approx(
+        max(wrapped(final[2] - eq.theta1), wrapped(final[3] - eq.theta2)), abs=1e-15)
+    # the minimum clearances are refined between samples: never above the sampled minimum, and
+    # within what the sampled heights' spacing allows
+    h = np.array([[r[1] for r in point_kinematics(P, s)[0]] for s in tr.state[i0:i1 + 1]])
+    for k, name in ((1, "joint"), (2, "tip")):
+        sampled = h[:, k].min()
+        assert sampled - 1e-3 < m[f"min_clearance_{name}"] <= sampled + 1e-15
+    L = [angular_momentum_com(P, s) for s in tr.state[i0:i1 + 1]]
+    assert m["L_com_drift"] == pytest.approx(np.max(np.abs(np.array(L) - L[0])), abs=1e-15)
