@@ -341,3 +341,57 @@ def test_ground_mode_after_a_sticking_touchdown_follows_the_band(name):
                 assert tr.mode[row] is td.mode_after
                 checked += 1
     assert checked >= 4
+
+
+def slide_torque_for_normal_force(p: RobotParameters, s: np.ndarray, direction: int, fy: float) -> float:
+    """Torque u [N m] whose slide dynamics in ``direction`` need normal force ``fy`` (affine in u)."""
+    from twolink.model.contact import slide_dynamics
+
+    f0 = slide_dynamics(p, s, 0.0, direction)[1][1]
+    f1 = slide_dynamics(p, s, 1.0, direction)[1][1] - f0
+    return (fy - f0) / f1
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_moving_foot_slides_while_the_ground_pushes_and_flies_when_it_would_pull(name):
+    """A foot moving along the ground slides its way if that needs Fy > 0, else it leaves the ground;
+    a speed below slip_tol counts as rest (then the pinning force decides)."""
+    p = ROBOTS[name]
+    W = p.total_mass * p.g
+    for s in configurations(p):
+        for v in (0.3, -0.3, 2e-9, -2e-9):
+            sv = s.copy()
+            sv[4] = v
+            d = 1 if v > 0 else -1
+            for fy, expected in ((1e-6 * W, (Mode.SLIDE, d)), (-1e-6 * W, (Mode.FLIGHT, 0))):
+                u = slide_torque_for_normal_force(p, sv, d, fy)
+                assert consistent_ground_mode(p, sv, u) == expected, (name, v, fy)
+        # at rest within slip_tol the stance decision applies: a ratio in the band sticks
+        for s_, sign, cases in band_cases(p, 1e-6, limit=1):
+            ratio, sticks, u = cases[1]
+            for v in (5e-10, -5e-10):
+                sv = s_.copy()
+                sv[4] = v
+                assert consistent_ground_mode(p, sv, u) == (Mode.STANCE, 0)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_foot_at_rest_that_the_ground_would_have_to_pull_flies(name):
+    """At rest with a pinning force Fy < 0 and no slide that the ground could push, the foot leaves
+    the ground, and the free foot does accelerate upward (the flight is consistent)."""
+    from twolink.model.contact import slide_dynamics
+
+    p = ROBOTS[name]
+    W = p.total_mass * p.g
+    checked = 0
+    for s in configurations(p):
+        f0 = np.array(stance_dynamics(p, s, 0.0)[1])
+        f1 = np.array(stance_dynamics(p, s, 1.0)[1]) - f0
+        u = (-0.01 * W - f0[1]) / f1[1]  # pinning normal force -1 % of the weight
+        assert stance_dynamics(p, s, u)[1][1] == pytest.approx(-0.01 * W)
+        if any(slide_dynamics(p, s, u, d)[1][1] > 0 for d in (1, -1)):
+            continue
+        assert consistent_ground_mode(p, s, u) == (Mode.FLIGHT, 0)
+        assert flight_dynamics(p, s, u)[0][5] > 0.0
+        checked += 1
+    assert checked >= 2
