@@ -227,7 +227,9 @@ def test_sliding_gait_follows_the_figure_4_analysis(runs, name):
     assert len(down) == 1  # one excursion out of the cone per period
     t_first = brentq(margin, ts[down[0]], ts[down[0] + 1], xtol=1e-13)
     assert exits[0].t == pytest.approx(t_first, abs=1e-6)
-    assert len(exits) in (2, 3)  # three periods, once each (the last may fall after t_final)
+    # the reference keeps the orbit's clock: a slide at t1 + k T within the three periods
+    assert len(exits) == math.floor((3 * orbit.period - t_first) / orbit.period) + 1
+    assert np.diff([e.t for e in exits]) == pytest.approx(orbit.period, rel=1e-2)
 
 
 @pytest.mark.parametrize("name", ROBOTS)

@@ -161,7 +161,24 @@ def test_sliding_gait_slides_in_one_direction_and_stays_on_the_ground():
     tr = simulate(P, ctrl, orbit.full_state(0.0), SimulationOptions(t_final=4.0, max_step=0.01))
     assert tr.outcome == "completed"
     slides = [e for e in tr.events if e.kind == "cone_exit"]
-    assert len(slides) >= 4
+    # Figure 4 for this orbit: its pinning force leaves the cone once per period, first at t1 (the run
+    # starts on the orbit and follows it until then); the reference is phase-locked to the orbit's
+    # clock, so the foot slides at t1 + k T: floor((t_final - t1) / T) + 1 times.
+    from scipy.optimize import brentq
+
+    def margin(t):
+        w = orbit.state(t)
+        fx, fy = stance_dynamics(P, np.array([0, 0, w[0], w[1], 0, 0, w[2], w[3]]), alpha(P, w))[1]
+        return P.mu_s * fy - abs(fx)
+
+    ts = np.linspace(0.0, orbit.period, 2001)
+    m = np.array([margin(t) for t in ts])
+    down = np.flatnonzero((m[:-1] > 0) & (m[1:] <= 0))
+    assert len(down) == 1
+    t1 = brentq(margin, ts[down[0]], ts[down[0] + 1], xtol=1e-13)
+    assert slides[0].t == pytest.approx(t1, abs=1e-6)
+    assert len(slides) == math.floor((4.0 - t1) / orbit.period) + 1
+    assert np.diff([e.t for e in slides]) == pytest.approx(orbit.period, rel=1e-2)
     assert {e.detail["direction"] for e in slides} == {1}
     assert np.all(tr.state[:, 1] == 0.0)
     assert np.all(np.diff(tr.state[:, 0]) >= -1e-12)  # never slides back
