@@ -12,12 +12,19 @@ from __future__ import annotations
 
 import math
 import numpy as np
+from numpy.polynomial import Polynomial
 from scipy.integrate import quad
 from scipy.optimize import brentq
+
 from helpers import point_kinematics
-from twolink.control.flight import _theta2_polynomial
+from twolink.control.flight import _theta2_polynomial as _family
 
 TWO_PI = 2 * math.pi
+
+
+def _theta2_polynomial(*args) -> Polynomial:
+    """The planner's family of leg motions as a Polynomial in s (it returns power coefficients)."""
+    return Polynomial(_family(*args))
 
 
 def takeoff_quantities(p, s0):
