@@ -73,3 +73,44 @@ def test_error_from_an_offset_take_off_follows_the_closed_form(name, gains, offs
     # the joint torque is internal: the angular momentum about the COM stays put
     L = [angular_momentum_com(p, y) for y in sol.y.T]
     assert np.ptp(L) < 1e-9 * max(1.0, abs(L[0]))
+
+
+@pytest.mark.parametrize("gains", [(10.0, 25.0), (6.0, 25.0)])
+def test_error_in_the_simulated_hop_follows_the_closed_form(gains):
+    """Through the hybrid simulator: the hop's plan is replaced at take-off by one offset by
+    (e0 + de0 tau) (so the robot leaves the ground off its reference), and the recorded error
+    theta2 - theta2_ref in the flight rows follows the same closed form."""
+    import dataclasses
+
+    from twolink.control.hop import HopController
+    from twolink.control.stance import StanceRegulator, design_regulator
+    from twolink.control.zero_dynamics import equilibrium, make_orbit
+    from twolink.model.state import Mode
+    from twolink.sim.hybrid import SimulationOptions, simulate
+
+    # The foot leaves with zero vertical speed, so the feedback torque at take-off must not push it
+    # back down: this sign of the offset lifts it (the opposite sign lands it at once).
+    p, phi, e0, de0 = RobotParameters(), np.pi - 0.5, -0.03, 0.5
+    eq = equilibrium(p, phi)
+    design = design_regulator(p, eq, [-5.0] * 4)
+    orbit = make_orbit(p, phi, 0.53, 2.7, allow_under_ground=True)
+    ctrl = HopController(StanceRegulator(p, design, orbit), StanceRegulator(p, design, eq), ComputedTorque(*gains))
+    real = ctrl.on_transition
+
+    def offset_plan(t, state, before, after):
+        real(t, state, before, after)
+        if after is Mode.FLIGHT and before is not None and before is not Mode.FLIGHT:
+            a = np.array(ctrl._plan.power_coefficients, dtype=float)
+            a[0] -= e0
+            a[1] -= de0 * ctrl._plan.T  # theta2_d(s) - e0 - de0 T s
+            ctrl._plan = dataclasses.replace(ctrl._plan, power_coefficients=a)
+
+    ctrl.on_transition = offset_plan
+    tr = simulate(p, ctrl, eq.state(), SimulationOptions(t_final=1.6, max_step=0.01, rtol=1e-11, atol=1e-12))
+    to = next(e for e in tr.events if e.mode_after is Mode.FLIGHT)
+    end = next((e.t for e in tr.events if e.t > to.t), tr.t[-1])
+    rows = np.flatnonzero((tr.t > to.t) & (tr.t < end))
+    assert rows.size > 20 and all(tr.mode[i] is Mode.FLIGHT for i in rows), (tr.outcome, tr.message, [(ev.kind, ev.t) for ev in tr.events])
+    e = tr.state[rows, 3] - tr.reference[rows, 1]
+    expected = response(*gains, e0, de0, tr.t[rows] - to.t)
+    np.testing.assert_allclose(e, expected, atol=1e-6 * abs(e0))
