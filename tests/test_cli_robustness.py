@@ -88,7 +88,8 @@ def test_nested_aliases_do_not_blow_up_validation(tmp_path: Path) -> None:
     spec = tmp_path / "lol.yaml"
     spec.write_text("\n".join(lines) + "\nname: lol\n")
     result = invoke("validate", spec)  # 9^12 leaves if expanded; must answer at once
-    assert result.exit_code == 2 and "unknown key" in result.stderr
+    assert result.exit_code == 2
+    assert f"{spec}: a11: holds 357,449,882,108 values (aliases expanded); a spec may hold at most" in result.stderr
 
 
 def test_a_repeated_override_is_blamed_on_the_last_one(tmp_path: Path) -> None:

@@ -5,7 +5,7 @@ This is the only place where spec models are turned into model and controller ob
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -18,6 +18,11 @@ from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..sim.hybrid import SimulationOptions
 from .spec import ExperimentSpec, HopControllerSpec, RegulatorControllerSpec
+
+
+#: The simulator's options; the work budget (``max_rhs_evals``, ``max_wall_time``) is passed
+#: on when the simulator has it.
+_OPTION_FIELDS = frozenset(f.name for f in fields(SimulationOptions))
 
 
 class BuildError(ValueError):
@@ -112,9 +117,10 @@ def build(spec: ExperimentSpec) -> Setup:
         what = "the standing equilibrium of this phi puts" if spec.initial.equilibrium else "the start puts"
         raise BuildError(where, f"{what} a mass below the ground (joint {yj:.3g} m, tip {yt:.3g} m)")
     s = spec.simulation
+    budget = {k: getattr(s, k) for k in ("max_rhs_evals", "max_wall_time") if k in _OPTION_FIELDS}
     options = SimulationOptions(
         t_final=s.t_final, rtol=s.rtol, atol=s.atol,
         max_step=np.inf if s.max_step is None else s.max_step,
-        sample_rate=s.sample_rate, method=s.method,
+        sample_rate=s.sample_rate, method=s.method, **budget,
     )
     return Setup(p, controller, state, options, eq, orbit, design)

@@ -30,6 +30,7 @@ __all__ = [
     "Problem",
     "SpecError",
     "apply_override",
+    "close_match",
     "dump_resolved_yaml",
     "load_spec",
     "parse_override",
@@ -84,6 +85,11 @@ class OverrideError(ValueError):
 # --------------------------------------------------------------------------- overrides
 
 
+def _clip(text: str, limit: int = 80) -> str:
+    """``repr`` of ``text``, shortened to about ``limit`` characters (one readable line)."""
+    return repr(text) if len(text) <= limit else repr(text[: limit - 3] + "...")
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """Split ``dotted.key=value`` and parse the value as YAML.
 
@@ -100,8 +106,9 @@ def parse_override(text: str) -> tuple[str, Any]:
     Raises
     ------
     OverrideError
-        If there is no ``=``, the key is empty or has an empty part, or the value is
-        not valid YAML.
+        If there is no ``=``, the key is empty, has an empty part or more than `MAX_DEPTH`
+        parts, or the value is not valid YAML or is beyond the reader's bounds (longer than
+        `MAX_OVERRIDE_BYTES`, nested deeper than `MAX_DEPTH`, more than `MAX_VALUES` values).
     """
     key, sep, raw = text.partition("=")
     key = key.strip()
@@ -109,11 +116,17 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise OverrideError(f"malformed override {text!r}: expected dotted.key=value")
     if not key or any(not part.strip() for part in key.split(".")):
         raise OverrideError(f"malformed override {text!r}: empty key (expected dotted.key=value)")
+    if key.count(".") >= MAX_DEPTH:
+        raise OverrideError(f"override {_clip(text)}: key has more than {MAX_DEPTH} parts")
+    if len(raw.encode("utf-8", "surrogatepass")) > MAX_OVERRIDE_BYTES:
+        raise OverrideError(f"override {_clip(text)}: value is longer than {MAX_OVERRIDE_BYTES // 1024} KiB")
     try:
-        value = yaml.safe_load(raw)
+        _, value = _load_yaml(raw)
+    except _ReadError as exc:
+        raise OverrideError(f"override {_clip(text)}: {exc.message}") from None
     except yaml.YAMLError as exc:
         detail = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise OverrideError(f"override {text!r}: value is not valid YAML ({detail})") from None
+        raise OverrideError(f"override {_clip(text)}: value is not valid YAML ({detail})") from None
     return key, value
 
 
@@ -177,9 +190,171 @@ def _mark(exc: yaml.MarkedYAMLError) -> str:
 
 #: Largest spec file read [bytes]; specs are a few hundred bytes.
 MAX_SPEC_BYTES = 1 << 20
+#: Largest override value read [bytes].
+MAX_OVERRIDE_BYTES = 64 << 10
+#: Deepest nesting accepted: a value inside this many mappings or lists (the experiment specs
+#: need four: ``expect[0].metric``, ``sweep.values[0][1]``). Checked while the YAML is read,
+#: long before Python's recursion limit.
+MAX_DEPTH = 32
+#: Most values (scalars, lists and mappings, aliases expanded) in one spec; a sweep of a few
+#: thousand points fits, an alias bomb ("billion laughs") does not.
+MAX_VALUES = 20_000
 
 
-def _duplicate_keys(text: str, file: str) -> list[Problem]:
+class _ReadError(Exception):
+    """A YAML text the reader refuses: ``<file>: <key_path>: <message> (line L, column C)``."""
+
+    def __init__(self, message: str, key_path: str = "", mark: yaml.Mark | None = None) -> None:
+        super().__init__(message)
+        self.message, self.key_path, self.mark = message, key_path, mark
+
+    def located(self) -> str:
+        """The message with the line and column, when known."""
+        if self.mark is None:
+            return self.message
+        return f"{self.message} (line {self.mark.line + 1}, column {self.mark.column + 1})"
+
+
+def _key_prefix(path: Sequence[Any]) -> str:
+    """The leading mapping keys of a path (``robot`` for ``robot[0][0]...``)."""
+    keys: list[str] = []
+    for part in path:
+        if not isinstance(part, str):
+            break
+        keys.append(part)
+    return ".".join(keys[:MAX_DEPTH // 4])
+
+
+class _BoundedLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that refuses deep nesting and reports unreadable scalars.
+
+    PyYAML composes and constructs recursively; nesting deeper than `MAX_DEPTH` is refused
+    while composing, so a ``[[[[...]]]]`` of any depth ends in one clear problem instead of a
+    ``RecursionError``. A scalar the constructor cannot turn into a value (the date
+    ``2020-13-45``, an integer of 5000 digits) is a problem with its line, not a traceback.
+    """
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._path: list[Any] = []
+        self._where: dict[int, str] = {}  # id(node) -> key prefix, for construction errors
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        if parent is not None:
+            self._path.append(index.value if isinstance(index, yaml.ScalarNode) else index)
+        try:
+            if len(self._path) > MAX_DEPTH:
+                raise _ReadError(
+                    f"nested more than {MAX_DEPTH} levels deep; a spec needs only a few levels",
+                    _key_prefix(self._path), self.peek_event().start_mark,
+                )
+            node = super().compose_node(parent, index)
+            self._where.setdefault(id(node), _key_prefix(self._path))
+            return node
+        finally:
+            if parent is not None:
+                self._path.pop()
+
+    def construct_object(self, node: yaml.Node, deep: bool = False) -> Any:
+        try:
+            return super().construct_object(node, deep)
+        except (ValueError, TypeError, OverflowError) as exc:
+            shown = _describe(node.value) if isinstance(node, yaml.ScalarNode) else f"tagged {node.tag}"
+            reason = str(exc).split(":")[0] if "int_max_str_digits" in str(exc) else str(exc)
+            raise _ReadError(f"cannot read the value {shown}: {reason}",
+                             self._where.get(id(node), ""), node.start_mark) from None
+
+
+def _yaml_children(node: Any) -> list[tuple[Any, Any]]:
+    if isinstance(node, yaml.MappingNode):
+        return [(k.value if isinstance(k, yaml.ScalarNode) else "?", v) for k, v in node.value]
+    if isinstance(node, yaml.SequenceNode):
+        return list(enumerate(node.value))
+    return []
+
+
+def _data_children(node: Any) -> list[tuple[Any, Any]]:
+    if isinstance(node, Mapping):
+        return [(k if isinstance(k, str) else repr(k), v) for k, v in node.items()]
+    if isinstance(node, (list, tuple)):
+        return list(enumerate(node))
+    return []
+
+
+def _check_shape(root: Any, children: typing.Callable[[Any], list[tuple[Any, Any]]]) -> None:
+    """Refuse a value nested deeper than `MAX_DEPTH`, containing itself, or larger than `MAX_VALUES`.
+
+    Works on composed YAML nodes and on plain data alike; aliases (shared nodes) are walked
+    once, so the time is linear in the text, while the size counts them expanded (what
+    validation and ``twolink show`` would otherwise build).
+
+    Raises
+    ------
+    _ReadError
+        Naming the first mapping keys of the offending value.
+    """
+    done: dict[int, tuple[int, int]] = {}  # id -> (height, size) of a finished container
+    active: set[int] = set()
+
+    def visit(node: Any, path: list[Any]) -> tuple[int, int]:
+        if len(path) > MAX_DEPTH:
+            raise _ReadError(f"nested more than {MAX_DEPTH} levels deep; a spec needs only a few levels",
+                             _key_prefix(path))
+        kids = children(node)
+        if not kids:
+            return 0, 1
+        key = id(node)
+        if key in done:
+            height, size = done[key]
+            if len(path) + height > MAX_DEPTH:
+                raise _ReadError(f"nested more than {MAX_DEPTH} levels deep once aliases are expanded; "
+                                 "a spec needs only a few levels", _key_prefix(path))
+            return height, size
+        if key in active:
+            raise _ReadError("contains itself (a recursive alias); not a spec value", _key_prefix(path))
+        active.add(key)
+        height, size = 0, 1
+        for part, child in kids:
+            h, n = visit(child, [*path, part])
+            height, size = max(height, h + 1), size + n
+        active.discard(key)
+        done[key] = (height, size)
+        return height, size
+
+    sizes = [(visit(child, [part])[1], part) for part, child in children(root)]
+    total = 1 + sum(n for n, _ in sizes)
+    if total > MAX_VALUES:
+        largest, part = max(sizes, key=lambda item: item[0])
+        where = part if isinstance(part, str) and 2 * largest >= total else ""
+        raise _ReadError(f"{'holds' if where else 'the spec holds'} {total:,} values (aliases expanded); "
+                         f"a spec may hold at most {MAX_VALUES:,}", where)
+
+
+def _load_yaml(text: str) -> tuple[yaml.Node | None, Any]:
+    """Compose and construct ``text`` like ``yaml.safe_load``, within the reader's bounds.
+
+    Returns the composed root node (``None`` for an empty text) and the value.
+
+    Raises
+    ------
+    _ReadError
+        Nesting deeper than `MAX_DEPTH`, a recursive alias, more than `MAX_VALUES` values,
+        or a scalar that cannot be constructed.
+    yaml.YAMLError
+        Invalid YAML.
+    """
+    loader = _BoundedLoader(text)
+    try:
+        root = loader.get_single_node()
+        if root is None:
+            return None, None
+        _check_shape(root, _yaml_children)
+        return root, loader.construct_document(root)
+    finally:
+        loader.dispose()
+
+
+def _duplicate_keys(root: yaml.Node, file: str) -> list[Problem]:
     """Keys given twice in one mapping (``yaml.safe_load`` silently keeps the last)."""
     problems: list[Problem] = []
     visited: set[int] = set()  # aliases share nodes; walking each once keeps nested aliases linear
@@ -206,23 +381,36 @@ def _duplicate_keys(text: str, file: str) -> list[Problem]:
             for i, item in enumerate(node.value):
                 walk(item, [*path[:-1], f"{path[-1]}[{i}]"] if path else [f"[{i}]"])
 
-    try:
-        root = yaml.compose(text, Loader=yaml.SafeLoader)
-    except yaml.YAMLError:
-        return []
-    if root is not None:
-        walk(root, [])
+    walk(root, [])
     return problems
 
 
+def _read_bounded(p: Path, file: str) -> str:
+    """The file's text, reading at most `MAX_SPEC_BYTES` (+1) even from a device or pipe."""
+    try:
+        with p.open("rb") as f:
+            raw = f.read(MAX_SPEC_BYTES + 1)
+    except OSError as exc:
+        raise SpecError([Problem(file, "", f"cannot read file: {exc.strerror or exc}")]) from None
+    if len(raw) > MAX_SPEC_BYTES:
+        raise SpecError([Problem(file, "", f"file is larger than {MAX_SPEC_BYTES // 1024} KiB; not a spec")])
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SpecError([Problem(file, "", "cannot read file: not UTF-8 text")]) from None
+
+
 def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
-    """Read a spec file into a plain mapping (``yaml.safe_load``), without validating it.
+    """Read a spec file into a plain mapping (YAML safe load), without validating it.
+
+    The reader is bounded: at most `MAX_SPEC_BYTES`, `MAX_DEPTH` levels of nesting and
+    `MAX_VALUES` values (aliases expanded); anything beyond is a problem, not a crash.
 
     Raises
     ------
     SpecError
-        If the file is missing or unreadable, is not valid YAML, has duplicate keys, or
-        its top level is not a mapping.
+        If the file is missing or unreadable, too large, is not valid YAML, nests too deep,
+        has duplicate keys, or its top level is not a mapping.
     """
     file = str(path)
     p = Path(path)
@@ -230,16 +418,11 @@ def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
         raise SpecError([Problem(file, "", "file not found")])
     if p.is_dir():
         raise SpecError([Problem(file, "", "is a directory, not a spec file")])
+    text = _read_bounded(p, file)
     try:
-        if p.stat().st_size > MAX_SPEC_BYTES:
-            raise SpecError([Problem(file, "", f"file is larger than {MAX_SPEC_BYTES // 1024} KiB; not a spec")])
-        text = p.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise SpecError([Problem(file, "", "cannot read file: not UTF-8 text")]) from None
-    except OSError as exc:
-        raise SpecError([Problem(file, "", f"cannot read file: {exc.strerror or exc}")]) from None
-    try:
-        data = yaml.safe_load(text)
+        root, data = _load_yaml(text)
+    except _ReadError as exc:
+        raise SpecError([Problem(file, exc.key_path, exc.located())]) from None
     except yaml.MarkedYAMLError as exc:
         raise SpecError([Problem(file, "", _mark(exc))]) from None
     except yaml.YAMLError as exc:
@@ -250,7 +433,7 @@ def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
         raise SpecError([Problem(
             file, "", f"top level must be a mapping of spec keys (got {_describe(data)})"
         )])
-    duplicates = _duplicate_keys(text, file)
+    duplicates = _duplicate_keys(root, file) if root is not None else []
     if duplicates:
         raise SpecError(duplicates)
     return data
@@ -345,10 +528,24 @@ def _unknown_key(key: Any, model: type[BaseModel] | None) -> str:
         if owners:
             return (f"unknown key for controller type {ctype!r}; "
                     f"it belongs to type {' or '.join(repr(o) for o in owners)}")
-    match = difflib.get_close_matches(str(key), valid, n=1, cutoff=0.5)
+    match = close_match(str(key), valid)
     if match:
-        return f"unknown key; did you mean {match[0]!r}?"
+        return f"unknown key; did you mean {match!r}?"
     return f"unknown key; valid keys: {', '.join(valid)}"
+
+
+def close_match(word: str, candidates: Sequence[str]) -> str | None:
+    """The candidate ``word`` is most likely a misspelling of, or ``None`` if none is close.
+
+    Close: a difflib similarity ratio of at least 0.6 (``simulaton``/``simulation``,
+    ``rtoll``/``rtol``), or 0.5 with the same first letter (``mass1``/``m1``). ``foo`` and
+    ``robot`` share two letters out of order (ratio 0.5): not a suggestion.
+    """
+    match = difflib.get_close_matches(word, candidates, n=1, cutoff=0.6)
+    if not match:
+        same_start = [c for c in candidates if c[:1].lower() == word[:1].lower()]
+        match = difflib.get_close_matches(word, same_start, n=1, cutoff=0.5)
+    return match[0] if match else None
 
 
 def _num(value: Any) -> str:
@@ -452,6 +649,10 @@ def validate_mapping(
     SpecError
         With every problem found.
     """
+    try:
+        _check_shape(data, _data_children)
+    except _ReadError as exc:
+        raise SpecError([Problem(file, exc.key_path, exc.message)]) from None
     problems: list[Problem] = []
     applied: list[tuple[str, str]] = []
     merged: dict[str, Any] = dict(data)
@@ -465,6 +666,11 @@ def validate_mapping(
         applied.append((".".join(p.strip() for p in key.split(".")), text))
     if problems:
         raise SpecError(problems)
+    if applied:
+        try:  # an override's key path and value are each bounded, but not their sum
+            _check_shape(merged, _data_children)
+        except _ReadError as exc:
+            raise SpecError([_from_override(Problem(file, exc.key_path, exc.message), applied)]) from None
     try:
         spec = ExperimentSpec.model_validate(merged)
     except ValidationError as exc:

@@ -55,6 +55,12 @@ __all__ = [
     "ZeroControllerSpec",
     "parse_angle",
     "CONTROLLER_TYPES",
+    "DEFAULT_MAX_RHS_EVALS",
+    "DEFAULT_MAX_SAMPLES",
+    "MAX_RHS_EVALS_LIMIT",
+    "MAX_SAMPLES_LIMIT",
+    "MIN_ATOL",
+    "MIN_RTOL",
     "SWEEP_FORBIDDEN_ROOTS",
 ]
 
@@ -357,8 +363,34 @@ CONTROLLER_TYPES: dict[str, type[_Spec]] = {
 # --------------------------------------------------------------------------- simulation
 
 
+#: Smallest ``simulation.rtol``: 100 machine epsilons (2.2e-14). Double precision carries about
+#: 16 digits and an error estimate needs a few of them; scipy's ``solve_ivp`` silently raises a
+#: smaller rtol to this value, so a smaller one would be a tolerance the run does not honour.
+MIN_RTOL = 100.0 * float(np.finfo(float).eps)
+#: Smallest ``simulation.atol`` [state units: m, rad, m/s, rad/s]. The state is of order 1 in
+#: SI units; far below its roundoff the error test of a component near zero cannot be met and
+#: the step size collapses (the hop ends ``integration_failed`` at atol = 1e-100, 1e-200).
+MIN_ATOL = 1.0e-20
+#: Default of ``simulation.max_samples``. The output holds about 1.1 kB per sample (trajectory,
+#: dataset table, recording and figures together; measured with 5e5 samples), so the default
+#: keeps output memory near 110 MB.
+DEFAULT_MAX_SAMPLES = 100_000
+#: Largest ``simulation.max_samples`` accepted: about 330 MB of output memory.
+MAX_SAMPLES_LIMIT = 300_000
+#: Default of ``simulation.max_rhs_evals``: 50 times what the largest committed experiment
+#: needs (the slide and the hop sweep need under 20 000).
+DEFAULT_MAX_RHS_EVALS = 1_000_000
+#: Largest ``simulation.max_rhs_evals`` accepted.
+MAX_RHS_EVALS_LIMIT = 1_000_000_000
+
+
 class SimulationSpec(_Spec):
-    """Integrator settings: times [s], tolerances, output ``sample_rate`` [Hz]."""
+    """Integrator settings: times [s], tolerances, output ``sample_rate`` [Hz] and budgets.
+
+    ``max_samples`` bounds the output grid (``t_final * sample_rate + 1`` samples; two more
+    per event are added by the simulator); ``max_rhs_evals`` and ``max_wall_time`` [s] bound
+    the work of one run (exceeding either ends it with outcome ``budget_exceeded``).
+    """
 
     t_final: Positive = 5.0
     rtol: Positive = 1.0e-9
@@ -366,6 +398,31 @@ class SimulationSpec(_Spec):
     max_step: Positive | None = 0.01
     sample_rate: Positive = 200.0
     method: Literal["RK45", "DOP853", "RK23"] = "RK45"
+    max_samples: Annotated[Count, Field(le=MAX_SAMPLES_LIMIT)] = DEFAULT_MAX_SAMPLES
+    max_rhs_evals: Annotated[Count, Field(le=MAX_RHS_EVALS_LIMIT)] = DEFAULT_MAX_RHS_EVALS
+    max_wall_time: Positive | None = None
+
+    @model_validator(mode="after")
+    def _honourable(self) -> SimulationSpec:
+        problems: list[tuple[str, str]] = []
+        if self.rtol < MIN_RTOL:
+            problems.append(("rtol", f"must be >= {MIN_RTOL:.3g} (got {self.rtol:g}): double precision cannot "
+                                     f"honour a smaller relative tolerance (scipy would silently use {MIN_RTOL:.3g})"))
+        elif self.rtol >= 1.0:
+            problems.append(("rtol", f"must be < 1 (got {self.rtol:g}): a relative tolerance of 1 or more asks "
+                                     "for no correct digit"))
+        if self.atol < MIN_ATOL:
+            problems.append(("atol", f"must be >= {MIN_ATOL:g} (got {self.atol:g}): far below the roundoff of a "
+                                     "state of order 1 the integrator's step size collapses"))
+        samples = self.t_final * self.sample_rate + 1.0
+        if samples > self.max_samples:
+            problems.append(("", f"t_final × sample_rate = {self.t_final:g} s × {self.sample_rate:g} Hz asks for "
+                                 f"{samples:.4g} output samples, more than max_samples = {self.max_samples}; "
+                                 "lower t_final or sample_rate, or raise simulation.max_samples "
+                                 f"(at most {MAX_SAMPLES_LIMIT}, about 1.1 kB of memory each)"))
+        if problems:
+            raise FieldProblems(problems)
+        return self
 
 
 class ScanSpec(_Spec):
