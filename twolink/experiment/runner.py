@@ -12,7 +12,7 @@ Output directory (files other than ``spec.yaml`` and ``summary.json`` only when 
 
 ==================== ==================================================================
 ``spec.yaml``        resolved spec (always)
-``summary.json``     outcome, metrics, robot, spec_hash, overrides, expectations, provenance (always)
+``summary.json``     outcome, metrics, robot, spec_hash, overrides, expectations, warnings, provenance (always)
 ``trajectory.parquet``, ``events.json``   simulate: the dataset (``outputs.dataset``)
 ``recording.rrd``    simulate: Rerun recording (``outputs.recording``)
 ``forces.parquet``   orbit_forces: columns amplitude, t, Fx, Fy (``outputs.dataset``)
@@ -60,6 +60,7 @@ from .rundir import (
     staging,
 )
 from .spec import ExperimentSpec
+from .warnings_capture import capture_warnings, caught_warnings
 
 __all__ = [
     "RunResult",
@@ -185,6 +186,7 @@ def _summary(
         "overrides": list(overrides),
         "expectations": expectations,
         "expectations_passed": all(e["passed"] for e in expectations),
+        "warnings": caught_warnings(),
         "provenance": provenance(wall, started),
     })
 
@@ -217,8 +219,9 @@ def execute(
 
     def run_child(child: ExperimentSpec, child_dest: Path, child_overrides: Sequence[str],
                   report: bool = True) -> dict[str, Any]:
-        return execute(child, child_dest, progress=progress, spec_path=spec_path, overrides=list(child_overrides),
-                       started=started, t_start=time.perf_counter(), report=report)[0]
+        with capture_warnings():  # the child's own warnings in its summary, all of them in the parent's
+            return execute(child, child_dest, progress=progress, spec_path=spec_path, overrides=list(child_overrides),
+                           started=started, t_start=time.perf_counter(), report=report)[0]
 
     ctx = RunContext(spec_path, list(overrides), started, progress, run_child)
     result = kind.run(spec, dest, ctx)
@@ -298,13 +301,16 @@ def run_experiment(
     show = not quiet and sys.stderr.isatty()
     progress = Progress(spec.name, spec.simulation.t_final, show) if kind.shows_progress else None
     try:
-        with staging(out_dir) as tmp:
+        with capture_warnings() as caught, staging(out_dir) as tmp:
             summary, events = execute(spec, tmp, progress=progress,
                                       spec_path=None if spec_path is None else str(spec_path),
                                       overrides=list(overrides), started=started, t_start=t_start)
     finally:
         if progress is not None:
             progress.close()
+        if not quiet:
+            for line in caught.lines():  # recorded in summary.json; here one line each, not a library's trace
+                click.echo(f"{spec.name}: warning: {line}", err=True)
     failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
     result = RunResult(out_dir, summary["outcome"], summary, failures, list(events))
     if not quiet:
