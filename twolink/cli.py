@@ -232,8 +232,9 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
           sub_quiet: bool, sub_verbose: bool) -> None:
     """Run many specs (directories expand to their *.yaml) and print a results table.
 
-    Goes on past invalid specs, errors and failed expectations. Exits 0 if every spec
-    passed, 2 if any spec is invalid, else 1.
+    Goes on past invalid specs, errors and failed expectations. Exits with the most severe
+    code `twolink run` would give one of them: 2 if any spec is invalid (or its output
+    directory cannot be used), else 1 if any run failed, else 0.
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     from .experiment.batch import detail_lines, exit_code, format_table, run_batch

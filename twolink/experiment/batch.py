@@ -29,7 +29,7 @@ from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
 
 #: status values: the run passed its expectations / failed one / the spec is invalid or
-#: cannot be built / the run raised.
+#: cannot be built or its output directory cannot be used / the run raised.
 PASSED, FAILED, INVALID, ERROR = "passed", "failed", "invalid", "error"
 _METRICS_WIDTH = 72
 
@@ -82,8 +82,8 @@ def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = Non
         row.status, row.errors = INVALID, [str(p) for p in err.problems]
     except BuildError as err:
         row.status, row.errors = INVALID, [f"{spec_path}: {err.key}: {err.message}"]
-    except OutputDirError as err:
-        row.status, row.errors = ERROR, [str(err)]
+    except OutputDirError as err:  # bad input, as for `twolink run` (exit 2)
+        row.status, row.errors = INVALID, [str(err)]
     except Exception as err:  # noqa: BLE001 - a batch goes on past any failing run
         row.status = ERROR
         row.errors = [f"{type(err).__name__}: {err}", *traceback.format_exc().rstrip().splitlines()[-6:]]
@@ -212,7 +212,11 @@ def format_table(rows: Sequence[BatchRow]) -> str:
 
 
 def exit_code(rows: Sequence[BatchRow]) -> int:
-    """0 if every spec passed, 2 if any spec is invalid, else 1 (a failed expectation or error)."""
+    """The most severe exit code `twolink run` would give one of the specs.
+
+    2 if any spec is invalid, cannot be built or cannot use its output directory (bad input);
+    else 1 if any run failed an expectation or broke; else 0.
+    """
     if any(r.status == INVALID for r in rows):
         return 2
     return 0 if all(r.ok for r in rows) else 1

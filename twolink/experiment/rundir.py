@@ -143,16 +143,23 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
 def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary sibling of ``out_dir`` that replaces it atomically when the block succeeds.
 
+    A symbolic link ``out_dir`` is followed: the directory it points to is replaced (under the
+    same conditions) and the link stays.
+
     Raises
     ------
     OutputDirError
         ``out_dir`` exists and is not a directory or not a previous run, or cannot be created.
     """
     out = Path(os.path.abspath(out_dir))
+    if out.is_symlink():  # a link to a run directory (reports/latest): replace what it points to
+        out = Path(os.path.realpath(out))
+        if not out.exists():
+            raise OutputDirError(f"{out_dir}: is a symbolic link to {out}, which does not exist")
     if out.parent == out:
         raise OutputDirError(f"{out_dir}: cannot write a run into the filesystem root")
-    if out.exists() or out.is_symlink():
-        if out.is_symlink() or not out.is_dir():
+    if out.exists():
+        if not out.is_dir():
             raise OutputDirError(f"{out_dir}: exists and is not a directory")
         if not is_replaceable(out):
             raise OutputDirError(
