@@ -260,3 +260,13 @@ def test_an_unknown_key_suggests_only_a_close_match(tmp_path: Path) -> None:
     one_line(invoke("validate", spec), f"{spec}: robot.mu: unknown key; did you mean 'mu_s'?")
     spec = write(tmp_path / "typo2.yaml", DROP.replace("t_final", "tfinal"))
     one_line(invoke("validate", spec), f"{spec}: simulation.tfinal: unknown key; did you mean 't_final'?")
+
+
+def test_the_documented_simulation_keys_and_defaults_are_the_spec_s() -> None:
+    import yaml
+
+    from twolink.experiment.spec import SimulationSpec
+
+    doc = (Path(__file__).parent.parent / "docs" / "spec-format.md").read_text(encoding="utf-8")
+    block = doc.split("```yaml\n", 1)[1].split("```", 1)[0]
+    assert yaml.safe_load(block)["simulation"] == SimulationSpec().model_dump()
