@@ -270,3 +270,39 @@ def test_the_documented_simulation_keys_and_defaults_are_the_spec_s() -> None:
     doc = (Path(__file__).parent.parent / "docs" / "spec-format.md").read_text(encoding="utf-8")
     block = doc.split("```yaml\n", 1)[1].split("```", 1)[0]
     assert yaml.safe_load(block)["simulation"] == SimulationSpec().model_dump()
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("robot.l1=1e300", "robot.l1: must be <= 1000 (got '1e300')"),
+    ("robot.m2=1e-300", "robot.m2: must be >= 1e-06 (got '1e-300')"),
+    ("controller.poles=[-1e300,-5,-5,-5]", "controller.poles[0]: must be >= -1e+06 (got '-1e300')"),
+    ("controller.torque_limit=1e300", "controller.torque_limit: must be <= 1e+09 (got '1e300')"),
+])
+def test_magnitudes_that_would_overflow_the_model_are_invalid(tmp_path: Path, override: str, expected: str) -> None:
+    hop = Path(__file__).parent.parent / "experiments" / "hop.yaml"
+    one_line(invoke("show", hop, override), f"{hop}: {expected} (from override '{override}')")
+
+
+def test_validate_of_a_directory_goes_on_past_an_extreme_spec_and_a_failing_check(tmp_path, monkeypatch) -> None:
+    import twolink.experiment.checks as checks
+
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    write(specs / "a-long.yaml", DROP.replace("name: drop", "name: long") + "robot: {l1: 1.0e+300}\n")
+    write(specs / "b-drop.yaml", DROP)
+    write(specs / "c-drop.yaml", DROP.replace("name: drop", "name: other"))
+    real = checks.check_buildable
+
+    def check(spec, *args, **kwargs):
+        if spec.name == "drop":
+            raise ZeroDivisionError("float division by zero")  # stands for a bug met by one spec
+        return real(spec, *args, **kwargs)
+
+    monkeypatch.setattr(checks, "check_buildable", check)
+    result = invoke("validate", specs)
+    assert result.exit_code == 2 and "Traceback" not in result.output
+    assert result.stderr.splitlines() == [
+        f"{specs / 'a-long.yaml'}: robot.l1: must be <= 1000 (got 1e+300)",
+        f"{specs / 'b-drop.yaml'}: cannot be checked: ZeroDivisionError: float division by zero",
+    ]
+    assert result.stdout.splitlines() == [f"OK {specs / 'c-drop.yaml'}"]

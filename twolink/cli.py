@@ -84,6 +84,10 @@ def validate(ctx: click.Context, specs: tuple[str, ...]) -> None:
             _report(error)
             invalid = True
             continue
+        except Exception as exc:  # noqa: BLE001 - a bug must not stop the check of the other specs
+            click.echo(f"{path}: cannot be checked: {type(exc).__name__}: {exc}", err=True)
+            invalid = True
+            continue
         if not quiet:
             suffix = f" (spec_hash {spec.spec_hash()})" if verbose else ""
             click.echo(f"OK {path}{suffix}")

@@ -108,6 +108,9 @@ def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str
         except SpecError as err:
             invalid.append(BatchRow(spec=str(path), status=INVALID, errors=[str(p) for p in err.problems]))
             continue
+        except Exception as err:  # noqa: BLE001 - a bug must not stop the batch
+            invalid.append(BatchRow(spec=str(path), status=ERROR, errors=[f"{type(err).__name__}: {err}"]))
+            continue
         count = used.get(spec.name, 0) + 1
         used[spec.name] = count
         name = spec.name if count == 1 else f"{spec.name}-{count}"

@@ -675,6 +675,8 @@ def validate_mapping(
         spec = ExperimentSpec.model_validate(merged)
     except ValidationError as exc:
         raise SpecError([_from_override(p, applied) for p in _problems(exc, file)]) from None
+    except ArithmeticError as exc:  # the bounds on each value are meant to make this unreachable
+        raise SpecError([Problem(file, "", f"values too extreme to compute with ({type(exc).__name__}: {exc})")]) from None
     registry.get_kind(spec.kind).check_spec(spec, file)
     return spec
 

@@ -185,6 +185,17 @@ Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
 Positive = Annotated[Real, Field(gt=0)]
 NonNegative = Annotated[Real, Field(ge=0)]
 Negative = Annotated[Real, Field(lt=0)]
+# Physical magnitudes [SI]: far beyond any two-link robot, yet safe from floating-point overflow
+# in the model (l1 = 1e300 overflowed l1**2 inside validation; m2 = m3 = 1e-300 divided by zero).
+Mass = Annotated[Positive, Field(ge=1e-6, le=1e6)]                 # [kg]
+Length = Annotated[Positive, Field(ge=1e-6, le=1e3)]               # [m]
+Gravity = Annotated[Positive, Field(ge=1e-6, le=1e3)]              # [m/s^2]
+Friction = Annotated[NonNegative, Field(le=100)]                  # [-]
+Position = Annotated[Real, Field(ge=-1e6, le=1e6)]                 # [m]
+Rate = Annotated[Real, Field(ge=-1e6, le=1e6)]                     # [m/s, rad/s]
+Torque = Annotated[Real, Field(ge=-1e9, le=1e9)]                   # [N m]
+Gain = Annotated[Positive, Field(le=1e6)]                          # [1/s, 1/s^2]
+Pole = Annotated[Negative, Field(ge=-1e6)]                         # [1/s]
 Count = Annotated[int, BeforeValidator(_not_bool), Field(ge=1)]
 Flag = Annotated[bool, Field(strict=True)]
 
@@ -207,14 +218,14 @@ class RobotSpec(_Spec):
     Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-].
     """
 
-    m1: Positive = _PAPER.m1
-    m2: Positive = _PAPER.m2
-    m3: Positive = _PAPER.m3
-    l1: Positive = _PAPER.l1
-    l2: Positive = _PAPER.l2
-    g: Positive = _PAPER.g
-    mu_s: NonNegative = _PAPER.mu_s
-    mu_d: NonNegative = _PAPER.mu_d
+    m1: Mass = _PAPER.m1
+    m2: Mass = _PAPER.m2
+    m3: Mass = _PAPER.m3
+    l1: Length = _PAPER.l1
+    l2: Length = _PAPER.l2
+    g: Gravity = _PAPER.g
+    mu_s: Friction = _PAPER.mu_s
+    mu_d: Friction = _PAPER.mu_d
 
     @model_validator(mode="after")
     def _friction_order(self) -> RobotSpec:
@@ -242,14 +253,14 @@ class InitialSpec(_Spec):
 
     equilibrium: Flag = False
     on_orbit: Flag = False
-    x: Real = 0.0
-    y: NonNegative = 0.0
+    x: Position = 0.0
+    y: Annotated[NonNegative, Field(le=1e6)] = 0.0
     theta1: Angle | None = None
     theta2: Angle | None = None
-    dx: Real = 0.0
-    dy: Real = 0.0
-    dtheta1: Real = 0.0
-    dtheta2: Real = 0.0
+    dx: Rate = 0.0
+    dy: Rate = 0.0
+    dtheta1: Rate = 0.0
+    dtheta2: Rate = 0.0
 
     @model_validator(mode="after")
     def _angles_or_equilibrium(self) -> InitialSpec:
@@ -298,8 +309,8 @@ class FlightSpec(_Spec):
     """Flight planner (Eq. 6) and computed-torque tracker settings."""
 
     n_max: Count = 3
-    alpha1: Positive = 10.0
-    alpha2: Positive = 25.0
+    alpha1: Gain = 10.0
+    alpha2: Gain = 25.0
     coefficients: Annotated[int, BeforeValidator(_not_bool), Field(ge=1, le=4)] = 1
     min_clearance: NonNegative = 0.01
 
@@ -314,7 +325,7 @@ class ConstantControllerSpec(_Spec):
     """u = ``torque`` [N m] at all times."""
 
     type: Literal["constant"]
-    torque: Real = 0.0
+    torque: Torque = 0.0
 
 
 def _four_poles(poles: list[float]) -> list[float]:
@@ -333,10 +344,10 @@ class RegulatorControllerSpec(_Spec):
     type: Literal["regulator"]
     phi: Angle = math.pi - 0.5
     orbit: OrbitSpec = Field(default_factory=OrbitSpec)
-    poles: Annotated[list[Negative], AfterValidator(_four_poles)] = Field(
+    poles: Annotated[list[Pole], AfterValidator(_four_poles)] = Field(
         default_factory=_default_poles
     )
-    torque_limit: Positive | None = None
+    torque_limit: Annotated[Positive, Field(le=1e9)] | None = None
     singular_tol: Positive = 1.0e-6
 
 
