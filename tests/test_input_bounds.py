@@ -241,7 +241,7 @@ def test_work_budget_keys_are_validated_and_shown(tmp_path: Path) -> None:
     spec = write(tmp_path / "drop.yaml", DROP)
     shown = invoke("show", spec, "simulation.max_wall_time=30")
     assert shown.exit_code == 0
-    assert "max_rhs_evals: 1000000" in shown.stdout and "max_wall_time: 30.0" in shown.stdout
+    assert "max_rhs_evals: 2000000" in shown.stdout and "max_wall_time: 30.0" in shown.stdout
     assert load_spec(spec).simulation.max_wall_time is None
     one_line(invoke("show", spec, "simulation.max_rhs_evals=0"), f"{spec}: simulation.max_rhs_evals: must be >= 1 (got 0)")
     one_line(invoke("show", spec, "simulation.max_wall_time=-1"), f"{spec}: simulation.max_wall_time: must be > 0 (got -1)")

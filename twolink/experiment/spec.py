@@ -388,9 +388,10 @@ MIN_ATOL = 1.0e-20
 DEFAULT_MAX_SAMPLES = 100_000
 #: Largest ``simulation.max_samples`` accepted: about 330 MB of output memory.
 MAX_SAMPLES_LIMIT = 300_000
-#: Default of ``simulation.max_rhs_evals``: 50 times what the largest committed experiment
-#: needs (the slide and the hop sweep need under 20 000).
-DEFAULT_MAX_RHS_EVALS = 1_000_000
+#: Default of ``simulation.max_rhs_evals``: 100 times what the largest committed experiment
+#: needs (the slide and the points of the hop sweep need under 20 000); the same default as
+#: the simulator's own ``SimulationOptions.max_rhs_evals`` (branch compiled-sim).
+DEFAULT_MAX_RHS_EVALS = 2_000_000
 #: Largest ``simulation.max_rhs_evals`` accepted.
 MAX_RHS_EVALS_LIMIT = 1_000_000_000
 
