@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import resource
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -218,9 +219,10 @@ def test_t_final_1e9_is_refused_by_validate_saying_the_limit_and_the_remedy(tmp_
 ])
 def test_run_refuses_an_output_grid_beyond_the_bound_at_once(tmp_path: Path, overrides: list[str]) -> None:
     spec = write(tmp_path / "drop.yaml", DROP)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    before, start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, time.perf_counter()
     result = invoke("run", spec, *overrides, "--out", tmp_path / "out")
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+    assert time.perf_counter() - start < 20.0  # refused before anything is simulated (1e7 s took 24 GB)
     one_line(result, f"{spec}: simulation: t_final × sample_rate = ")
     assert "raise simulation.max_samples" in result.stderr and "(from override" in result.stderr
     assert grown_kib < 200_000  # nothing was allocated for the grid (1e9 s at 200 Hz: 1.6 TB)
