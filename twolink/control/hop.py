@@ -1,36 +1,110 @@
-"""The hopping controller: excite on an orbit, plan and track the flight, recover at the equilibrium.
+"""The hopping controller: excite on an orbit, plan and track the flight, recover or hop again.
 
 Phases (Section 3.2): before the first take-off the stance regulator follows an orbit of
 Eqs. 1-4; at every take-off a `FlightPlan` is made (Eqs. 5-6) and tracked by computed
 torque; after touchdown the regulator steers to the equilibrium (w = the equilibrium
 point, as in the paper's Figure 7) or, with ``recovery_time`` > 0, along an `Approach`
 that leaves the landing state smoothly.
+
+A gait (``hops`` > 1) repeats the cycle. The paper says that, since the final state equals
+the initial one except for x, "this can be repeated as needed for a hopping gait"; two
+ways of repeating it:
+
+* ``rest`` (the paper's way): after a landing the robot recovers toward the equilibrium for
+  ``rest_time`` seconds, then the regulator excites it again on the orbit, whose clock
+  restarts so that the reference begins at the orbit's ``phase`` exactly as at the first
+  excitation.
+* ``continuous``: at the landing the regulator goes straight back onto the exciting orbit,
+  rejoining it at the phase ``rejoin``: ``"nearest"`` (the default) is the phase whose orbit
+  state w(phase) is nearest the post-impact state, in the metric
+  |dtheta1|^2 + |dtheta2|^2 + (|d(dtheta1)|^2 + |d(dtheta2)|^2) / omega0^2 (angles wrapped,
+  rates scaled by the orbit's small-oscillation frequency omega0 so that every term is in
+  rad^2), which keeps the jump of the regulator's error, and so of the torque, at the landing
+  as small as the orbit allows; a number rejoins at that fixed phase [rad].
+
+The flight plan is made anew at every take-off. A failing hop (no solution of Eq. 6, a fall,
+an early touchdown) ends the run with that outcome; ``len(landings)`` hops were completed.
+After the last hop the robot recovers to the equilibrium until t_final, as after the
+single hop.
+
+A run that starts in the air (the foot above the ground) does not start with a take-off:
+the flight is not planned; the joint is held at its starting angle by the computed-torque
+tracker until the robot lands, then it recovers for ``rest_time`` and is excited as from a
+standing start. A run whose first stance torque would need the ground to pull the foot down
+(the simulator then starts it in flight at ground level, the centre of mass not rising) is
+refused at once with outcome ``thrown_off`` and a message that names the torque, the force
+it would need and the remedy.
 """
 
 from __future__ import annotations
 
-import numpy as np
+import math
+from dataclasses import dataclass
 
-from ..model.contact import flight_dynamics
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from ..model.contact import flight_dynamics, stance_dynamics
+from ..model.kinematics import velocities
 from ..model.state import Mode
 from ..sim.events import Guard
 from ..sim.controller import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, plan_flight
 from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
-from .zero_dynamics import Equilibrium
+from .zero_dynamics import Equilibrium, Orbit
 
 #: A touchdown earlier than this fraction of the planned flight counts as the foot reaching the
 #: ground before the planned landing (integration and tracking errors shift the landing slightly).
 EARLY_TOUCHDOWN_FRACTION = 1e-3
+#: Ways of repeating the hop (see the module docstring).
+GAITS = ("rest", "continuous")
+#: Foot height [m] at or below which a run starting in flight starts at the ground.
+START_GROUND_TOL = 1e-12
+#: Outcome of a run ended on purpose after the last hop (``stop_after_hops``); not a failure.
+HOPS_COMPLETED = "hops_completed"
+
+
+@dataclass(frozen=True)
+class _Hold:
+    """theta2_d(t) = theta2_hold: a constant joint angle for the computed-torque tracker."""
+
+    theta2: float
+
+    def theta2_d(self, t: float) -> tuple[float, float, float]:
+        return self.theta2, 0.0, 0.0
+
+
+def nearest_orbit_phase(orbit: Orbit, x: np.ndarray, samples: int = 720) -> float:
+    """Orbit phase [rad, in [0, 2 pi)] whose state w(phase) is nearest x = (theta1, theta2, dtheta1, dtheta2).
+
+    Distance: wrapped angle errors and rate errors divided by omega0 (see the module
+    docstring); the best of ``samples`` phases is refined by a bounded scalar minimisation.
+    """
+    period, omega0 = orbit.period, orbit.equilibrium.omega0
+    x = np.asarray(x, dtype=float)
+
+    def dist2(phase: np.ndarray | float) -> np.ndarray:
+        w = orbit.state((np.asarray(phase) - orbit.phase) / (2.0 * math.pi) * period)
+        e = (x[:, None] if w.ndim == 2 else x) - w
+        return (wrap_angle(e[0]) ** 2 + wrap_angle(e[1]) ** 2
+                + (e[2] ** 2 + e[3] ** 2) / omega0**2)
+
+    grid = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
+    i = int(np.argmin(dist2(grid)))
+    h = 2.0 * math.pi / samples
+    res = minimize_scalar(lambda ph: float(dist2(ph)), bounds=(grid[i] - h, grid[i] + h),
+                          method="bounded", options={"xatol": 1e-12})
+    return float(res.x % (2.0 * math.pi))
 
 
 class HopController:
-    """u(t, state, mode) for one or more hops.
+    """u(t, state, mode) for one hop, or a gait of several.
 
     Parameters
     ----------
     excite : StanceRegulator
-        Regulator following the exciting orbit until the first take-off.
+        Regulator following the exciting orbit until the first take-off (its ``t_ref0`` sets
+        the orbit clock of the first excitation).
     recover : StanceRegulator
         Regulator toward the equilibrium after a landing.
     tracker : ComputedTorque
@@ -41,74 +115,233 @@ class HopController:
         Number of bump coefficients of theta2_d (see `plan_flight`).
     min_clearance : float
         Clearance [m] a flight plan must keep (see `twolink.control.flight.clearance_margins`).
+    match_takeoff_acceleration : bool
+        Plan theta2_d with the joint acceleration of the last stance torque at take-off, so the
+        torque is continuous there (otherwise it jumps to whatever the plan's curvature needs).
     recovery_time : float
         0 (the paper): after landing the regulator steers straight to the equilibrium. > 0: its
         reference starts at the landing state and settles on the equilibrium with this time
         constant [s] (`Approach`), which avoids the torque jump that can throw the foot off.
-    match_takeoff_acceleration : bool
-        Plan theta2_d with the joint acceleration of the last stance torque at take-off, so the
-        torque is continuous there (otherwise it jumps to whatever the plan's curvature needs).
+    hops : int
+        Number of excited hops (1: the paper's single hop, the default).
+    gait : str
+        ``rest`` or ``continuous`` (see the module docstring); used when ``hops`` > 1.
+    rest_time : float
+        Time [s] spent recovering before the next excitation (``rest`` gait, and after the
+        landing of a run that starts in the air).
+    rejoin : str or float
+        ``"nearest"`` or a fixed orbit phase [rad] at which the ``continuous`` gait rejoins the
+        orbit after a landing.
+    start : str
+        ``standing``: the run starts with the excitation (or, in the air, with a held drop);
+        ``landed``: the run starts at the landing of a hop of the gait (the state is the pre- or
+        post-impact landing state), so it goes on as after a landing. The return map uses it;
+        call `reset` before reusing such a controller for another run (the simulator asks for the
+        first torque before it reports the start of the run).
+    stop_after_hops : bool
+        End the run at the touchdown that completes the last hop, before its impact, with
+        outcome ``hops_completed`` (the return map's one-cycle simulations); otherwise the robot
+        recovers until t_final.
     """
 
     def __init__(
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
         n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.01,
         match_takeoff_acceleration: bool = True, recovery_time: float = 0.0,
+        hops: int = 1, gait: str = "rest", rest_time: float = 1.0,
+        rejoin: str | float = "nearest", start: str = "standing", stop_after_hops: bool = False,
     ):
+        if int(hops) != hops or hops < 1:
+            raise ValueError(f"hops must be a whole number >= 1, got {hops!r}")
+        if gait not in GAITS:
+            raise ValueError(f"gait must be one of {', '.join(GAITS)}, got {gait!r}")
+        if not (rest_time >= 0.0 and math.isfinite(rest_time)):
+            raise ValueError(f"rest_time must be a finite number >= 0 [s], got {rest_time!r}")
+        if rejoin != "nearest" and not (isinstance(rejoin, (int, float)) and math.isfinite(rejoin)):
+            raise ValueError(f"rejoin must be 'nearest' or a finite phase [rad], got {rejoin!r}")
+        if start not in ("standing", "landed"):
+            raise ValueError(f"start must be 'standing' or 'landed', got {start!r}")
+        if not isinstance(excite.target, Orbit):
+            raise ValueError("the excite regulator must follow an Orbit")
         self.p = excite.p
         self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
         self.coefficients, self.min_clearance = coefficients, min_clearance
         self.match_takeoff_acceleration = match_takeoff_acceleration
         self.recovery_time = recovery_time
-        self.plans: list[FlightPlan] = []
-        self.landings: list[float] = []
-        self._plan: FlightPlan | None = None
-        self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
+        self.hops, self.gait, self.rest_time, self.rejoin = int(hops), gait, float(rest_time), rejoin
+        self.start, self.stop_after_hops = start, stop_after_hops
+        self.reset()
 
     def reset(self) -> None:
         """Forget earlier runs (the simulator calls this through ``on_transition`` at the start)."""
-        self.plans, self.landings, self._plan, self._recovery = [], [], None, None
+        self.plans: list[FlightPlan] = []
+        #: Touchdown times [s] of the planned flights that landed (the hops completed).
+        self.landings: list[float] = []
+        #: (start time [s], orbit clock zero t_ref0 [s]) of every excitation of the run.
+        self.excitations: list[tuple[float, float]] = []
+        #: Orbit phase [rad] rejoined after each landing of the ``continuous`` gait.
+        self.rejoin_phases: list[float] = []
+        self._plan: FlightPlan | None = None
+        self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
+        # the stance regulator in use (for a run starting at a landing: set from its first state)
+        self._law: StanceRegulator | None = self.excite if self.start == "standing" else None
+        self._next: tuple[float, StanceRegulator] | None = None  # the law taking over at a time
+        self._hold: _Hold | None = None  # joint held in a flight that did not start with a take-off
 
     @property
-    def stance(self) -> StanceRegulator:
-        """The excitation regulator until the first take-off, the recovery regulator after it."""
-        if not self.plans:
-            return self.excite
-        return self._recovery or self.recover
+    def stance(self) -> StanceRegulator | None:
+        """The stance regulator in use: excitation, recovery, or (continuous gait) the rejoined orbit.
+
+        During a rest whose end is scheduled this is the recovery regulator; `stance_at`
+        gives the law at a given time.
+        """
+        return self._law
+
+    def stance_at(self, t: float) -> StanceRegulator:  # type: ignore[return]
+        """The stance regulator acting at time t [s] (the next excitation once a rest has ended)."""
+        if self._next is not None and t >= self._next[0]:
+            return self._next[1]
+        return self._law
+
+    @property
+    def in_flight_plan(self) -> FlightPlan | None:
+        """The plan of the flight under way, or None."""
+        return self._plan
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
+        if self._law is None:  # start="landed": the simulator asks for a torque before the run starts
+            self._after_landing(t, state, counted=False)
         if mode is Mode.FLIGHT and self._plan is not None:
             return self.tracker.torque(self.p, self._plan, t, state)
-        return self.stance(t, state, mode)
+        if mode is Mode.FLIGHT and self._hold is not None:
+            return self.tracker.torque(self.p, self._hold, t, state)  # type: ignore[arg-type]
+        return self.stance_at(t)(t, state, mode)
+
+    # ------------------------------------------------------------------ transitions
 
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
         if before is None:  # the start of a run
             self.reset()
+            if self.start == "landed":
+                self._after_landing(t, state, counted=False)
+            elif after is Mode.FLIGHT:
+                self._start_in_flight(t, state)
+            else:
+                self.excitations.append((t, self.excite.t_ref0))
+            return
+        if self._next is not None and t >= self._next[0]:  # a scheduled rest has ended
+            self._law, self._next = self._next[1], None
         if before is not Mode.FLIGHT and after is Mode.FLIGHT:  # a take-off from the ground
             acc0 = None
-            if self.match_takeoff_acceleration and before is not None:
-                u = self.stance(t, state, before)  # the torque just before take-off
+            if self.match_takeoff_acceleration:
+                u = self.stance_at(t)(t, state, before)  # the torque just before take-off
                 acc0 = float(flight_dynamics(self.p, state, u)[0][7])
+            self._plan_takeoff(t, state, acc0)
+
+    def _plan_takeoff(self, t: float, state: np.ndarray, acc0: float | None) -> None:
+        try:
             self._plan = plan_flight(
                 self.p, t, state, self.n_max, self.coefficients, self.min_clearance, acc0,
                 max_torque=self.tracker.torque_limit,
             )
-            self.plans.append(self._plan)
+        except ControllerFailure as failure:
+            raise self._in_gait(failure) from None
+        self._next = None  # a rest interrupted by a take-off does not excite afterwards
+        self.plans.append(self._plan)
+
+    def _start_in_flight(self, t: float, state: np.ndarray) -> None:
+        """A run that starts in flight: a take-off at ground level, a drop, or a foot thrown off."""
+        if state[1] > START_GROUND_TOL:
+            self._hold = _Hold(float(state[3]))  # a drop: no take-off to plan a flight from
+            return
+        vy = float(velocities(self.p, state).com[1])
+        if vy > 0.0:  # leaving the ground with the centre of mass rising: a take-off
+            self.excitations.append((t, self.excite.t_ref0))
+            self._plan_takeoff(t, state, None)
+            return
+        law = self.stance_at(t)
+        u = law(t, state, Mode.STANCE)
+        fy = stance_dynamics(self.p, state, u)[1][1]
+        gap = float(np.max(np.abs(wrap_angle(pinned_state(state)[0:2] - law.w(t)[0:2]))))
+        raise ControllerFailure(
+            "thrown_off",
+            f"at t = {t:.6g} s the stance regulator's torque u = {u:.4g} N m would need the ground to "
+            f"pull the foot down (Fy = {fy:.4g} N), so the foot leaves the ground at once with the centre "
+            f"of mass not rising (v_y = {vy:.3g} m/s): there is no take-off to plan a flight from. The "
+            f"reference starts {gap:.3g} rad from the start state and the regulator's gain is "
+            f"|k| = {np.linalg.norm(law.design.k):.3g}; slower poles (controller.poles) or a start "
+            f"nearer the reference avoid this",
+            "torque_lifts_foot_at_start",
+        )
 
     def on_touchdown(self, t: float, state: np.ndarray) -> None:
-        """Landing of a planned flight: check its time, switch to the recovery regulator."""
-        if self._plan is None:  # touching down again after a bounce
+        """Landing of a planned flight: check its time, then recover, rest or rejoin the orbit."""
+        if self._hold is not None:  # the landing of a drop: recover, then excite
+            self._hold = None
+            self._rest_then_excite(t, state)
+            return
+        if self._plan is None or self._plan.t_takeoff > t:  # a bounce, or a plan of an earlier run
             return
         early = self._plan.t_landing - t
         if early > EARLY_TOUCHDOWN_FRACTION * self._plan.T:
-            raise ControllerFailure(
+            raise self._in_gait(ControllerFailure(
                 "fell", f"the foot reached the ground at t = {t:.6g} s, {early:.4g} s before the planned landing",
                 "early_touchdown",
-            )
+            ))
         self.landings.append(t)
         self._plan = None
+        if self.stop_after_hops and len(self.landings) >= self.hops:
+            raise ControllerFailure(
+                HOPS_COMPLETED, f"{len(self.landings)} hop(s) completed at t = {t:.6g} s (stopped at the landing)",
+                "stop_after_hops",
+            )
+        self._after_landing(t, state, counted=True)
+
+    def _after_landing(self, t: float, state: np.ndarray, counted: bool) -> None:
+        """The stance law after a landing at (t, post-impact ``state``)."""
+        more = not counted or len(self.landings) < self.hops  # another hop of the gait follows
+        if more and self.gait == "continuous":
+            phase = self._rejoin_phase(state)
+            orbit: Orbit = self.excite.target  # type: ignore[assignment]
+            t_ref0 = t - (phase - orbit.phase) / (2.0 * math.pi) * orbit.period
+            self._law, self._next = self._excitation(t_ref0), None
+            self.excitations.append((t, t_ref0))
+            self.rejoin_phases.append(phase)
+        elif more:
+            self._rest_then_excite(t, state)
+        else:
+            self._law, self._next = self._recovery_law(t, state), None
+
+    def _rest_then_excite(self, t: float, state: np.ndarray) -> None:
+        self._law = self._recovery_law(t, state)
+        t_go = t + self.rest_time
+        self._next = (t_go, self._excitation(t_go))
+        self.excitations.append((t_go, t_go))
+
+    def _recovery_law(self, t: float, state: np.ndarray) -> StanceRegulator:
         if self.recovery_time > 0.0:
             self._recovery = self._approach_from(t, state)
+            return self._recovery
+        return self.recover
+
+    def _excitation(self, t_ref0: float) -> StanceRegulator:
+        base = self.excite
+        return StanceRegulator(base.p, base.design, base.target, torque_limit=base.torque_limit,
+                               singular_tol=base.singular_tol, t_ref0=t_ref0)
+
+    def _rejoin_phase(self, state: np.ndarray) -> float:
+        if self.rejoin == "nearest":
+            return nearest_orbit_phase(self.excite.target, pinned_state(state))  # type: ignore[arg-type]
+        return float(self.rejoin)
+
+    def _in_gait(self, failure: ControllerFailure) -> ControllerFailure:
+        """The failure with the number of completed hops in its message (gaits only)."""
+        if self.hops == 1:
+            return failure
+        return ControllerFailure(
+            failure.outcome, f"hop {len(self.landings) + 1} of {self.hops} failed "
+            f"({len(self.landings)} completed): {failure.message}", failure.reason,
+        )
 
     def _approach_from(self, t: float, state: np.ndarray) -> StanceRegulator:
         """The recovery regulator with an `Approach` reference from the landing state."""
@@ -125,7 +358,9 @@ class HopController:
         if mode is Mode.FLIGHT and self._plan is not None:
             th2, dth2, _ = self._plan.theta2_d(t)
             return np.array([np.nan, th2, np.nan, dth2])
-        return self.stance.reference(t, mode)
+        if mode is Mode.FLIGHT and self._hold is not None:
+            return np.array([np.nan, self._hold.theta2, np.nan, 0.0])
+        return self.stance_at(t).reference(t, mode)
 
     def guards(self, mode: Mode) -> list[Guard]:
-        return [] if mode is Mode.FLIGHT else self.stance.guards(mode)
+        return [] if mode is Mode.FLIGHT else self.stance_at(-math.inf).guards(mode)
