@@ -128,7 +128,8 @@ class HopController:
         ``rest`` or ``continuous`` (see the module docstring); used when ``hops`` > 1.
     rest_time : float
         Time [s] spent recovering before the next excitation (``rest`` gait, and after the
-        landing of a run that starts in the air).
+        landing of a run that starts in the air). The default, 2 s, lets the paper's regulator
+        (four poles at -5 1/s) settle: a drop from 5 m then hops like a standing start.
     rejoin : str or float
         ``"nearest"`` or a fixed orbit phase [rad] at which the ``continuous`` gait rejoins the
         orbit after a landing.
@@ -148,7 +149,7 @@ class HopController:
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
         n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.01,
         match_takeoff_acceleration: bool = True, recovery_time: float = 0.0,
-        hops: int = 1, gait: str = "rest", rest_time: float = 1.0,
+        hops: int = 1, gait: str = "rest", rest_time: float = 2.0,
         rejoin: str | float = "nearest", start: str = "standing", stop_after_hops: bool = False,
     ):
         if int(hops) != hops or hops < 1:
@@ -187,6 +188,7 @@ class HopController:
         self._law: StanceRegulator | None = self.excite if self.start == "standing" else None
         self._next: tuple[float, StanceRegulator] | None = None  # the law taking over at a time
         self._hold: _Hold | None = None  # joint held in a flight that did not start with a take-off
+        self._rest_ends: set[float] = set()
 
     @property
     def stance(self) -> StanceRegulator | None:
@@ -202,6 +204,15 @@ class HopController:
         if self._next is not None and t >= self._next[0]:
             return self._next[1]
         return self._law
+
+    @property
+    def law_changes(self) -> list[float]:
+        """Times [s] at which the stance law changed between events: the ends of the rests.
+
+        The torque jumps there (the excitation's reference starts away from the robot), so an
+        integral of it over time is best split there (`twolink.control.gait.segment_integral`).
+        """
+        return [t for t, t_ref0 in self.excitations if t == t_ref0 and t in self._rest_ends]
 
     @property
     def in_flight_plan(self) -> FlightPlan | None:
@@ -246,7 +257,10 @@ class HopController:
             )
         except ControllerFailure as failure:
             raise self._in_gait(failure) from None
-        self._next = None  # a rest interrupted by a take-off does not excite afterwards
+        if self._next is not None:  # a rest interrupted by a take-off does not excite afterwards
+            self._rest_ends.discard(self._next[0])
+            self.excitations.pop()
+            self._next = None
         self.plans.append(self._plan)
 
     def _start_in_flight(self, t: float, state: np.ndarray) -> None:
@@ -317,6 +331,7 @@ class HopController:
         t_go = t + self.rest_time
         self._next = (t_go, self._excitation(t_go))
         self.excitations.append((t_go, t_go))
+        self._rest_ends.add(t_go)
 
     def _recovery_law(self, t: float, state: np.ndarray) -> StanceRegulator:
         if self.recovery_time > 0.0:
