@@ -256,7 +256,11 @@ def find_fixed_point(
         if not accepted:
             if refreshed:
                 return result(s, norm, it, f"stopped: {why}")
-            M, refreshed = fd_jacobian(Pc, s, h, central, Pc(s)) - np.eye(n), True
+            try:
+                M, refreshed = fd_jacobian(Pc, s, h, central, Pc(s)) - np.eye(n), True
+            except CycleFailure as failure:
+                return result(s, norm, it, f"stopped: {why}; the map is undefined within a step h "
+                                           f"of the last iterate ({failure.outcome})")
             continue
         ds, dr = trial - s, r_trial - r
         M = M + np.outer(dr - M @ ds, ds) / float(ds @ ds)  # Broyden's good update
