@@ -61,6 +61,7 @@ def test_rest_gait_hops_three_times_each_landing_in_its_takeoff_configuration(re
         assert h.t_landing == pytest.approx(tr.t[b]) and h.t_takeoff == pytest.approx(tr.t[a])
     # rest 0.5 s, then excitation from the orbit's phase again: the clock restarts each time
     assert [t for t, _ in ctrl.excitations[1:]] == pytest.approx([t + 0.5 for t in ctrl.landings[:2]])
+    assert ctrl.law_changes == [t for t, _ in ctrl.excitations[1:]]  # where the torque jumps mid-phase
 
 
 def test_advances_add_up_to_the_distance_travelled(rest_gait):

@@ -212,12 +212,7 @@ class HopController:
         The torque jumps there (the excitation's reference starts away from the robot), so an
         integral of it over time is best split there (`twolink.control.gait.segment_integral`).
         """
-        return [t for t, t_ref0 in self.excitations if t == t_ref0 and t in self._rest_ends]
-
-    @property
-    def in_flight_plan(self) -> FlightPlan | None:
-        """The plan of the flight under way, or None."""
-        return self._plan
+        return sorted(self._rest_ends)
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         if self._law is None:  # start="landed": the simulator asks for a torque before the run starts
