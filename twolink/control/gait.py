@@ -53,7 +53,7 @@ class Hop:
     min_clearance_foot: float  #: lowest interior minimum of the foot height in flight (inf if none)
     min_clearance_joint: float  #: lowest joint height in flight
     min_clearance_tip: float
-    peak_torque: float  #: max |u| over the cycle
+    peak_torque: float  #: max |u| over the cycle (at the samples and just after a law change)
     peak_torque_flight: float  #: max |u| in flight
     work_positive: float  #: int max(u dtheta2, 0) over the cycle
     work_absolute: float  #: int |u dtheta2| over the cycle
@@ -225,7 +225,14 @@ def hop_table(traj: Trajectory, p: RobotParameters, breaks: Sequence[float] = ()
         tf = traj.t[i_to:i_land + 1]
         yf, yj, yt = heights(p, fl.T)
         v = velocities(p, fl.T)
-        u_cycle = np.abs(traj.u[_row(traj, t_prev, after=True):i_land + 1])
+        i_start = _row(traj, t_prev, after=True)
+        u_cycle = np.abs(traj.u[i_start:i_land + 1])
+        peak = float(np.nanmax(u_cycle))
+        for tb in breaks:  # a law change between samples: the torque just after it, extrapolated
+            after = np.nonzero((traj.t > tb) & (np.arange(traj.t.size) <= i_land))[0][:4]
+            if t_prev < tb < land.t and after.size == 4 and np.all(np.diff(traj.t[after]) > 0):
+                fit = np.polynomial.Polynomial.fit(traj.t[after] - tb, traj.u[after], 3).convert()
+                peak = max(peak, abs(float(fit(0.0))))
         w_pos, w_abs, w_net = work_between(traj, i_prev, i_land, breaks)
         d1, d2 = s_land[2] - s_to[2], s_land[3] - s_to[3]
         hops.append(Hop(
@@ -239,7 +246,7 @@ def hop_table(traj: Trajectory, p: RobotParameters, breaks: Sequence[float] = ()
             min_clearance_foot=_lowest(tf, yf, v.foot[1], interior=True),
             min_clearance_joint=_lowest(tf, yj, v.joint[1], interior=False),
             min_clearance_tip=_lowest(tf, yt, v.tip[1], interior=False),
-            peak_torque=float(np.nanmax(u_cycle)),
+            peak_torque=peak,
             peak_torque_flight=float(np.nanmax(np.abs(traj.u[i_to:i_land + 1]))),
             work_positive=w_pos, work_absolute=w_abs, work_net=w_net,
         ))
