@@ -151,8 +151,8 @@ def _after_event(
 class _Recorder:
     """Accumulates output rows segment by segment."""
 
-    def __init__(self, controller: Controller):
-        self.controller = controller
+    def __init__(self, controller: Controller, on_segment: Callable[[Trajectory], None] | None = None):
+        self.controller, self.on_segment, self._sent = controller, on_segment, (0, 0)
         self.t: list[np.ndarray] = []
         self.states: list[np.ndarray] = []
         self.modes: list[Mode] = []
@@ -182,7 +182,18 @@ class _Recorder:
         self.force.append((float("nan"), float("nan")))
         self.ref.append(np.full(4, np.nan))
 
+    def send(self, events: list[Event], outcome: str = "running", message: str = "", reason: str = "") -> None:
+        """Hand the rows and events added since the last call to ``on_segment`` (if any)."""
+        (i, k), n = self._sent, len(self.t)
+        if self.on_segment is not None and (n > i or len(events) > k):
+            self._sent = (n, len(events))
+            piece = _Recorder(self.controller)
+            piece.t, piece.states, piece.modes = self.t[i:], self.states[i:], self.modes[i:]
+            piece.u, piece.force, piece.ref = self.u[i:], self.force[i:], self.ref[i:]
+            self.on_segment(piece.trajectory(events[k:], outcome, message, reason))
+
     def trajectory(self, events: list[Event], outcome: str, message: str, reason: str = "") -> Trajectory:
+        self.send(events, outcome, message, reason)  # the last piece
         n = len(self.t)
         return Trajectory(
             t=np.asarray(self.t, dtype=float),
@@ -216,12 +227,17 @@ def simulate(
     options: SimulationOptions,
     t0: float = 0.0,
     progress: Callable[[float], None] | None = None,
+    on_segment: Callable[[Trajectory], None] | None = None,
 ) -> Trajectory:
     """Simulate the hybrid robot from ``initial_state`` until ``options.t_final`` or an ending event.
 
     Returns a `Trajectory` whose ``outcome`` is ``completed`` when t_final is reached,
     ``fell`` when the joint or tip touches the ground, ``chattering`` when modes switch
     faster than ``options.chatter_*`` allow, or the outcome of a `ControllerFailure`.
+    ``on_segment``, when given, receives the run as it is computed: after each continuous
+    phase a `Trajectory` of the samples and events since the last call (outcome
+    ``running``; the last piece carries the run's outcome). Concatenated, the pieces are
+    the returned trajectory.
     """
     state = np.asarray(initial_state, dtype=float).copy()
     if state.shape != (8,):
@@ -230,7 +246,7 @@ def simulate(
         raise ValueError(f"the foot starts below the ground (y = {state[Y]:.3g} m)")
     t = float(t0)
     events: list[Event] = [Event(t, "start", None, None, state.copy())]
-    rec = _Recorder(controller)
+    rec = _Recorder(controller, on_segment)
     _, y_joint, y_tip = heights(p, state)
     if min(y_joint, y_tip) < 0.0:
         return rec.trajectory(events, "fell", "a mass starts below the ground")
@@ -255,6 +271,7 @@ def simulate(
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
     while True:
+        rec.send(events)
         pending: tuple[float, np.ndarray, Mode] | None = None
         located: tuple[float, Guard, np.ndarray] | None = None
         phase = _Phase(p, controller, mode, direction)
