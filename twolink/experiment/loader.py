@@ -35,6 +35,7 @@ __all__ = [
     "load_spec",
     "parse_override",
     "read_spec_mapping",
+    "read_spec_text",
     "sweep_points",
     "validate_mapping",
 ]
@@ -418,7 +419,22 @@ def read_spec_mapping(path: str | PathLike[str]) -> dict[str, Any]:
         raise SpecError([Problem(file, "", "file not found")])
     if p.is_dir():
         raise SpecError([Problem(file, "", "is a directory, not a spec file")])
-    text = _read_bounded(p, file)
+    return read_spec_text(_read_bounded(p, file), file)
+
+
+def read_spec_text(text: str, file: str = "<spec>") -> dict[str, Any]:
+    """Parse spec YAML ``text`` into a plain mapping, without validating it (``file`` names it in problems).
+
+    The same bounded reader as `read_spec_mapping` (size, nesting, values).
+
+    Raises
+    ------
+    SpecError
+        If the text is too large, is not valid YAML, nests too deep, has duplicate keys, or
+        its top level is not a mapping.
+    """
+    if len(text.encode("utf-8", "surrogatepass")) > MAX_SPEC_BYTES:
+        raise SpecError([Problem(file, "", f"file is larger than {MAX_SPEC_BYTES // 1024} KiB; not a spec")])
     try:
         root, data = _load_yaml(text)
     except _ReadError as exc:

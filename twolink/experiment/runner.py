@@ -43,7 +43,7 @@ import yaml
 from ..model.parameters import RobotParameters
 from ..outputs.dataset import read_json, write_json
 from ..outputs.report import METRIC_UNITS, format_value, render_report
-from .kinds.base import Kind, Progress, RunContext, normalize
+from .kinds.base import Kind, KindResult, Progress, RunContext, normalize
 from .loader import dump_resolved_yaml
 from .registry import get_kind
 from .rundir import (
@@ -70,6 +70,7 @@ __all__ = [
     "raise_if_interrupted",
     "run_experiment",
     "execute",
+    "execute_result",
     "rerender_report",
     "key_metrics",
     "metric_value",
@@ -87,8 +88,8 @@ class RunResult:
 
     Attributes
     ----------
-    out_dir : Path
-        The output directory (as given).
+    out_dir : Path or None
+        The output directory (as given); None for a run kept in memory.
     outcome : str
         The run's outcome (``slid``, ``hopped``, ``completed``, ``fell``, ...).
     summary : dict
@@ -97,13 +98,16 @@ class RunResult:
         One message per failed expectation (empty when all passed).
     events : list of dict
         The run's event records (empty for kinds without events).
+    data : object
+        The kind's data as saved (`KindResult.data`, what `Kind.load` reads back).
     """
 
-    out_dir: Path
+    out_dir: Path | None
     outcome: str
     summary: dict[str, Any]
     failures: list[str] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
+    data: Any = None
 
     @property
     def passed(self) -> bool:
@@ -211,11 +215,29 @@ def execute(
     them (for the points of a kind made of many runs). Returns the summary (as saved) and
     the run's event records.
     """
+    summary, result = execute_result(spec, dest, progress=progress, spec_path=spec_path, overrides=overrides,
+                                     started=started, t_start=t_start, report=report)
+    return summary, result.events
+
+
+def execute_result(
+    spec: ExperimentSpec, dest: Path | None, *, progress: Progress | None = None, spec_path: str | None = None,
+    overrides: Sequence[str] = (), started: datetime | None = None, t_start: float | None = None,
+    report: bool = True, on_segment: Any = None,
+) -> tuple[dict[str, Any], KindResult]:
+    """`execute`, returning the summary (as saved) and the kind's whole `KindResult`.
+
+    ``dest`` None keeps the run in memory and writes nothing (only for a kind with
+    ``runs_without_directory``); ``on_segment`` is `RunContext.on_segment`.
+    """
     started = started or datetime.now(timezone.utc)
     t_start = time.perf_counter() if t_start is None else t_start
     kind = get_kind(spec.kind)
     spec_dict = normalize(spec.resolved_dict(), sort=False)  # key order as in spec.yaml
-    (dest / SPEC_FILE).write_text(dump_resolved_yaml(spec), encoding="utf-8")
+    if dest is None and not getattr(kind, "runs_without_directory", False):
+        raise ValueError(f"a {spec.kind} run needs an output directory")
+    if dest is not None:
+        (dest / SPEC_FILE).write_text(dump_resolved_yaml(spec), encoding="utf-8")
 
     def run_child(child: ExperimentSpec, child_dest: Path, child_overrides: Sequence[str],
                   report: bool = True) -> dict[str, Any]:
@@ -223,16 +245,18 @@ def execute(
             return execute(child, child_dest, progress=progress, spec_path=spec_path, overrides=list(child_overrides),
                            started=started, t_start=time.perf_counter(), report=report)[0]
 
-    ctx = RunContext(spec_path, list(overrides), started, progress, run_child)
+    ctx = RunContext(spec_path, list(overrides), started, progress, run_child, on_segment)
     result = kind.run(spec, dest, ctx)
     summary = _summary(spec, result.outcome, result.message, result.metrics, result.robot, spec_path, overrides,
                        time.perf_counter() - t_start, started)
     summary.update(normalize(result.summary_extra))
+    if dest is None:
+        return normalize(summary), result  # as write_json + read_json give it back
     write_json(dest / SUMMARY_FILE, summary)
     if spec.outputs.report and report:
         summary = read_json(dest / SUMMARY_FILE)  # the report shows exactly what was saved
         _write_report(kind, dest, result.data, summary, spec_dict)
-    return summary, result.events
+    return summary, result
 
 
 def _echo_summary(result: RunResult, verbose: bool) -> None:
@@ -256,31 +280,37 @@ def _echo_summary(result: RunResult, verbose: bool) -> None:
             detail = ", ".join(f"{k} {format_value(v, 4)}" for k, v in (e.get("detail") or {}).items())
             click.echo(f"    t = {e['t']:10.6f} s  {e['kind']:<20} {e.get('mode_before') or '-':>7} -> "
                        f"{e.get('mode_after') or 'end':<7} {detail}")
-    click.echo(f"  output: {result.out_dir}")
+    if result.out_dir is not None:
+        click.echo(f"  output: {result.out_dir}")
 
 
 def run_experiment(
     spec: ExperimentSpec,
-    out_dir: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str] | None,
     *,
     quiet: bool = False,
     verbose: bool = False,
     spec_path: str | os.PathLike[str] | None = None,
     overrides: Sequence[str] = (),
+    on_segment: Any = None,
 ) -> RunResult:
     """Run ``spec`` and write its outputs to ``out_dir`` (replaced atomically on success).
 
     Parameters
     ----------
     spec : ExperimentSpec
-    out_dir : path
+    out_dir : path or None
         Target directory. An existing one is replaced only if it is empty or a previous run.
+        None: write nothing, keep the run in memory (`RunResult.data`; kinds with
+        ``runs_without_directory`` only).
     quiet : bool
         Print nothing (no progress, no summary).
     verbose : bool
         Also print the event table.
     spec_path, overrides
         Recorded in summary.json and the report.
+    on_segment : callable, optional
+        `RunContext.on_segment`: receives the trajectory's pieces as they are computed.
 
     Returns
     -------
@@ -294,17 +324,21 @@ def run_experiment(
     OutputDirError
         ``out_dir`` cannot be replaced.
     """
-    out_dir = Path(out_dir)
+    out_dir = None if out_dir is None else Path(out_dir)
     started = datetime.now(timezone.utc)
     t_start = time.perf_counter()
     kind = get_kind(spec.kind)
     show = not quiet and sys.stderr.isatty()
     progress = Progress(spec.name, spec.simulation.t_final, show) if kind.shows_progress else None
+    how = dict(progress=progress, spec_path=None if spec_path is None else str(spec_path),
+               overrides=list(overrides), started=started, t_start=t_start, on_segment=on_segment)
     try:
-        with capture_warnings() as caught, staging(out_dir) as tmp:
-            summary, events = execute(spec, tmp, progress=progress,
-                                      spec_path=None if spec_path is None else str(spec_path),
-                                      overrides=list(overrides), started=started, t_start=t_start)
+        with capture_warnings() as caught:
+            if out_dir is None:
+                summary, kind_result = execute_result(spec, None, **how)
+            else:
+                with staging(out_dir) as tmp:
+                    summary, kind_result = execute_result(spec, tmp, **how)
     finally:
         if progress is not None:
             progress.close()
@@ -312,7 +346,7 @@ def run_experiment(
             for line in caught.lines():  # recorded in summary.json; here one line each, not a library's trace
                 click.echo(f"{spec.name}: warning: {line}", err=True)
     failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
-    result = RunResult(out_dir, summary["outcome"], summary, failures, list(events))
+    result = RunResult(out_dir, summary["outcome"], summary, failures, list(kind_result.events), kind_result.data)
     if not quiet:
         _echo_summary(result, verbose)
     return result

@@ -123,6 +123,10 @@ class RunContext:
         with its own ``spec.yaml`` and ``summary.json`` (and report and figures only when
         ``report`` and the child's ``outputs.report``). For kinds made of points (sweep).
         Raises `BuildError` when the child spec cannot be built.
+    on_segment : callable or None
+        ``on_segment(piece, params)``: a simulating kind hands it each piece of the
+        trajectory as it is computed (``twolink.sim.hybrid.simulate``'s ``on_segment``) with
+        the run's `RobotParameters`, e.g. to stream into a live Rerun viewer. None: no one listens.
     """
 
     spec_path: str | None
@@ -130,6 +134,7 @@ class RunContext:
     started: datetime
     progress: Progress | None
     run_child: Callable[..., dict[str, Any]]
+    on_segment: Callable[..., None] | None = None
 
 
 class Kind:

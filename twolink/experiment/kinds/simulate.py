@@ -28,7 +28,7 @@ from ..rundir import raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext, normalize
 
-__all__ = ["KIND", "SimulateKind", "SimulateData", "simulate_figures", "MAX_FRAMES"]
+__all__ = ["KIND", "SimulateKind", "SimulateData", "simulate_figures", "draw_simulate_figures", "MAX_FRAMES"]
 
 #: Most robot frames drawn in one frames figure.
 MAX_FRAMES = 150
@@ -37,10 +37,12 @@ _NO_DATASET = "deleted, or the run had outputs.dataset: false"
 
 @dataclass
 class SimulateData:
-    """A simulate run's data as saved: the trajectory (from its table) and the event records."""
+    """A simulate run's data as saved: the trajectory (from its table), the event records and
+    the table itself (a ``pyarrow.Table``, as in ``trajectory.parquet``)."""
 
     trajectory: Trajectory
     events: list[dict[str, Any]]
+    table: Any = None
 
 
 def _slide_episodes(traj: Trajectory) -> list[tuple[float, float]]:
@@ -61,22 +63,35 @@ def simulate_figures(
     dest: Path, traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
 ) -> Figures:
     """Draw the configuration, frames and forces-vs-time figures of a simulate run into ``dest``."""
+    from ...outputs.figures import save_figure
+
+    figures: Figures = []
+    for caption, file, fig in draw_simulate_figures(traj, p, spec, summary):
+        save_figure(fig, dest / file)
+        figures.append((caption, file))
+    return figures
+
+
+def draw_simulate_figures(
+    traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
+) -> list[tuple[str, str, Any]]:
+    """The figures of a simulate run as (caption, file name, matplotlib Figure), not saved."""
     with warnings.catch_warnings():
         # A run that ends at its first sample (e.g. a take-off at t = 0) has a zero-width time axis.
         warnings.filterwarnings("ignore", message="Attempting to set identical low and high xlims")
-        return _simulate_figures(dest, traj, p, spec, summary)
+        return _simulate_figures(traj, p, spec, summary)
 
 
 def _simulate_figures(
-    dest: Path, traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
-) -> Figures:
-    from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure, save_figure
+    traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
+) -> list[tuple[str, str, Any]]:
+    from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure
 
     ctype = spec["controller"]["type"]
     spacing = float(spec["outputs"]["frame_spacing"])
     m = summary.get("metrics") or {}
     t0, t1 = float(traj.t[0]), float(traj.t[-1])
-    figures: Figures = []
+    figures: list[tuple[str, str, Any]] = []
 
     if ctype == "hop":
         fig = configuration_figure(traj, wrap=True, reference_after="equilibrium",
@@ -89,8 +104,7 @@ def _simulate_figures(
     else:
         fig = configuration_figure(traj, title=f"Configuration variables ({ctype} controller)")
         caption = "θ1, θ2 and foot x versus t"
-    save_figure(fig, dest / "configuration.png")
-    figures.append((caption, "configuration.png"))
+    figures.append((caption, "configuration.png", fig))
 
     if ctype == "hop" and m.get("takeoff_time") is not None:
         lo = max(t0, float(m["takeoff_time"]) - 0.16)
@@ -116,13 +130,11 @@ def _simulate_figures(
         what += f" (outputs.frame_spacing {asked:g} s widened to draw at most {MAX_FRAMES} frames)"
     fig = frames_figure(traj, p, spacing=spacing, t_start=lo, t_end=hi,
                         title=f"frames every {spacing:.3g} s{ref}")
-    save_figure(fig, dest / "frames.png")
-    figures.append((f"The robot every {spacing:.3g} s {what}{ref}", "frames.png"))
+    figures.append((f"The robot every {spacing:.3g} s {what}{ref}", "frames.png", fig))
 
     fig = forces_time_figure(traj, p, title="Ground reaction force, cone margin and torque")
-    save_figure(fig, dest / "forces_time.png")
     figures.append(("Ground reaction force Fx, Fy, friction-cone margin μs Fy − |Fx| (negative: outside the "
-                    "static cone) and joint torque u versus t", "forces_time.png"))
+                    "static cone) and joint torque u versus t", "forces_time.png", fig))
     return figures
 
 
@@ -131,6 +143,7 @@ class SimulateKind(BaseKind):
 
     name = "simulate"
     shows_progress = True
+    runs_without_directory = True  # `run` with dest None writes nothing (twolink.run(..., out=None))
     outcomes = SIMULATION_OUTCOMES
 
     def check(self, spec: ExperimentSpec) -> None:
@@ -143,16 +156,19 @@ class SimulateKind(BaseKind):
     def run_label(self, controller: str) -> str:
         return f"{controller} run"
 
-    def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
+    def run(self, spec: ExperimentSpec, dest: Path | None, ctx: RunContext) -> KindResult:
         import pyarrow.parquet as pq
 
         from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
 
         setup = build(spec)
         progress = ctx.progress
+        stream = getattr(ctx, "on_segment", None)
+        on_segment = None if stream is None else (lambda piece: stream(piece, setup.params))
         try:
             shown = progress if progress is not None and progress.enabled else None
-            traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=shown)
+            traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=shown,
+                            on_segment=on_segment)
         finally:
             if progress is not None:
                 progress.close()
@@ -161,15 +177,15 @@ class SimulateKind(BaseKind):
         p = setup.params
         records = normalize(events_records(traj))
         table = trajectory_table(traj, p)
-        if spec.outputs.dataset:
+        if dest is not None and spec.outputs.dataset:
             pq.write_table(table, str(dest / "trajectory.parquet"))
             write_json(dest / "events.json", records)
-        if spec.outputs.recording:
+        if dest is not None and spec.outputs.recording:
             from ...outputs.recording import write_recording
 
             write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
         # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
-        saved = SimulateData(trajectory_from_table(table, records), records)
+        saved = SimulateData(trajectory_from_table(table, records), records, table)
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
@@ -177,11 +193,16 @@ class SimulateKind(BaseKind):
 
         events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
         table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
-        return SimulateData(trajectory_from_table(table, events), events)
+        return SimulateData(trajectory_from_table(table, events), events, table)
 
     def figures(self, dest: Path, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],
                 summary: Mapping[str, Any]) -> Figures:
         return simulate_figures(dest, data.trajectory, p, spec_dict, summary)
+
+    def draw_figures(self, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],
+                     summary: Mapping[str, Any]) -> list[tuple[str, str, Any]]:
+        """`figures` as (caption, file name, matplotlib Figure) without saving them (for `twolink.Result`)."""
+        return draw_simulate_figures(data.trajectory, p, spec_dict, summary)
 
     def report_events(self, data: SimulateData) -> Sequence[Mapping[str, Any]]:
         return data.events
