@@ -315,7 +315,10 @@ def test_run_calls_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
 
     def run_experiment(spec, out_dir, quiet=False, verbose=False, spec_path=None, overrides=()):  # noqa: ANN001, ANN202
         calls.append((spec, out_dir, quiet, verbose, overrides))
-        return types.SimpleNamespace(failures=[] if spec.robot.m1 != 4 else ["advance = 0.1, expected >= 0.3"])
+        failures = [] if spec.robot.m1 != 4 else ["advance = 0.1, expected >= 0.3"]
+        summary = {"name": spec.name, "kind": spec.kind, "outcome": "hopped", "metrics": {},
+                   "expectations": [{"message": m, "passed": False} for m in failures]}
+        return runner.RunResult(out_dir, "hopped", summary, failures)  # the CLI reads it through twolink.api
 
     monkeypatch.setattr(runner, "run_experiment", run_experiment)
     path = write(tmp_path, VALID)

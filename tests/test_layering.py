@@ -1,4 +1,4 @@
-"""The package's imports run one way (model < sim < control < outputs < experiment < cli), without circles.
+"""The package's imports run one way (model < sim < control < outputs < experiment < api, cli), without circles.
 
 Every module under ``twolink/`` is parsed (not imported) and every import statement counts:
 at module level, inside functions and under ``if TYPE_CHECKING``. Importing ``a.b.c`` also
@@ -17,6 +17,8 @@ import twolink
 
 #: Bottom to top; a module may import its own layer and the layers below it.
 LAYERS = ("model", "sim", "control", "outputs", "experiment", "cli")
+#: Top-level modules of a layer other than their own name: the Python API sits beside the CLI.
+LAYER_ALIASES = {"api": "cli"}
 PACKAGE = "twolink"
 ROOT = Path(twolink.__file__).resolve().parent
 
@@ -85,6 +87,7 @@ def layer_of(module: str) -> int | None:
     if module == PACKAGE:
         return None
     head = module.split(".")[1]
+    head = LAYER_ALIASES.get(head, head)
     if head not in LAYERS:
         raise AssertionError(f"{module} belongs to no layer (layers: {', '.join(LAYERS)})")
     return LAYERS.index(head)
@@ -158,8 +161,18 @@ def test_lower_layers_do_not_import_higher_ones(edges: dict[str, set[str]]) -> N
     assert layer_violations(edges) == []
 
 
+def without_package_exports(edges: Mapping[str, set[str]]) -> dict[str, set[str]]:
+    """``edges`` without the package's own lazy re-exports (its ``__getattr__`` importing twolink.api).
+
+    ``twolink/__init__.py`` has run before any submodule is imported, and it imports the API
+    only when one of its names is asked for, so those imports close no circle (the test
+    below checks that they are its only imports and that none runs at module level).
+    """
+    return {src: set() if src == PACKAGE else set(t) for src, t in edges.items()}
+
+
 def test_no_import_circles(edges: dict[str, set[str]]) -> None:
-    assert import_cycles(implicit_edges(edges)) == []
+    assert import_cycles(implicit_edges(without_package_exports(edges))) == []
 
 
 def test_build_and_metrics_do_not_import_each_other(edges: dict[str, set[str]]) -> None:
@@ -168,7 +181,11 @@ def test_build_and_metrics_do_not_import_each_other(edges: dict[str, set[str]]) 
 
 
 def test_top_level_package_stays_light(edges: dict[str, set[str]]) -> None:
-    assert edges[PACKAGE] == set()
+    assert edges[PACKAGE] - {PACKAGE} == {"twolink.api"}  # ``from . import api`` names the package too
+    tree = ast.parse((ROOT / "__init__.py").read_text(encoding="utf-8"))
+    module_level = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
+    assert all(isinstance(n, ast.ImportFrom) and n.module == "__future__" or n.level == 0 and n.module == "typing"
+               for n in module_level), "twolink/__init__.py imports a module at import time"
 
 
 def test_every_module_says_what_it_owns() -> None:

@@ -145,14 +145,16 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
     "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
     help="Output directory [default: reports/<name>/].",
 )
+@click.option("--spawn", is_flag=True, help="Stream the run to a live Rerun viewer (started for it) as it goes.")
 @_quiet_option
 @_verbose_option
 @click.pass_context
-def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None,
+def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None, spawn: bool,
         sub_quiet: bool, sub_verbose: bool) -> None:
     """Run an experiment and write its outputs.
 
     OVERRIDES are dotted.key=value with YAML values, e.g. controller.poles=[-4,-4,-4,-4].
+    With --spawn the run is also streamed to a Rerun viewer (no viewer or port otherwise).
 
     Exits 0 on success, 1 if an expectation failed (or the run broke), 2 for a spec
     problem (invalid, or valid but impossible, e.g. an orbit under the ground).
@@ -160,14 +162,15 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     target = out_dir
     from .experiment.build import BuildError
+    from .api import run_loaded
     from .experiment.rundir import OutputDirError
-    from .experiment.runner import run_experiment
 
     try:
         loaded = _load_checked(spec, overrides)
         target = out_dir if out_dir is not None else Path("reports") / loaded.name
-        result = run_experiment(loaded, target, quiet=quiet, verbose=verbose, spec_path=spec,
-                                overrides=tuple(overrides))
+        live = _spawned_recording() if spawn else None
+        result = run_loaded(loaded, target, spec_path=spec, overrides=tuple(overrides), recording=live,
+                            echo=not quiet, verbose=verbose)
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)
@@ -188,6 +191,17 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
         for message in result.failures:
             click.echo(f"{spec}: expectation failed: {message}", err=True)
     ctx.exit(EXIT_FAILED if result.failures else EXIT_OK)
+
+
+def _spawned_recording() -> Any:
+    """A Rerun stream of its own connected to a newly spawned viewer (``twolink run --spawn``)."""
+    import uuid
+
+    import rerun as rr
+
+    rec = rr.RecordingStream("twolink", recording_id=uuid.uuid4(), make_default=False, make_thread_default=False)
+    rec.spawn()
+    return rec
 
 
 @main.command()
