@@ -15,10 +15,11 @@ The Python API (`twolink.api`, loaded on first use so that ``import twolink`` st
 Examples
 --------
 >>> import twolink
->>> result = twolink.run("experiments/hop.yaml")            # doctest: +SKIP
->>> result.outcome, round(result.metrics["advance"], 2)     # doctest: +SKIP
-('hopped', 0.33)
->>> result.to_pandas().plot(x="t", y="theta1")              # doctest: +SKIP
+>>> result = twolink.run("experiments/hop.yaml")         # the paper's hop; nothing is written
+>>> result.outcome, result.metrics["n"], round(result.metrics["advance"], 2)
+('hopped', 1, 0.33)
+>>> df = result.to_pandas()                              # needs pandas
+>>> ax = df.plot(x="t", y="theta1")                      # doctest: +SKIP
 """
 
 from __future__ import annotations

@@ -390,7 +390,7 @@ class Result:
     def _require_trajectory(self, what: str) -> Any:
         if self.trajectory is None:
             why = ("its run directory has no trajectory.parquet (outputs.dataset: false)"
-                   if self.kind == "simulate" else f"a {self.kind} run has no trajectory")
+                   if self.kind == "simulate" else f"a run of kind {self.kind} has no trajectory")
             raise ValueError(f"{self.name}: cannot {what}: {why}")
         return self._data
 
