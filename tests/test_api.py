@@ -68,6 +68,9 @@ def test_doctests_run(monkeypatch: pytest.MonkeyPatch) -> None:
         result = doctest.testmod(module, optionflags=doctest.ELLIPSIS, report=False)
         assert result.failed == 0, f"{module.__name__}: {result.failed} doctest(s) failed"
         assert result.attempted >= least, module.__name__
+    docs = doctest.testfile(str(REPO / "docs" / "api.md"), module_relative=False, optionflags=doctest.ELLIPSIS,
+                            report=False)
+    assert docs.failed == 0 and docs.attempted >= 8, docs
 
 
 def undocumented(namespace: object, names: list[str]) -> list[str]:
