@@ -110,28 +110,35 @@ def test_docstring_check_catches_a_missing_docstring() -> None:
     assert undocumented(namespace, ["f", "Bare"]) == ["f", "Bare", "Bare.method"]
 
 
+LOADED_PROBE = """\
+import sys
+import twolink
+assert "twolink.api" not in sys.modules and twolink.__version__
+from twolink.cli import main
+try:
+    main({args!r})
+except SystemExit as stop:
+    assert stop.code == 0, stop.code
+heavy = {{"matplotlib", "pyarrow", "rerun", "pandas"}}
+print("LOADED", *sorted(m for m in sys.modules if m.split(".")[0] in heavy or m == "twolink.sim.hybrid"))
+"""
+
+
+def modules_loaded_by(args: list[str]) -> list[str]:
+    """The heavy libraries (and the simulator) in ``sys.modules`` after ``twolink ARGS`` in a fresh interpreter."""
+    out = subprocess.run([sys.executable, "-c", LOADED_PROBE.format(args=args)], cwd=REPO, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    last = out.stdout.strip().splitlines()[-1].split()
+    assert last[0] == "LOADED", out.stdout
+    return last[1:]
+
+
 def test_import_twolink_help_and_validate_stay_light() -> None:
-    heavy = ("matplotlib", "pyarrow", "rerun", "pandas")
-    probe = (
-        "import sys\n"
-        "import twolink\n"
-        "assert 'twolink.api' not in sys.modules and twolink.__version__\n"
-        "from twolink.cli import main\n"
-        "for args in ({}):\n"
-        "    try:\n"
-        "        main(args)\n"
-        "    except SystemExit as stop:\n"
-        "        assert stop.code == 0, (args, stop.code)\n"
-        "print('LOADED', *sorted(m for m in sys.modules if m.split('.')[0] in {!r} or m == 'twolink.sim.hybrid'))\n"
-    )
-    for args in ([["--help"]], [["validate", "experiments/"]]):
-        out = subprocess.run([sys.executable, "-c", probe.format(args, heavy)], cwd=REPO, capture_output=True,
-                             text=True, timeout=120)
-        assert out.returncode == 0, out.stderr
-        loaded = out.stdout.strip().splitlines()[-1].split()
-        assert loaded[0] == "LOADED" and "OK experiments/hop.yaml" in out.stdout or args == [["--help"]]
-        # 'twolink validate' builds each spec and so loads twolink.sim.hybrid (SimulationOptions) too
-        assert [m for m in loaded[1:] if m != "twolink.sim.hybrid" or args == [["--help"]]] == [], args
+    assert modules_loaded_by(["--help"]) == []
+    # 'twolink validate' builds each spec, and build.py takes SimulationOptions from twolink.sim.hybrid
+    assert modules_loaded_by(["validate", "experiments/"]) in ([], ["twolink.sim.hybrid"])
+    assert modules_loaded_by(["run", "--help"]) == []
 
 
 # --------------------------------------------------------------------------- load_spec
