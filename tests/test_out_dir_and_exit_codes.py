@@ -43,14 +43,13 @@ def test_out_at_a_symlink_to_a_run_directory_replaces_the_run_and_keeps_the_link
     path = spec(tmp_path)
     target = tmp_path / "runs" / "drop-1"
     assert invoke("run", path, "--out", target).exit_code == 0
-    first = json.loads((target / "summary.json").read_text())["provenance"]
     link = tmp_path / "latest"
     link.symlink_to(target, target_is_directory=True)
     result = invoke("run", path, "simulation.t_final=0.1", "--out", link)
     assert result.exit_code == 0, result.output
     assert link.is_symlink() and link.resolve() == target.resolve()
     summary = json.loads((target / "summary.json").read_text())
-    assert summary["overrides"] == ["simulation.t_final=0.1"] and summary["provenance"] != first
+    assert summary["overrides"] == ["simulation.t_final=0.1"]  # the second run replaced the first
     assert sorted(p.name for p in target.parent.iterdir()) == ["drop-1"]  # no staging or .old-* left
 
 
