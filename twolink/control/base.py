@@ -19,6 +19,12 @@ class ZeroTorque:
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         return 0.0
 
+    def compiled_law(self, mode: Mode) -> tuple:
+        """(kernel, parameters) for the compiled integrator (`twolink.control.laws`)."""
+        from .laws import constant_law
+
+        return constant_law(0.0)
+
 
 @dataclass(frozen=True)
 class ConstantTorque:
@@ -28,3 +34,9 @@ class ConstantTorque:
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         return self.torque
+
+    def compiled_law(self, mode: Mode) -> tuple:
+        """(kernel, parameters) for the compiled integrator (`twolink.control.laws`)."""
+        from .laws import constant_law
+
+        return constant_law(self.torque)

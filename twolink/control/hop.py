@@ -374,3 +374,22 @@ class HopController:
 
     def guards(self, mode: Mode) -> list[Guard]:
         return [] if mode is Mode.FLIGHT else self.stance_at(-math.inf).guards(mode)
+
+    def compiled_law(self, mode: Mode) -> tuple | None:
+        """(kernel, parameters) of the law now in force in ``mode``, for the compiled integrator.
+
+        The tracker with the current plan (or the joint hold) in flight, else the stance
+        regulator in use; valid until the next ``on_transition`` / ``on_touchdown``. None (the
+        phase then runs on the reference integrator) while a law change is scheduled within
+        the phase (the end of a rest) or before the first law is chosen.
+        """
+        from .laws import plan_law, tracker_law
+
+        if mode is Mode.FLIGHT and self._plan is not None:
+            return plan_law(self.tracker, self._plan)
+        if mode is Mode.FLIGHT and self._hold is not None:
+            t = self.tracker
+            return tracker_law(t.alpha1, t.alpha2, t.torque_limit, 0.0, 1.0, np.array([self._hold.theta2]))
+        if self._law is None or self._next is not None:
+            return None
+        return self._law.compiled_law(mode)

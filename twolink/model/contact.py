@@ -1,6 +1,8 @@
 """Contact modes of the foot: stance, slide and flight dynamics, and mode consistency.
 
-Each function takes the 8-state ``(x, y, theta1, theta2, dx, dy, dtheta1, dtheta2)``
+The equations are compiled (numba): each ``*_kernel`` takes the parameter array
+`RobotParameters.array` and is what the compiled integrator calls; the functions without
+the suffix are the same equations for Python callers. Each function takes the 8-state ``(x, y, theta1, theta2, dx, dy, dtheta1, dtheta2)``
 and the joint torque ``u`` [N m] and returns the state derivative together with the
 ground reaction force ``(Fx, Fy)`` on the foot [N] (zero in flight).
 
@@ -15,29 +17,126 @@ from __future__ import annotations
 
 import numpy as np
 
-from .dynamics import mass_matrix_and_bias
-from .parameters import RobotParameters
-from .state import Mode
+from .dynamics import mass_matrix_and_bias_kernel
+from .jit import jit
+from .parameters import MU_D, RobotParameters
+from .state import MODE_CODE, SLIDE_CODE, STANCE_CODE, Mode
 
 _ZERO_FORCE = (0.0, 0.0)
 
 
+@jit
 def _solve2(a: float, b: float, c: float, d: float, r0: float, r1: float) -> tuple[float, float]:
     """Solve [[a, b], [c, d]] z = (r0, r1) by Cramer's rule."""
     det = a * d - b * c
     return (d * r0 - b * r1) / det, (a * r1 - c * r0) / det
 
 
-def _solve3(A: tuple, r: tuple) -> tuple[float, float, float]:
-    """Solve the 3x3 system A z = r (A as nested tuples) by Cramer's rule."""
-    (a, b, c), (d, e, f), (g, h, i) = A
+@jit
+def _solve3(
+    a: float, b: float, c: float, d: float, e: float, f: float, g: float, h: float, i: float,
+    r0: float, r1: float, r2: float,
+) -> tuple[float, float, float]:
+    """Solve the 3x3 system [[a, b, c], [d, e, f], [g, h, i]] z = (r0, r1, r2) by Cramer's rule."""
     co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
     det = a * co0 + b * co1 + c * co2
-    r0, r1, r2 = r
     z0 = (r0 * co0 + b * (f * r2 - r1 * i) + c * (r1 * h - e * r2)) / det
     z1 = (a * (r1 * i - f * r2) + r0 * co1 + c * (d * r2 - r1 * g)) / det
     z2 = (a * (e * r2 - r1 * h) + b * (r1 * g - d * r2) + r0 * co2) / det
     return z0, z1, z2
+
+
+@jit
+def stance_dynamics_kernel(pa: np.ndarray, state: np.ndarray, u: float) -> tuple[np.ndarray, float, float]:
+    """`stance_dynamics` on the parameter array: (dstate, Fx, Fy) (compiled)."""
+    M, h = mass_matrix_and_bias_kernel(pa, state)
+    a1, a2 = _solve2(M[2, 2], M[2, 3], M[3, 2], M[3, 3], -h[2], u - h[3])
+    fx = M[0, 2] * a1 + M[0, 3] * a2 + h[0]
+    fy = M[1, 2] * a1 + M[1, 3] * a2 + h[1]
+    dstate = np.zeros(8)
+    dstate[2] = state[6]
+    dstate[3] = state[7]
+    dstate[6] = a1
+    dstate[7] = a2
+    return dstate, fx, fy
+
+
+@jit
+def slide_dynamics_kernel(
+    pa: np.ndarray, state: np.ndarray, u: float, direction: int
+) -> tuple[np.ndarray, float, float]:
+    """`slide_dynamics` on the parameter array: (dstate, Fx, Fy) (compiled)."""
+    M, h = mass_matrix_and_bias_kernel(pa, state)
+    k = -pa[MU_D] * direction
+    # row x minus k * row y, then the two angular rows; unknowns (x'', th1'', th2'').
+    ax, a1, a2 = _solve3(
+        M[0, 0], M[0, 2] - k * M[1, 2], M[0, 3] - k * M[1, 3],
+        M[2, 0], M[2, 2], M[2, 3],
+        M[3, 0], M[3, 2], M[3, 3],
+        -h[0] + k * h[1], -h[2], u - h[3],
+    )
+    fy = M[1, 0] * ax + M[1, 2] * a1 + M[1, 3] * a2 + h[1]
+    dstate = np.zeros(8)
+    dstate[0] = state[4]
+    dstate[2] = state[6]
+    dstate[3] = state[7]
+    dstate[4] = ax
+    dstate[6] = a1
+    dstate[7] = a2
+    return dstate, k * fy, fy
+
+
+@jit
+def _flight_schur(M: np.ndarray, h: np.ndarray) -> tuple:
+    """(S00, S01, S10, S11, r0, r1, B00, B01, B10, B11, mt) of M = [[mt I, B], [B^T, D]]:
+    the Schur complement S = D - B^T B / mt and the drift r = -h_t + B^T h_x / mt."""
+    mt = M[0, 0]
+    b00, b01, b10, b11 = M[0, 2], M[0, 3], M[1, 2], M[1, 3]
+    s00 = M[2, 2] - (b00 * b00 + b10 * b10) / mt
+    s01 = M[2, 3] - (b00 * b01 + b10 * b11) / mt
+    s10 = M[3, 2] - (b01 * b00 + b11 * b10) / mt
+    s11 = M[3, 3] - (b01 * b01 + b11 * b11) / mt
+    r0 = -h[2] + (b00 * h[0] + b10 * h[1]) / mt
+    r1 = -h[3] + (b01 * h[0] + b11 * h[1]) / mt
+    return s00, s01, s10, s11, r0, r1, b00, b01, b10, b11, mt
+
+
+@jit
+def flight_dynamics_kernel(pa: np.ndarray, state: np.ndarray, u: float) -> tuple[np.ndarray, float, float]:
+    """`flight_dynamics` on the parameter array: (dstate, 0, 0) (compiled)."""
+    M, h = mass_matrix_and_bias_kernel(pa, state)
+    s00, s01, s10, s11, r0, r1, b00, b01, b10, b11, mt = _flight_schur(M, h)
+    a1, a2 = _solve2(s00, s01, s10, s11, r0, r1 + u)
+    ax = -(b00 * a1 + b01 * a2 + h[0]) / mt
+    ay = -(b10 * a1 + b11 * a2 + h[1]) / mt
+    dstate = np.empty(8)
+    dstate[0:4] = state[4:8]
+    dstate[4] = ax
+    dstate[5] = ay
+    dstate[6] = a1
+    dstate[7] = a2
+    return dstate, 0.0, 0.0
+
+
+@jit
+def flight_joint_response_kernel(pa: np.ndarray, state: np.ndarray) -> tuple[float, float]:
+    """`flight_joint_response` on the parameter array (compiled)."""
+    M, h = mass_matrix_and_bias_kernel(pa, state)
+    s00, s01, s10, s11, r0, r1, _, _, _, _, _ = _flight_schur(M, h)
+    det = s00 * s11 - s01 * s10
+    return (s00 * r1 - s10 * r0) / det, s00 / det
+
+
+@jit
+def mode_dynamics_kernel(
+    pa: np.ndarray, state: np.ndarray, u: float, mode: int, direction: int
+) -> tuple[np.ndarray, float, float]:
+    """(dstate, Fx, Fy) in the mode with code ``mode`` (`twolink.model.state.MODE_CODE`) (compiled)."""
+    if mode == STANCE_CODE:
+        return stance_dynamics_kernel(pa, state, u)
+    if mode == SLIDE_CODE:
+        return slide_dynamics_kernel(pa, state, u, direction)
+    return flight_dynamics_kernel(pa, state, u)
 
 
 def stance_dynamics(
@@ -48,15 +147,8 @@ def stance_dynamics(
     The angular rows give M_tt theta'' = (0, u) - h_t; the translational rows then give
     F = M_xt theta'' + h_x, the force needed for zero foot acceleration.
     """
-    M, h = mass_matrix_and_bias(p, state)
-    a1, a2 = _solve2(M[2, 2], M[2, 3], M[3, 2], M[3, 3], -h[2], u - h[3])
-    fx = M[0, 2] * a1 + M[0, 3] * a2 + h[0]
-    fy = M[1, 2] * a1 + M[1, 3] * a2 + h[1]
-    dstate = np.zeros(8)
-    dstate[2:4] = state[6:8]
-    dstate[6] = a1
-    dstate[7] = a2
-    return dstate, (fx, fy)
+    d, fx, fy = stance_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u))
+    return d, (fx, fy)
 
 
 def slide_dynamics(
@@ -67,23 +159,8 @@ def slide_dynamics(
     Constraint y'' = 0 with normal force Fy and dynamic friction Fx = -mu_d Fy direction.
     Eliminating Fy = M_y. q'' + h_y leaves a 3x3 system in (x'', theta1'', theta2'').
     """
-    M, h = mass_matrix_and_bias(p, state)
-    k = -p.mu_d * direction
-    # row x minus k * row y, then the two angular rows; unknowns (x'', th1'', th2'').
-    A = (
-        (M[0, 0], M[0, 2] - k * M[1, 2], M[0, 3] - k * M[1, 3]),
-        (M[2, 0], M[2, 2], M[2, 3]),
-        (M[3, 0], M[3, 2], M[3, 3]),
-    )
-    ax, a1, a2 = _solve3(A, (-h[0] + k * h[1], -h[2], u - h[3]))
-    fy = M[1, 0] * ax + M[1, 2] * a1 + M[1, 3] * a2 + h[1]
-    dstate = np.zeros(8)
-    dstate[0] = state[4]
-    dstate[2:4] = state[6:8]
-    dstate[4] = ax
-    dstate[6] = a1
-    dstate[7] = a2
-    return dstate, (k * fy, fy)
+    d, fx, fy = slide_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u), int(direction))
+    return d, (fx, fy)
 
 
 def flight_dynamics(
@@ -94,21 +171,8 @@ def flight_dynamics(
     Uses the block structure M = [[mt I, B], [B^T, D]]: the Schur complement
     D - B^T B / mt gives the angular accelerations, then x'' = -(B theta'' + h_x) / mt.
     """
-    M, h = mass_matrix_and_bias(p, state)
-    mt = M[0, 0]
-    B = M[0:2, 2:4]
-    S = M[2:4, 2:4] - (B.T @ B) / mt
-    r = np.array([0.0, u]) - h[2:4] + (B.T @ h[0:2]) / mt
-    a1, a2 = _solve2(S[0, 0], S[0, 1], S[1, 0], S[1, 1], r[0], r[1])
-    ax = -(B[0, 0] * a1 + B[0, 1] * a2 + h[0]) / mt
-    ay = -(B[1, 0] * a1 + B[1, 1] * a2 + h[1]) / mt
-    dstate = np.empty(8)
-    dstate[0:4] = state[4:8]
-    dstate[4] = ax
-    dstate[5] = ay
-    dstate[6] = a1
-    dstate[7] = a2
-    return dstate, _ZERO_FORCE
+    d, _, _ = flight_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u))
+    return d, _ZERO_FORCE
 
 
 def flight_joint_response(p: RobotParameters, state: np.ndarray) -> tuple[float, float]:
@@ -117,25 +181,17 @@ def flight_joint_response(p: RobotParameters, state: np.ndarray) -> tuple[float,
     One evaluation of the mass matrix instead of two calls of `flight_dynamics`; used by the
     computed-torque tracker, whose torque is (theta2_d'' - ... - f) / g.
     """
-    M, h = mass_matrix_and_bias(p, state)
-    mt = M[0, 0]
-    B = M[0:2, 2:4]
-    S = M[2:4, 2:4] - (B.T @ B) / mt
-    r = -h[2:4] + (B.T @ h[0:2]) / mt
-    det = S[0, 0] * S[1, 1] - S[0, 1] * S[1, 0]
-    f = (S[0, 0] * r[1] - S[1, 0] * r[0]) / det
-    return float(f), float(S[0, 0] / det)
+    return flight_joint_response_kernel(p.array, np.asarray(state, dtype=float))
 
 
 def mode_dynamics(
     p: RobotParameters, state: np.ndarray, u: float, mode: Mode, direction: int = 0
 ) -> tuple[np.ndarray, tuple[float, float]]:
     """Dispatch to the dynamics of ``mode`` (``direction`` is the slip sign in slide)."""
-    if mode is Mode.STANCE:
-        return stance_dynamics(p, state, u)
-    if mode is Mode.SLIDE:
-        return slide_dynamics(p, state, u, direction)
-    return flight_dynamics(p, state, u)
+    d, fx, fy = mode_dynamics_kernel(
+        p.array, np.asarray(state, dtype=float), float(u), MODE_CODE[mode], int(direction)
+    )
+    return d, ((0.0, 0.0) if mode is Mode.FLIGHT else (fx, fy))
 
 
 def cone_margin(p: RobotParameters, force: tuple[float, float]) -> float:

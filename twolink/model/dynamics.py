@@ -1,4 +1,4 @@
-"""Lagrangian dynamics of the free two-link robot (closed form numpy, SI units).
+"""Lagrangian dynamics of the free two-link robot (closed form, compiled with numba; SI units).
 
 Equations of motion in generalized coordinates q = (x, y, theta1, theta2):
 
@@ -19,21 +19,19 @@ import math
 
 import numpy as np
 
+from .jit import jit
 from .kinematics import positions, velocities
-from .parameters import RobotParameters
+from .parameters import G, L1, L2, M1, M2, M3, RobotParameters
 
 
-def mass_matrix_and_bias(p: RobotParameters, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mass matrix M (4x4) and bias vector h (4,) at ``state`` (8-vector).
-
-    Built from the Jacobians of the point masses: M = sum m_i J_i^T J_i and
-    h = sum m_i J_i^T (dJ_i/dt q' + g e_y).
-    """
+@jit
+def mass_matrix_and_bias_kernel(pa: np.ndarray, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`mass_matrix_and_bias` on the parameter array ``pa`` = `RobotParameters.array` (compiled)."""
     th1, th2, w1, w2 = state[2], state[3], state[6], state[7]
     s1, c1 = math.sin(th1), math.cos(th1)
     s12, c12 = math.sin(th1 + th2), math.cos(th1 + th2)
     cos2 = math.cos(th2)
-    m1, m2, m3, l1, l2, g = p.m1, p.m2, p.m3, p.l1, p.l2, p.g
+    m1, m2, m3, l1, l2, g = pa[M1], pa[M2], pa[M3], pa[L1], pa[L2], pa[G]
     mt = m1 + m2 + m3
     w12 = w1 + w2
 
@@ -43,14 +41,21 @@ def mass_matrix_and_bias(p: RobotParameters, state: np.ndarray) -> tuple[np.ndar
     j3y1, j3y2 = -l1 * s1 + l2 * s12, l2 * s12
 
     M = np.empty((4, 4))
-    M[0, 0] = M[1, 1] = mt
-    M[0, 1] = M[1, 0] = 0.0
-    M[0, 2] = M[2, 0] = -m2 * l1 * c1 + m3 * j3x1
-    M[0, 3] = M[3, 0] = m3 * j3x2
-    M[1, 2] = M[2, 1] = -m2 * l1 * s1 + m3 * j3y1
-    M[1, 3] = M[3, 1] = m3 * j3y2
+    M[0, 0] = mt
+    M[1, 1] = mt
+    M[0, 1] = 0.0
+    M[1, 0] = 0.0
+    M[0, 2] = -m2 * l1 * c1 + m3 * j3x1
+    M[2, 0] = M[0, 2]
+    M[0, 3] = m3 * j3x2
+    M[3, 0] = M[0, 3]
+    M[1, 2] = -m2 * l1 * s1 + m3 * j3y1
+    M[2, 1] = M[1, 2]
+    M[1, 3] = m3 * j3y2
+    M[3, 1] = M[1, 3]
     M[2, 2] = m2 * l1**2 + m3 * (l1**2 + l2**2 - 2.0 * l1 * l2 * cos2)
-    M[2, 3] = M[3, 2] = m3 * (l2**2 - l1 * l2 * cos2)
+    M[2, 3] = m3 * (l2**2 - l1 * l2 * cos2)
+    M[3, 2] = M[2, 3]
     M[3, 3] = m3 * l2**2
 
     # Velocity-product accelerations plus gravity, per mass.
@@ -63,6 +68,15 @@ def mass_matrix_and_bias(p: RobotParameters, state: np.ndarray) -> tuple[np.ndar
     h[2] = m2 * (-l1 * c1 * a2x - l1 * s1 * a2y) + m3 * (j3x1 * a3x + j3y1 * a3y)
     h[3] = m3 * (j3x2 * a3x + j3y2 * a3y)
     return M, h
+
+
+def mass_matrix_and_bias(p: RobotParameters, state: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mass matrix M (4x4) and bias vector h (4,) at ``state`` (8-vector).
+
+    Built from the Jacobians of the point masses: M = sum m_i J_i^T J_i and
+    h = sum m_i J_i^T (dJ_i/dt q' + g e_y). Compiled: `mass_matrix_and_bias_kernel`.
+    """
+    return mass_matrix_and_bias_kernel(p.array, np.asarray(state, dtype=float))
 
 
 def mass_matrix(p: RobotParameters, q: np.ndarray) -> np.ndarray:

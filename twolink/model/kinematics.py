@@ -11,6 +11,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .jit import jit
 from .parameters import RobotParameters
 
 
@@ -49,9 +50,21 @@ def velocities(p: RobotParameters, state: np.ndarray) -> MassPositions:
     return MassPositions(foot, joint, tip, com)
 
 
+@jit
+def joint_tip_heights(l1: float, l2: float, y, theta1, theta2):
+    """Heights [m] of the joint and the tip for foot height ``y`` (floats or arrays; compiled)."""
+    y_joint = y + l1 * np.cos(theta1)
+    y_tip = y_joint - l2 * np.cos(theta1 + theta2)
+    return y_joint, y_tip
+
+
 def heights(p: RobotParameters, q: np.ndarray) -> tuple[float, float, float]:
-    """Heights above the ground [m] of foot, joint and tip."""
+    """Heights above the ground [m] of foot, joint and tip (``q`` may be (>=4,) or (>=4, N))."""
     y, th1, th2 = q[1], q[2], q[3]
-    y_joint = y + p.l1 * np.cos(th1)
-    y_tip = y_joint - p.l2 * np.cos(th1 + th2)
+    if np.ndim(y) == 0:
+        y_joint, y_tip = joint_tip_heights(p.l1, p.l2, float(y), float(th1), float(th2))
+    else:
+        y_joint, y_tip = joint_tip_heights(
+            p.l1, p.l2, np.asarray(y, dtype=float), np.asarray(th1, dtype=float), np.asarray(th2, dtype=float)
+        )
     return y, y_joint, y_tip

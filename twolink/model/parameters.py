@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, asdict
+from functools import cached_property
+
+import numpy as np
+
+#: Positions of the parameters in `RobotParameters.array` (the form the compiled kernels take).
+M1, M2, M3, L1, L2, G, MU_S, MU_D = range(8)
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,14 @@ class RobotParameters:
     def zero_dynamics_inertia(self) -> float:
         """Eq. 3 denominator (m2 + m3) l1^2 - m3 l2^2 [kg m^2]; negative for the paper's values."""
         return (self.m2 + self.m3) * self.l1**2 - self.m3 * self.l2**2
+
+    @cached_property
+    def array(self) -> np.ndarray:
+        """(m1, m2, m3, l1, l2, g, mu_s, mu_d) as a float array, indexed by `M1` ... `MU_D`.
+
+        The compiled (numba) model functions take this array instead of the dataclass.
+        """
+        return np.array([self.m1, self.m2, self.m3, self.l1, self.l2, self.g, self.mu_s, self.mu_d], dtype=float)
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

@@ -28,6 +28,11 @@ class Mode(str, Enum):
         return self.value
 
 
+#: Integer codes of the modes in compiled code (`twolink.model.contact.mode_dynamics_kernel`).
+STANCE_CODE, SLIDE_CODE, FLIGHT_CODE = 0, 1, 2
+MODE_CODE = {Mode.STANCE: STANCE_CODE, Mode.SLIDE: SLIDE_CODE, Mode.FLIGHT: FLIGHT_CODE}
+
+
 def make_state(
     x: float = 0.0,
     y: float = 0.0,

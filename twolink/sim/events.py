@@ -30,15 +30,30 @@ from ..model.state import DX, Mode
 
 ForceFn = Callable[[float, np.ndarray], tuple[float, float]]
 
+# Guard codes: the compiled form of each guard (`twolink.sim.compiled` evaluates them).
+GUARD_TOUCHDOWN = 0  #: foot height y
+GUARD_CONE_PLUS = 1  #: mu_s Fy - Fx
+GUARD_CONE_MINUS = 2  #: mu_s Fy + Fx
+GUARD_SLIP_STOP = 3  #: direction * dx
+GUARD_LIFTOFF = 4  #: Fy
+GUARD_FELL_JOINT = 5  #: joint height
+GUARD_FELL_TIP = 6  #: tip height
+GUARD_LAW = 7  #: the compiled control law's own guard value (e.g. |beta| - singular_tol)
+
 
 @dataclass(frozen=True)
 class Guard:
-    """A terminal event: its kind, the guard function and the crossing direction."""
+    """A terminal event: its kind, the guard function and the crossing direction.
+
+    ``code`` names the same guard for the compiled integrator (``GUARD_*``; None: the guard
+    exists only in Python, and a phase with it runs on the reference integrator).
+    """
 
     kind: str
     fn: Callable[[float, np.ndarray], float]
     direction: float
     detail: dict | None = None
+    code: int | None = None
 
     def as_solve_ivp_event(self) -> Callable[[float, np.ndarray], float]:
         def event(t: float, y: np.ndarray) -> float:
@@ -52,30 +67,32 @@ class Guard:
 def fall_guards(p: RobotParameters) -> list[Guard]:
     """The joint or the tip reaching the ground ends the run."""
     return [
-        Guard("fell", lambda t, s: heights(p, s)[1], -1.0, {"mass": "joint"}),
-        Guard("fell", lambda t, s: heights(p, s)[2], -1.0, {"mass": "tip"}),
+        Guard("fell", lambda t, s: heights(p, s)[1], -1.0, {"mass": "joint"}, GUARD_FELL_JOINT),
+        Guard("fell", lambda t, s: heights(p, s)[2], -1.0, {"mass": "tip"}, GUARD_FELL_TIP),
     ]
 
 
 def stance_guards(p: RobotParameters, force: ForceFn) -> list[Guard]:
     """Leaving the static friction cone on either side (|Fx| = mu_s Fy)."""
     return [
-        Guard("cone_exit", lambda t, s: p.mu_s * force(t, s)[1] - force(t, s)[0], -1.0, {"side": "+x"}),
-        Guard("cone_exit", lambda t, s: p.mu_s * force(t, s)[1] + force(t, s)[0], -1.0, {"side": "-x"}),
+        Guard("cone_exit", lambda t, s: p.mu_s * force(t, s)[1] - force(t, s)[0], -1.0, {"side": "+x"},
+              GUARD_CONE_PLUS),
+        Guard("cone_exit", lambda t, s: p.mu_s * force(t, s)[1] + force(t, s)[0], -1.0, {"side": "-x"},
+              GUARD_CONE_MINUS),
     ]
 
 
 def slide_guards(direction: int, force: ForceFn) -> list[Guard]:
     """Slip velocity reaching zero; the normal force reaching zero."""
     return [
-        Guard("slip_stop", lambda t, s: direction * s[DX], -1.0),
-        Guard("liftoff", lambda t, s: force(t, s)[1], -1.0),
+        Guard("slip_stop", lambda t, s: direction * s[DX], -1.0, code=GUARD_SLIP_STOP),
+        Guard("liftoff", lambda t, s: force(t, s)[1], -1.0, code=GUARD_LIFTOFF),
     ]
 
 
 def flight_guards() -> list[Guard]:
     """The foot reaching the ground moving down."""
-    return [Guard("touchdown", lambda t, s: s[1], -1.0)]
+    return [Guard("touchdown", lambda t, s: s[1], -1.0, code=GUARD_TOUCHDOWN)]
 
 
 def mode_guards(p: RobotParameters, mode: Mode, direction: int, force: ForceFn) -> list[Guard]:

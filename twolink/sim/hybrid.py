@@ -1,18 +1,32 @@
 """Hybrid, event-driven simulation of the two-link robot.
 
-Each continuous phase is integrated with `scipy.integrate.solve_ivp` (adaptive
-Runge-Kutta, tolerances from the caller) until a terminal guard of `twolink.sim.events`
-fires; the transition logic here picks the next contact mode, applies the impact map at
-touchdown and restarts the integration from the located event state.
+Each continuous phase is integrated by an adaptive Runge-Kutta method until a terminal guard
+of `twolink.sim.events` fires; the transition logic here picks the next contact mode,
+applies the impact map at touchdown and restarts the integration from the located event
+state. Two integrators give the same result:
+
+* ``method="compiled"`` (default): scipy's RK45 with solve_ivp's event location, compiled
+  with numba (`twolink.sim.compiled`); right-hand side, torque law and guards are compiled,
+  and the phase returns to Python only at events;
+* ``method="RK45"`` / ``"DOP853"`` / ``"RK23"``: the reference, scipy's solver classes driven
+  step by step exactly as `scipy.integrate.solve_ivp` drives them (events located by
+  ``brentq`` on the step's dense output, output samples from the dense output).
+
+Output samples are produced as the integration passes them, so memory grows with the
+simulated time reached, not with ``t_final``; a work budget (right-hand-side evaluations,
+steps, wall time) ends a run that would not finish with outcome ``budget_exceeded``.
 """
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from scipy.integrate import DOP853, RK23, RK45
+from scipy.optimize import brentq
 
 from .controller import Controller, ControllerFailure
 from ..model.contact import consistent_ground_mode, mode_dynamics
@@ -25,6 +39,12 @@ from .trajectory import Event, Trajectory
 
 #: Height below which a foot counts as on the ground at the start of a run [m].
 GROUND_TOL = 1e-12
+#: The reference integrators (scipy's solver classes, as `solve_ivp` names them).
+REFERENCE_METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+METHODS = ("compiled", *REFERENCE_METHODS)
+#: Steps of the compiled integrator between two returns to Python (progress, wall-time budget).
+COMPILED_CHUNK_STEPS = 4000
+_EPS = float(np.finfo(float).eps)
 
 
 @dataclass(frozen=True)
@@ -36,16 +56,29 @@ class SimulationOptions:
     t_final : float
         End time [s].
     rtol, atol : float
-        solve_ivp tolerances.
+        Relative and absolute tolerances of the Runge-Kutta error control (as solve_ivp's;
+        rtol below 100 eps is raised to 100 eps, as scipy does).
     max_step : float
         Largest integration step [s]; bounds how brief an excursion the guards can miss.
     sample_rate : float
         Output samples per second [Hz] (plus one sample each side of every event).
     method : str
-        solve_ivp method (``RK45``, ``DOP853``, ...).
+        ``compiled`` (numba RK45, the default) or a reference scipy method (``RK45``,
+        ``DOP853``, ``RK23``). ``compiled`` reproduces ``RK45`` to rounding error; a phase
+        whose controller has no compiled law (``compiled_law``) runs on ``RK45``.
     chatter_window, chatter_count : float, int
         More than ``chatter_count`` mode changes within ``chatter_window`` seconds end the
         run with outcome ``chattering`` instead of looping.
+    max_rhs_evals : int
+        Work budget: right-hand-side evaluations of the whole run (all phases). When the
+        integration reaches it the run ends with outcome ``budget_exceeded`` at the time
+        reached, keeping the trajectory so far. The default, 2e6, is ~40 times what a
+        4 s hop needs and ~2 s of compiled integration.
+    max_steps : int or None
+        Work budget in accepted integration steps (None: no limit).
+    max_wall_time : float or None
+        Work budget in wall-clock seconds of the integration (None: no limit); checked after
+        every step (reference methods) or every `COMPILED_CHUNK_STEPS` steps (compiled).
     """
 
     t_final: float
@@ -53,9 +86,16 @@ class SimulationOptions:
     atol: float = 1e-10
     max_step: float = np.inf
     sample_rate: float = 200.0
-    method: str = "RK45"
+    method: str = "compiled"
     chatter_window: float = 1e-6
     chatter_count: int = 8
+    max_rhs_evals: int = 2_000_000
+    max_steps: int | None = None
+    max_wall_time: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
 
 
 class _Phase:
@@ -149,64 +189,244 @@ def _after_event(
 
 
 class _Recorder:
-    """Accumulates output rows segment by segment."""
+    """Accumulates output rows in blocks (one block per batch of samples)."""
 
     def __init__(self, controller: Controller, on_segment: Callable[[Trajectory], None] | None = None):
         self.controller, self.on_segment, self._sent = controller, on_segment, (0, 0)
-        self.t: list[np.ndarray] = []
-        self.states: list[np.ndarray] = []
-        self.modes: list[Mode] = []
-        self.u: list[float] = []
-        self.force: list[tuple[float, float]] = []
-        self.ref: list[np.ndarray] = []
+        self.blocks: list[tuple[np.ndarray, np.ndarray, Mode, np.ndarray, np.ndarray, np.ndarray]] = []
+        self.n = 0
         self._reference = getattr(controller, "reference", None)
-
-    def add(self, phase: _Phase, ts: np.ndarray, ys: np.ndarray) -> None:
-        nan4 = np.full(4, np.nan)
-        for t, y in zip(ts, ys.T):
-            _, force, u = phase.evaluate(float(t), y)
-            self.t.append(float(t))
-            self.states.append(y.copy())
-            self.modes.append(phase.mode)
-            self.u.append(u)
-            self.force.append(force)
-            r = self._reference(float(t), phase.mode) if self._reference else None
-            self.ref.append(nan4 if r is None else np.asarray(r, dtype=float))
-
-    def add_unevaluated(self, t: float, state: np.ndarray, mode: Mode) -> None:
-        """A row whose torque and force could not be evaluated (the controller failed)."""
-        self.t.append(float(t))
-        self.states.append(state.copy())
-        self.modes.append(mode)
-        self.u.append(float("nan"))
-        self.force.append((float("nan"), float("nan")))
-        self.ref.append(np.full(4, np.nan))
 
     def send(self, events: list[Event], outcome: str = "running", message: str = "", reason: str = "") -> None:
         """Hand the rows and events added since the last call to ``on_segment`` (if any)."""
-        (i, k), n = self._sent, len(self.t)
-        if self.on_segment is not None and (n > i or len(events) > k):
-            self._sent = (n, len(events))
+        (i, k) = self._sent
+        if self.on_segment is not None and (len(self.blocks) > i or len(events) > k):
+            self._sent = (len(self.blocks), len(events))
             piece = _Recorder(self.controller)
-            piece.t, piece.states, piece.modes = self.t[i:], self.states[i:], self.modes[i:]
-            piece.u, piece.force, piece.ref = self.u[i:], self.force[i:], self.ref[i:]
+            piece.blocks = self.blocks[i:]
+            piece.n = sum(len(b[0]) for b in piece.blocks)
             self.on_segment(piece.trajectory(events[k:], outcome, message, reason))
+
+    def add_block(self, ts: np.ndarray, ys: np.ndarray, mode: Mode, u: np.ndarray, force: np.ndarray,
+                  ref: np.ndarray) -> None:
+        """Rows already evaluated: times (n,), states (n, 8), torques (n,), forces (n, 2), references (n, 4)."""
+        if len(ts):
+            self.blocks.append((ts, ys, mode, u, force, ref))
+            self.n += len(ts)
+
+    def add(self, phase: _Phase, ts: np.ndarray, ys: np.ndarray) -> None:
+        """Rows at times ``ts`` with states ``ys`` (8, n), torque and force evaluated in ``phase``."""
+        n = len(ts)
+        u = np.empty(n)
+        force = np.empty((n, 2))
+        ref = np.full((n, 4), np.nan)
+        for i, (t, y) in enumerate(zip(ts, ys.T)):
+            _, f, u[i] = phase.evaluate(float(t), y)
+            force[i] = f
+            r = self._reference(float(t), phase.mode) if self._reference else None
+            if r is not None:
+                ref[i] = r
+        self.add_block(np.asarray(ts, dtype=float).copy(), np.array(ys.T, dtype=float), phase.mode, u, force, ref)
+
+    def add_unevaluated(self, t: float, state: np.ndarray, mode: Mode) -> None:
+        """A row whose torque and force could not be evaluated (the controller failed)."""
+        self.add_block(np.array([float(t)]), np.asarray(state, dtype=float).reshape(1, 8).copy(), mode,
+                       np.array([np.nan]), np.full((1, 2), np.nan), np.full((1, 4), np.nan))
 
     def trajectory(self, events: list[Event], outcome: str, message: str, reason: str = "") -> Trajectory:
         self.send(events, outcome, message, reason)  # the last piece
-        n = len(self.t)
+
+        def cat(i: int, shape: tuple[int, ...]) -> np.ndarray:
+            return np.concatenate([b[i] for b in self.blocks]) if self.blocks else np.empty(shape)
+
+        modes: list[Mode] = []
+        for b in self.blocks:
+            modes.extend([b[2]] * len(b[0]))
         return Trajectory(
-            t=np.asarray(self.t, dtype=float),
-            state=np.asarray(self.states, dtype=float).reshape(n, 8),
-            mode=self.modes,
-            u=np.asarray(self.u, dtype=float),
-            force=np.asarray(self.force, dtype=float).reshape(n, 2),
-            reference=np.asarray(self.ref, dtype=float).reshape(n, 4),
-            events=events,
-            outcome=outcome,
-            message=message,
-            reason=reason,
+            t=cat(0, (0,)), state=cat(1, (0, 8)), mode=modes, u=cat(3, (0,)), force=cat(4, (0, 2)),
+            reference=cat(5, (0, 4)), events=events, outcome=outcome, message=message, reason=reason,
         )
+
+
+class _Budget:
+    """Work done so far against `SimulationOptions`' budget."""
+
+    def __init__(self, options: SimulationOptions):
+        self.options = options
+        self.rhs_evals = 0
+        self.steps = 0
+        self.start = time.perf_counter()
+
+    def wall_exceeded(self) -> bool:
+        limit = self.options.max_wall_time
+        return limit is not None and time.perf_counter() - self.start >= limit
+
+    def exceeded(self, rhs_evals: int, steps: int) -> bool:
+        """True when the run, with ``rhs_evals`` / ``steps`` of the current phase added, is over budget."""
+        o = self.options
+        return (self.rhs_evals + rhs_evals >= o.max_rhs_evals
+                or (o.max_steps is not None and self.steps + steps >= o.max_steps))
+
+    def message(self, t: float) -> str:
+        o = self.options
+        if self.rhs_evals >= o.max_rhs_evals:
+            what = f"{self.rhs_evals} right-hand-side evaluations (max_rhs_evals = {o.max_rhs_evals})"
+        elif o.max_steps is not None and self.steps >= o.max_steps:
+            what = f"{self.steps} integration steps (max_steps = {o.max_steps})"
+        else:
+            what = f"{time.perf_counter() - self.start:.3g} s of wall time (max_wall_time = {o.max_wall_time:g} s)"
+        return f"work budget exceeded at t = {t:.6g} s of t_final = {o.t_final:g} s: {what}"
+
+
+@dataclass
+class _PhaseEnd:
+    """How a phase's integration ended: ``finished`` (t_final), ``event``, ``failed``, ``budget``."""
+
+    status: str
+    t: float
+    state: np.ndarray
+    index: int = -1
+    message: str = ""
+
+
+def _first_sample_index(t: float, dt: float) -> int:
+    """Smallest k with k * dt > t: the next output sample after t (the grid is k * dt)."""
+    k = math.floor(t / dt)
+    while k * dt <= t:
+        k += 1
+    while k > 0 and (k - 1) * dt > t:
+        k -= 1
+    return k
+
+
+def _reference_phase(
+    phase: _Phase, guards: list[Guard], t0: float, state: np.ndarray, options: SimulationOptions,
+    budget: _Budget, rec: _Recorder, progress: Callable[[float], None] | None,
+) -> _PhaseEnd:
+    """One phase on a scipy solver, stepped exactly as `solve_ivp` steps it with terminal events.
+
+    Output samples k / sample_rate in (t0, t_final), and t_final itself when reached, come from
+    each step's dense output as the step passes them (solve_ivp's ``t_eval``), so nothing is
+    allocated for the part of the run not reached.
+    """
+    rec.add(phase, np.array([t0]), state[:, None])
+    rhs = phase.rhs if progress is None else _with_progress(phase.rhs, progress)
+    solver = REFERENCE_METHODS.get(options.method, RK45)(  # compiled falls back to its reference
+        rhs, t0, state, options.t_final, max_step=options.max_step,
+        rtol=max(options.rtol, 100 * _EPS), atol=options.atol,
+    )
+    events = [g.fn for g in guards]
+    directions = np.array([g.direction for g in guards], dtype=float)
+    g = np.array([ev(t0, state) for ev in events], dtype=float)
+    dt = 1.0 / options.sample_rate
+    k = _first_sample_index(t0, dt)
+    steps = 0
+    while True:
+        solver.step()
+        if solver.status == "failed":
+            budget.rhs_evals += solver.nfev
+            budget.steps += steps
+            return _PhaseEnd("failed", solver.t, solver.y, message=f"t = {solver.t:.6g} s: {solver.message}")
+        steps += 1
+        t_old, t, y = solver.t_old, solver.t, solver.y
+        sol = None
+        end = "finished" if solver.status == "finished" else ""
+        index = -1
+        g_new = np.array([ev(t, y) for ev in events], dtype=float)
+        up = (g <= 0) & (g_new >= 0)
+        down = (g >= 0) & (g_new <= 0)
+        active = np.nonzero(up & (directions > 0) | down & (directions < 0) | (up | down) & (directions == 0))[0]
+        if active.size:
+            sol = solver.dense_output()
+            roots = [brentq(lambda tt, e=events[i]: e(tt, sol(tt)), t_old, t, xtol=4 * _EPS, rtol=4 * _EPS)
+                     for i in active]
+            first = int(np.argmin(roots))  # the first of equal roots: the lowest guard index
+            index, t = int(active[first]), float(roots[first])
+            y = sol(t)
+            end = "event"
+        g = g_new
+        times = []
+        while k * dt <= t and k * dt < options.t_final:
+            times.append(k * dt)
+            k += 1
+        if t >= options.t_final:
+            times.append(options.t_final)
+        if times:
+            if sol is None:
+                sol = solver.dense_output()
+            ts = np.array(times)
+            rec.add(phase, ts, sol(ts))
+        if end == "event":
+            rec.add(phase, np.array([t]), y[:, None])
+        if end:
+            budget.rhs_evals += solver.nfev
+            budget.steps += steps
+            return _PhaseEnd(end, t, np.array(y, dtype=float), index)
+        if budget.exceeded(solver.nfev, steps) or budget.wall_exceeded():
+            budget.rhs_evals += solver.nfev
+            budget.steps += steps
+            return _PhaseEnd("budget", t, np.array(y, dtype=float))
+
+
+def _compiled_phase(
+    law: tuple, p: RobotParameters, controller: Controller, mode: Mode, direction: int, guards: list[Guard],
+    t0: float, state: np.ndarray, options: SimulationOptions, budget: _Budget, rec: _Recorder,
+    progress: Callable[[float], None] | None,
+) -> _PhaseEnd:
+    """One phase on the compiled RK45 (`twolink.sim.compiled`); the same result as `_reference_phase`."""
+    from . import compiled as c
+    from ..model.state import MODE_CODE
+
+    kernel, lp = law
+    pa = p.array
+    code = MODE_CODE[mode]
+    codes = np.array([g.code for g in guards], dtype=np.int64)
+    dirs = np.array([g.direction for g in guards], dtype=float)
+    ws = np.zeros(c.WORKSPACE_BASE + len(guards))
+    rtol = max(options.rtol, 100 * _EPS)
+    dt = 1.0 / options.sample_rate
+    y0 = np.ascontiguousarray(state, dtype=float)
+    status, *row = c.phase_start(kernel, pa, lp, code, int(direction), codes, float(t0), y0, float(options.t_final),
+                                 rtol, float(options.atol), float(options.max_step), dt, ws)
+    rec.add_block(row[0], row[1], mode, row[2], row[3], row[4])
+    if status == c.LAW_FAILED:
+        rec.blocks.pop()
+        rec.n -= 1
+        _law_failure(controller, float(t0), y0, mode)
+    max_steps = options.max_steps if options.max_steps is not None else 2**62
+    while True:
+        status, index, *rows = c.phase_advance(
+            kernel, pa, lp, code, int(direction), codes, dirs, ws, float(options.t_final), float(options.t_final),
+            rtol, float(options.atol), float(options.max_step), dt, COMPILED_CHUNK_STEPS,
+            float(options.max_rhs_evals - budget.rhs_evals),
+            float(max_steps - budget.steps),
+        )
+        rec.add_block(rows[0], rows[1], mode, rows[2], rows[3], rows[4])
+        t = float(ws[c._T])
+        y = ws[c._Y:c._Y + 8].copy()
+        if progress is not None:
+            progress(t)
+        if status == c.RUNNING and not budget.wall_exceeded():
+            continue
+        budget.rhs_evals += int(ws[c._NFEV])
+        budget.steps += int(ws[c._NSTEP])
+        if status == c.LAW_FAILED:
+            _law_failure(controller, t, y, mode)
+        if status == c.FINISHED:
+            return _PhaseEnd("finished", t, y)
+        if status == c.EVENT:
+            return _PhaseEnd("event", t, y, int(index))
+        if status == c.STEP_FAILED:
+            return _PhaseEnd("failed", t, y, message=f"t = {t:.6g} s: Required step size is less than spacing "
+                                                     "between numbers.")
+        return _PhaseEnd("budget", t, y)
+
+
+def _law_failure(controller: Controller, t: float, state: np.ndarray, mode: Mode) -> None:
+    """Raise the controller's own `ControllerFailure` where its compiled law could not give a torque."""
+    controller(t, state, mode)
+    raise ControllerFailure("controller_singular", f"the compiled control law failed at t = {t:.6g} s",
+                            "compiled_law_failed")
 
 
 def _with_progress(
@@ -218,6 +438,14 @@ def _with_progress(
         return f(t, y)
 
     return rhs
+
+
+def _phase_law(controller: Controller, mode: Mode, guards: list[Guard], options: SimulationOptions) -> tuple | None:
+    """The compiled law of this phase, or None when the phase runs on a reference method."""
+    if options.method != "compiled" or any(g.code is None for g in guards):
+        return None
+    compiled_law = getattr(controller, "compiled_law", None)
+    return None if compiled_law is None else compiled_law(mode)
 
 
 def simulate(
@@ -233,11 +461,13 @@ def simulate(
 
     Returns a `Trajectory` whose ``outcome`` is ``completed`` when t_final is reached,
     ``fell`` when the joint or tip touches the ground, ``chattering`` when modes switch
-    faster than ``options.chatter_*`` allow, or the outcome of a `ControllerFailure`.
-    ``on_segment``, when given, receives the run as it is computed: after each continuous
-    phase a `Trajectory` of the samples and events since the last call (outcome
-    ``running``; the last piece carries the run's outcome). Concatenated, the pieces are
-    the returned trajectory.
+    faster than ``options.chatter_*`` allow, ``budget_exceeded`` when the work budget of
+    ``options`` runs out first (the trajectory then ends at the time reached),
+    ``integration_failed`` when the step size underflows, or the outcome of a
+    `ControllerFailure`. ``on_segment``, when given, receives the run as it is computed:
+    after each continuous phase a `Trajectory` of the samples and events since the last call
+    (outcome ``running``; the last piece carries the run's outcome). Concatenated, the pieces
+    are the returned trajectory.
     """
     state = np.asarray(initial_state, dtype=float).copy()
     if state.shape != (8,):
@@ -265,8 +495,7 @@ def simulate(
         rec.add_unevaluated(t, state, mode)
         return rec.trajectory(events, failure.outcome, failure.message, failure.reason)
 
-    grid = np.arange(0.0, options.t_final + 0.5 / options.sample_rate, 1.0 / options.sample_rate)
-    grid = grid[grid <= options.t_final]
+    budget = _Budget(options)
     switch_times: list[float] = []
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
@@ -277,36 +506,30 @@ def simulate(
         phase = _Phase(p, controller, mode, direction)
         guards = mode_guards(p, mode, direction, phase.force)
         guards += list(getattr(controller, "guards", lambda m: [])(mode))
-        t_eval = np.append(grid[(grid > t) & (grid < options.t_final)], options.t_final)
-        rhs = phase.rhs if progress is None else _with_progress(phase.rhs, progress)
         try:
-            rec.add(phase, np.array([t]), state[:, None])
-            sol = solve_ivp(
-                rhs, (t, options.t_final), state, method=options.method, t_eval=t_eval,
-                events=[g.as_solve_ivp_event() for g in guards], rtol=options.rtol,
-                atol=options.atol, max_step=options.max_step,
-            )
-            if sol.status == -1:
-                outcome, message = "integration_failed", f"t = {t:.6g} s: {sol.message}"
+            law = _phase_law(controller, mode, guards, options)
+            if law is None:
+                end = _reference_phase(phase, guards, t, state, options, budget, rec, progress)
+            else:
+                end = _compiled_phase(law, p, controller, mode, direction, guards, t, state, options, budget,
+                                      rec, progress)
+            if end.status == "failed":
+                outcome, message = "integration_failed", end.message
                 break
-            ts, ys = np.asarray(sol.t, dtype=float), np.asarray(sol.y, dtype=float)
-            if ts.size:
-                rec.add(phase, ts, ys.reshape(8, ts.size))
-            if sol.status == 0:
+            if end.status == "finished":
                 break
-            fired = [(te[0], i) for i, te in enumerate(sol.t_events) if te.size]
-            t_ev, idx = min(fired)
-            y_ev = sol.y_events[idx][0]
-            guard = guards[idx]
+            if end.status == "budget":
+                outcome, message = "budget_exceeded", budget.message(end.t)
+                events.append(Event(end.t, "budget_exceeded", mode, None, end.state.copy()))
+                break
+            t_ev, y_ev, guard = end.t, end.state, guards[end.index]
             if guard.kind not in ("cone_exit", "slip_stop", "liftoff", "touchdown"):
                 events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), dict(guard.detail or {})))
                 outcome = "fell" if guard.kind == "fell" else guard.kind
                 message = f"{guard.kind} at t = {t_ev:.6g} s" + (
                     f" ({guard.detail['mass']} reached the ground)" if guard.kind == "fell" else ""
                 )
-                rec.add(phase, np.array([t_ev]), y_ev[:, None])
                 break
-            rec.add(phase, np.array([t_ev]), y_ev[:, None])
             located = (t_ev, guard, y_ev)
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
             located = None
@@ -322,7 +545,7 @@ def simulate(
                 events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), {"ended": failure.outcome}))
             if pending is not None:  # keep a row on the far side of the event that was entered
                 rec.add_unevaluated(*pending)
-            elif not rec.t:
+            elif not rec.n:
                 rec.add_unevaluated(t, state, mode)
             break
         switch_times.append(t_ev)

@@ -1,0 +1,223 @@
+"""Compiled form of the torque laws, for the compiled integrator (`twolink.sim.compiled`).
+
+One numba function, `law_kernel()`, evaluates every law of this package from a parameter
+array whose first entry names the law; the controllers build that array
+(``compiled_law(mode)``) from the same objects their Python ``__call__`` uses, and the
+equations are the ones of their Python form:
+
+* constant torque: u = torque (`twolink.control.base`);
+* stance regulator (Section 2.1): u = alpha(x) + k (x - w(t)), with w(t) an orbit of
+  Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
+  an `Approach`; saturation and the ``controller_singular`` guard |beta| - singular_tol;
+* computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
+  theta2_d from the plan's power-basis coefficients in s = (t - t_takeoff) / T.
+
+The Python controllers stay the reference: `tests/test_compiled.py` checks that both forms
+give the same torque and reference.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+
+from ..model.contact import flight_joint_response_kernel
+from ..model.jit import jit
+from ..sim.compiled import LAW_SIGNATURE
+from .elliptic import ellipj
+from .stance import Approach, decoupling_and_alpha_kernel
+from .zero_dynamics import Equilibrium, Orbit
+
+# Law ids (lp[0]).
+CONSTANT, REGULATOR, TRACKER = 0, 1, 2
+# Regulator targets (lp[1]).
+TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH = 0, 1, 2
+#: Start of the target parameters in a regulator's array.
+REGULATOR_TARGET = 9
+#: Start of the polynomial blocks in a tracker's array.
+TRACKER_POLY = 6
+
+
+@jit
+def _polyval(lp, start, n, x):
+    """numpy's polyval (Horner from the highest power) of the block lp[start:start + n]."""
+    acc = lp[start + n - 1] + x * 0.0
+    for i in range(n - 2, -1, -1):
+        acc = lp[i + start] + acc * x
+    return acc
+
+
+@jit
+def _regulator_reference(lp, t, out):
+    """w(t) into out[0:4]."""
+    kind = int(lp[1])
+    b = REGULATOR_TARGET
+    if kind == TARGET_EQUILIBRIUM:
+        out[0] = lp[b]
+        out[1] = lp[b + 1]
+        out[2] = 0.0
+        out[3] = 0.0
+    elif kind == TARGET_ORBIT:
+        # Orbit.state: theta1 = theta1_e + 2 asin(k sn(u | k^2)), dtheta1 = 2 k omega0 cn(u | k^2)
+        th1e, phi, k, m, omega0, K, phase = lp[b], lp[b + 1], lp[b + 2], lp[b + 3], lp[b + 4], lp[b + 5], lp[b + 6]
+        u = omega0 * (t - lp[8]) + K + phase / (2 * math.pi) * 4 * K
+        sn, cn, _, _ = ellipj(u, m)
+        th1 = th1e + 2.0 * math.asin(k * sn)
+        w1 = 2.0 * k * omega0 * cn
+        out[0] = th1
+        out[1] = phi - 2.0 * th1
+        out[2] = w1
+        out[3] = -2.0 * w1
+    else:
+        # Approach.state: critically damped offsets from the equilibrium
+        th1e, th2e, t0, tau = lp[b], lp[b + 1], lp[b + 2], lp[b + 7]
+        r = max(t - t0, 0.0)
+        decay = math.exp(-r / tau)
+        for i in range(2):
+            e0 = lp[b + 3 + i] - (th1e if i == 0 else th2e)
+            de0 = lp[b + 5 + i]
+            bb = de0 + e0 / tau
+            e = (e0 + bb * r) * decay
+            de = (bb - (e0 + bb * r) / tau) * decay
+            out[i] = (th1e if i == 0 else th2e) + e
+            out[2 + i] = de
+
+
+@jit
+def _wrap(a):
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+@jit
+def _regulator(pa, lp, t, state, out):
+    beta, a = decoupling_and_alpha_kernel(pa, state)
+    out[4] = abs(beta) - lp[7]
+    _regulator_reference(lp, t, out)
+    if abs(beta) < lp[7]:
+        out[5] = 1.0
+        return np.nan
+    e0 = _wrap(state[2] - out[0])
+    e1 = _wrap(state[3] - out[1])
+    e2 = state[6] - out[2]
+    e3 = state[7] - out[3]
+    u = a + (lp[2] * e0 + lp[3] * e1 + lp[4] * e2 + lp[5] * e3)
+    lim = lp[6]
+    return min(max(u, -lim), lim)
+
+
+@jit
+def _tracker(pa, lp, t, state, out):
+    alpha1, alpha2, lim, t0, T = lp[1], lp[2], lp[3], lp[4], lp[5]
+    b0 = TRACKER_POLY
+    n0 = int(lp[b0])
+    b1 = b0 + 1 + n0
+    n1 = int(lp[b1])
+    b2 = b1 + 1 + n1
+    n2 = int(lp[b2])
+    s = (t - t0) / T
+    if s < 0.0 or s > 1.0:  # FlightPlan.theta2_d: the plan continues with its end rate
+        edge = 0.0 if s < 0.0 else 1.0
+        rate = _polyval(lp, b1 + 1, n1, edge) / T
+        th = _polyval(lp, b0 + 1, n0, edge) + rate * (s - edge) * T
+        dth = rate
+        ddth = 0.0
+    else:
+        th = _polyval(lp, b0 + 1, n0, s)
+        dth = _polyval(lp, b1 + 1, n1, s) / T
+        ddth = _polyval(lp, b2 + 1, n2, s) / T**2
+    out[0] = np.nan
+    out[1] = th
+    out[2] = np.nan
+    out[3] = dth
+    f, g = flight_joint_response_kernel(pa, state)
+    e = state[3] - th
+    de = state[7] - dth
+    u = (ddth - alpha1 * de - alpha2 * e - f) / g
+    return min(max(u, -lim), lim)
+
+
+def _torque_law(pa: np.ndarray, lp: np.ndarray, t: float, state: np.ndarray, out: np.ndarray) -> float:
+    """u = law(pa, lp, t, state, out): the law named by lp[0] (see the module docstring)."""
+    out[0] = np.nan
+    out[1] = np.nan
+    out[2] = np.nan
+    out[3] = np.nan
+    out[4] = np.inf
+    out[5] = 0.0
+    kind = int(lp[0])
+    if kind == CONSTANT:
+        return lp[1]
+    if kind == REGULATOR:
+        return _regulator(pa, lp, t, state, out)
+    if kind == TRACKER:
+        return _tracker(pa, lp, t, state, out)
+    out[5] = 1.0
+    return np.nan
+
+
+@lru_cache(maxsize=None)
+def law_kernel():
+    """The compiled torque law (compiled, or loaded from the on-disk cache, on first use)."""
+    return jit(LAW_SIGNATURE)(_torque_law)
+
+
+def _limit(torque_limit: float | None) -> float:
+    return np.inf if torque_limit is None else float(torque_limit)
+
+
+def constant_law(torque: float) -> tuple:
+    """(kernel, parameters) of u = torque."""
+    return law_kernel(), np.array([CONSTANT, float(torque)])
+
+
+def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float, t_ref0: float, target) -> tuple:
+    """(kernel, parameters) of the stance regulator with gain k and reference ``target``."""
+    head = [REGULATOR, 0.0, *np.asarray(k, dtype=float), _limit(torque_limit), float(singular_tol), float(t_ref0)]
+    if isinstance(target, Orbit):
+        eq = target.equilibrium
+        head[1] = TARGET_ORBIT
+        tail = [eq.theta1, target.phi, target.k, target.k**2, eq.omega0, target.quarter, target.phase]
+    elif isinstance(target, Approach):
+        eq = target.equilibrium
+        head[1] = TARGET_APPROACH
+        tail = [eq.theta1, eq.theta2, target.t0, *np.asarray(target.start, dtype=float), target.tau]
+    elif isinstance(target, Equilibrium):
+        head[1] = TARGET_EQUILIBRIUM
+        tail = [target.theta1, target.theta2]
+    else:
+        return None
+    return law_kernel(), np.array(head + [float(v) for v in tail])
+
+
+def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_takeoff: float, T: float,
+                coefficients: np.ndarray) -> tuple:
+    """(kernel, parameters) of computed-torque tracking of theta2_d(s) = sum_i c_i s^i, s = (t - t_takeoff)/T."""
+    from numpy.polynomial import Polynomial
+
+    poly = Polynomial(np.asarray(coefficients, dtype=float))
+    d1 = poly.deriv()
+    d2 = d1.deriv()
+    arr = [TRACKER, float(alpha1), float(alpha2), _limit(torque_limit), float(t_takeoff), float(T)]
+    for c in (poly.coef, d1.coef, d2.coef):
+        arr += [float(len(c)), *map(float, c)]
+    return law_kernel(), np.array(arr)
+
+
+def plan_power_coefficients(plan) -> np.ndarray:
+    """theta2_d of a `FlightPlan` as power-basis coefficients in s = (t - t_takeoff) / T.
+
+    Read from the plan's numpy ``Polynomial`` (``plan.poly``, converted to its default
+    domain) when it has one, else from ``plan.power_coefficients``.
+    """
+    poly = getattr(plan, "poly", None)
+    if poly is not None:
+        return np.asarray(poly.convert().coef, dtype=float)
+    return np.asarray(plan.power_coefficients, dtype=float)
+
+
+def plan_law(tracker, plan) -> tuple:
+    """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``plan``."""
+    return tracker_law(tracker.alpha1, tracker.alpha2, tracker.torque_limit, plan.t_takeoff, plan.T,
+                       plan_power_coefficients(plan))

@@ -1,0 +1,474 @@
+"""A compiled Dormand-Prince 5(4) integrator for one continuous phase, with dense output and events.
+
+This is scipy's ``RK45`` (the reference method of `twolink.sim.hybrid`) and the event and
+``t_eval`` logic of ``solve_ivp`` written in numba, step for step: the same initial step
+selection (Hairer, Norsett & Wanner, Sec. II.4), the same error norm and step-size
+controller, the same 4th-order dense output (scipy's own coefficient arrays), guards
+located by the same Brent method (scipy's ``brentq``, xtol = rtol = 4 eps) on the dense
+interpolant between two accepted steps, directional and terminal. It therefore reproduces
+the reference to rounding error and returns to Python only at a located event, at the end
+of the phase, at the work budget, or after ``chunk_steps`` steps (for progress reports).
+
+The right-hand side is the model's compiled mode dynamics
+(`twolink.model.contact.mode_dynamics_kernel`) with the torque of a compiled control law,
+a numba function of signature `LAW_SIGNATURE` supplied by the controller
+(``controller.compiled_law(mode)``, see `twolink.sim.controller`), so this layer does not
+import the controllers.
+
+Law protocol: ``u = law(pa, lp, t, state, out)`` with ``pa`` the robot parameter array
+(`RobotParameters.array`), ``lp`` the law's parameter array, and ``out`` (length
+`LAW_OUT_SIZE`) receiving the reference (theta1, theta2, dtheta1, dtheta2) in out[0:4]
+(NaN where none), the law's own guard value in out[4] (its ``controller_singular`` guard:
+the run ends where it falls through zero; +inf when it has none) and a failure flag in out[5]
+(non-zero: the law cannot give a torque here; Python then asks the controller for its
+`ControllerFailure`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import types
+from scipy.integrate import RK45
+
+from ..model.contact import mode_dynamics_kernel
+from ..model.jit import jit
+from ..model.parameters import L1, L2, MU_S
+from .events import (
+    GUARD_CONE_MINUS, GUARD_CONE_PLUS, GUARD_FELL_JOINT, GUARD_FELL_TIP, GUARD_LIFTOFF,
+    GUARD_SLIP_STOP, GUARD_TOUCHDOWN,
+)
+
+__all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_start", "phase_advance"]
+
+_F8 = types.float64[::1]
+#: Signature of a compiled control law: u = law(pa, lp, t, state, out).
+LAW_SIGNATURE = types.float64(_F8, _F8, types.float64, _F8, _F8)
+LAW_OUT_SIZE = 6
+_LAW = types.FunctionType(LAW_SIGNATURE)
+
+# Status codes of `phase_advance`.
+RUNNING, FINISHED, EVENT, BUDGET = 0, 1, 2, 3
+STEP_FAILED, LAW_FAILED = -1, -2
+
+# scipy's RK45 tableau, error estimator and dense-output matrix (the reference's own numbers).
+_A = np.ascontiguousarray(RK45.A, dtype=float)
+_B = np.ascontiguousarray(RK45.B, dtype=float)
+_C = np.ascontiguousarray(RK45.C, dtype=float)
+_E = np.ascontiguousarray(RK45.E, dtype=float)
+_P = np.ascontiguousarray(RK45.P, dtype=float)
+_N_STAGES = RK45.n_stages
+_ESTIMATOR_ORDER_PLUS_1 = RK45.error_estimator_order + 1
+_ERROR_EXPONENT = -1.0 / _ESTIMATOR_ORDER_PLUS_1
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
+_EPS = float(np.finfo(float).eps)
+
+# Workspace layout (one float array carries the integrator's state between calls).
+_T, _H, _Y, _F, _NFEV, _NSTEP, _K, _G = 0, 1, 2, 10, 18, 19, 20, 21
+WORKSPACE_BASE = _G
+
+
+@jit
+def _evaluate(law, pa, lp, mode, direction, t, y, out):
+    """(dy, Fx, Fy, u) at (t, y); out receives the law's reference, guard value and failure flag."""
+    u = law(pa, lp, t, y, out)
+    dy, fx, fy = mode_dynamics_kernel(pa, y, u, mode, direction)
+    return dy, fx, fy, u
+
+
+@jit
+def _guard_value(code, pa, direction, y, fx, fy, out):
+    if code == GUARD_TOUCHDOWN:
+        return y[1]
+    if code == GUARD_CONE_PLUS:
+        return pa[MU_S] * fy - fx
+    if code == GUARD_CONE_MINUS:
+        return pa[MU_S] * fy + fx
+    if code == GUARD_SLIP_STOP:
+        return direction * y[4]
+    if code == GUARD_LIFTOFF:
+        return fy
+    y_joint = y[1] + pa[L1] * math.cos(y[2])
+    if code == GUARD_FELL_JOINT:
+        return y_joint
+    if code == GUARD_FELL_TIP:
+        return y_joint - pa[L2] * math.cos(y[2] + y[3])
+    return out[4]
+
+
+@jit
+def _guards_at(law, pa, lp, mode, direction, codes, t, y, out, g):
+    """All guard values at (t, y) into g; False when the law failed there."""
+    _, fx, fy, _ = _evaluate(law, pa, lp, mode, direction, t, y, out)
+    for i in range(codes.size):
+        g[i] = _guard_value(codes[i], pa, direction, y, fx, fy, out)
+    return out[5] == 0.0
+
+
+@jit
+def _rms_norm(x):
+    s = 0.0
+    for v in x:
+        s += v * v
+    return math.sqrt(s) / math.sqrt(x.size)
+
+
+@jit
+def _dense(t_old, h, y_old, Q, t, y):
+    """scipy's RkDenseOutput at t into y."""
+    x = (t - t_old) / h
+    p0 = x
+    p1 = p0 * x
+    p2 = p1 * x
+    p3 = p2 * x
+    for i in range(y.size):
+        y[i] = h * (Q[i, 0] * p0 + Q[i, 1] * p1 + Q[i, 2] * p2 + Q[i, 3] * p3) + y_old[i]
+
+
+@jit
+def _dense_matrix(K, Q):
+    """Q = K^T P, scipy's RkDenseOutput matrix for the last step."""
+    for i in range(Q.shape[0]):
+        for c in range(4):
+            acc = 0.0
+            for j in range(K.shape[0]):
+                acc += K[j, i] * _P[j, c]
+            Q[i, c] = acc
+
+
+@jit
+def _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, t, yb, out):
+    _dense(t_old, h, y_old, Q, t, yb)
+    _, fx, fy, _ = _evaluate(law, pa, lp, mode, direction, t, yb, out)
+    return _guard_value(code, pa, direction, yb, fx, fy, out)
+
+
+@jit
+def _brentq(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xa, xb, yb, out):
+    """Root of one guard on the dense output in [xa, xb]: scipy's brentq (xtol = rtol = 4 eps, 100 iterations)."""
+    xtol = 4.0 * _EPS
+    rtol = 4.0 * _EPS
+    xpre, xcur = xa, xb
+    xblk, fblk, spre, scur = 0.0, 0.0, 0.0, 0.0
+    fpre = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xpre, yb, out)
+    fcur = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xcur, yb, out)
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0:
+        return xcur
+    for _ in range(100):
+        if fpre != 0.0 and fcur != 0.0 and (np.signbit(fpre) != np.signbit(fcur)):
+            xblk = xpre
+            fblk = fpre
+            spre = xcur - xpre
+            scur = spre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre = scur
+                scur = stry
+            else:
+                spre = sbis
+                scur = sbis
+        else:
+            spre = sbis
+            scur = sbis
+        xpre = xcur
+        fpre = fcur
+        if abs(scur) > delta:
+            xcur += scur
+        else:
+            xcur += delta if sbis > 0 else -delta
+        fcur = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xcur, yb, out)
+    return xcur
+
+
+@jit
+def _push(rows_t, rows_y, rows_u, rows_f, rows_r, n, t, y, u, fx, fy, out):
+    """Append one output row, doubling the buffers when full; returns the (possibly new) buffers."""
+    if n == rows_t.size:
+        cap = 2 * rows_t.size
+        nt = np.empty(cap)
+        ny = np.empty((cap, 8))
+        nu = np.empty(cap)
+        nf = np.empty((cap, 2))
+        nr = np.empty((cap, 4))
+        nt[:n] = rows_t
+        ny[:n] = rows_y
+        nu[:n] = rows_u
+        nf[:n] = rows_f
+        nr[:n] = rows_r
+        rows_t, rows_y, rows_u, rows_f, rows_r = nt, ny, nu, nf, nr
+    rows_t[n] = t
+    rows_y[n, :] = y
+    rows_u[n] = u
+    rows_f[n, 0] = fx
+    rows_f[n, 1] = fy
+    rows_r[n, :] = out[0:4]
+    return rows_t, rows_y, rows_u, rows_f, rows_r
+
+
+@jit(
+    types.Tuple((types.int64, _F8, types.float64[:, ::1], _F8, types.float64[:, ::1], types.float64[:, ::1]))(
+        _LAW, _F8, _F8, types.int64, types.int64, types.int64[::1], types.float64, _F8, types.float64,
+        types.float64, types.float64, types.float64, types.float64, _F8,
+    )
+)
+def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol, max_step, dt_sample, ws):
+    """Initialise the workspace ``ws`` for a phase from (t0, y0); returns (status, the start row).
+
+    scipy's RK45 constructor: f0 = f(t0, y0), the initial step of `select_initial_step`, and the
+    guard values at the start (as solve_ivp evaluates them). status is RUNNING or LAW_FAILED.
+    """
+    n = y0.size
+    out = np.empty(LAW_OUT_SIZE)
+    ws[:] = 0.0
+    ws[_T] = t0
+    ws[_Y:_Y + n] = y0
+    rows_t = np.empty(1)
+    rows_y = np.empty((1, 8))
+    rows_u = np.empty(1)
+    rows_f = np.empty((1, 2))
+    rows_r = np.empty((1, 4))
+    f0, fx, fy, u = _evaluate(law, pa, lp, mode, direction, t0, y0, out)
+    rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, 0, t0, y0, u, fx, fy, out)
+    if out[5] != 0.0:
+        return LAW_FAILED, rows_t, rows_y, rows_u, rows_f, rows_r
+    g = ws[_G:_G + codes.size]
+    for i in range(codes.size):
+        g[i] = _guard_value(codes[i], pa, direction, y0, fx, fy, out)
+    ws[_F:_F + n] = f0
+    # select_initial_step (order = error estimator order 4), direction +1
+    interval = abs(t_bound - t0)
+    scale = atol + np.abs(y0) * rtol
+    d0 = _rms_norm(y0 / scale)
+    d1 = _rms_norm(f0 / scale)
+    h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
+    h0 = min(h0, interval)
+    y1 = y0 + h0 * f0
+    f1, _, _, _ = _evaluate(law, pa, lp, mode, direction, t0 + h0, y1, out)
+    ws[_NFEV] = 2.0
+    if out[5] != 0.0:
+        return LAW_FAILED, rows_t, rows_y, rows_u, rows_f, rows_r
+    d2 = _rms_norm((f1 - f0) / scale) / h0
+    if d1 <= 1e-15 and d2 <= 1e-15:
+        h1 = max(1e-6, h0 * 1e-3)
+    else:
+        h1 = (0.01 / max(d1, d2)) ** (1.0 / _ESTIMATOR_ORDER_PLUS_1)
+    ws[_H] = min(100.0 * h0, h1, interval, max_step)
+    # first output sample strictly after t0 (the output grid is k * dt_sample)
+    k = math.floor(t0 / dt_sample)
+    while k * dt_sample <= t0:
+        k += 1
+    while k > 0 and (k - 1) * dt_sample > t0:
+        k -= 1
+    ws[_K] = k
+    return RUNNING, rows_t, rows_y, rows_u, rows_f, rows_r
+
+
+@jit(
+    types.Tuple((
+        types.int64, types.int64, _F8, types.float64[:, ::1], _F8, types.float64[:, ::1], types.float64[:, ::1],
+    ))(
+        _LAW, _F8, _F8, types.int64, types.int64, types.int64[::1], _F8, _F8,
+        types.float64, types.float64, types.float64, types.float64, types.float64, types.float64,
+        types.int64, types.float64, types.float64,
+    )
+)
+def phase_advance(
+    law, pa, lp, mode, direction, codes, dirs, ws, t_bound, t_final, rtol, atol, max_step, dt_sample,
+    chunk_steps, max_rhs_evals, max_steps,
+):
+    """Take up to ``chunk_steps`` accepted RK45 steps from the workspace state.
+
+    Returns (status, event index or -1, rows): output rows (t, state, u, force, reference) at
+    the sample times k * dt_sample passed (strictly before t_final), at t_final when reached,
+    and, for status EVENT, the located event as the last row. ``ws`` then holds the state
+    after the last step (or at the event). The run stops with status BUDGET once the
+    phase's right-hand-side evaluations reach ``max_rhs_evals`` or its steps ``max_steps``.
+    """
+    n = 8
+    ng = codes.size
+    cap = 64
+    rows_t = np.empty(cap)
+    rows_y = np.empty((cap, 8))
+    rows_u = np.empty(cap)
+    rows_f = np.empty((cap, 2))
+    rows_r = np.empty((cap, 4))
+    nrow = 0
+    out = np.empty(LAW_OUT_SIZE)
+    K = np.empty((_N_STAGES + 1, n))
+    Q = np.empty((n, 4))
+    yb = np.empty(n)
+    g_new = np.empty(ng)
+    t = ws[_T]
+    y = ws[_Y:_Y + n].copy()
+    f = ws[_F:_F + n].copy()
+    h_abs = ws[_H]
+    nfev = ws[_NFEV]
+    nstep = ws[_NSTEP]
+    k_sample = ws[_K]
+    g = ws[_G:_G + ng]
+    status = RUNNING
+    event = -1
+    for _ in range(chunk_steps):
+        if t == t_bound:
+            status = FINISHED
+            break
+        # ---- scipy RungeKutta._step_impl
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        if h_abs > max_step:
+            h_abs = max_step
+        elif h_abs < min_step:
+            h_abs = min_step
+        accepted = False
+        rejected = False
+        failed = False
+        y_new = np.empty(n)
+        t_new = t
+        h = 0.0
+        while not accepted:
+            if h_abs < min_step:
+                failed = True
+                break
+            h = h_abs
+            t_new = t + h
+            if t_new - t_bound > 0:
+                t_new = t_bound
+            h = t_new - t
+            h_abs = abs(h)
+            # rk_step
+            K[0] = f
+            for s in range(1, _N_STAGES):
+                dy = np.zeros(n)
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(s):
+                        acc += K[j, i] * _A[s, j]
+                    dy[i] = acc * h
+                ks, _, _, _ = _evaluate(law, pa, lp, mode, direction, t + _C[s] * h, y + dy, out)
+                if out[5] != 0.0:
+                    ws[_T] = t + _C[s] * h
+                    ws[_Y:_Y + n] = y + dy
+                    return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
+                K[s] = ks
+            for i in range(n):
+                acc = 0.0
+                for j in range(_N_STAGES):
+                    acc += K[j, i] * _B[j]
+                y_new[i] = y[i] + h * acc
+            f_new, fx_new, fy_new, _ = _evaluate(law, pa, lp, mode, direction, t + h, y_new, out)
+            if out[5] != 0.0:
+                ws[_T] = t + h
+                ws[_Y:_Y + n] = y_new
+                return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
+            K[_N_STAGES] = f_new
+            nfev += _N_STAGES
+            err = np.empty(n)
+            for i in range(n):
+                acc = 0.0
+                for j in range(_N_STAGES + 1):
+                    acc += K[j, i] * _E[j]
+                scale = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+                err[i] = acc * h / scale
+            error_norm = _rms_norm(err)
+            if error_norm < 1.0:
+                if error_norm == 0.0:
+                    factor = _MAX_FACTOR
+                else:
+                    factor = min(_MAX_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+                if rejected:
+                    factor = min(1.0, factor)
+                h_abs *= factor
+                accepted = True
+            else:
+                h_abs *= max(_MIN_FACTOR, _SAFETY * error_norm ** _ERROR_EXPONENT)
+                rejected = True
+        if failed:
+            status = STEP_FAILED
+            break
+        t_old = t
+        y_old = y
+        t = t_new
+        y = y_new
+        f = f_new
+        nstep += 1
+        finished = t - t_bound >= 0
+        # ---- solve_ivp: events on the accepted step
+        have_dense = False
+        ok = _guards_at(law, pa, lp, mode, direction, codes, t, y, out, g_new)
+        if not ok:
+            ws[_T] = t
+            ws[_Y:_Y + n] = y
+            return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
+        t_end = t
+        y_end = y
+        for e in range(ng):
+            up = g[e] <= 0.0 and g_new[e] >= 0.0
+            down = g[e] >= 0.0 and g_new[e] <= 0.0
+            if (up and dirs[e] > 0) or (down and dirs[e] < 0) or ((up or down) and dirs[e] == 0):
+                if not have_dense:
+                    _dense_matrix(K, Q)
+                    have_dense = True
+                root = _brentq(law, pa, lp, mode, direction, codes[e], t_old, t - t_old, y_old, Q, t_old, t, yb, out)
+                if event < 0 or root < t_end:
+                    event = e
+                    t_end = root
+        g[:] = g_new
+        if event >= 0:
+            y_end = np.empty(n)
+            _dense(t_old, t - t_old, y_old, Q, t_end, y_end)
+            status = EVENT
+        # ---- output samples in (t_old, t_end], before t_final; t_final itself when reached
+        while k_sample * dt_sample <= t_end and k_sample * dt_sample < t_final:
+            if not have_dense:
+                _dense_matrix(K, Q)
+                have_dense = True
+            ts = k_sample * dt_sample
+            _dense(t_old, t - t_old, y_old, Q, ts, yb)
+            _, fx, fy, u = _evaluate(law, pa, lp, mode, direction, ts, yb, out)
+            rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, nrow, ts, yb, u, fx, fy, out)
+            nrow += 1
+            k_sample += 1
+        if t_end >= t_final:
+            if not have_dense:
+                _dense_matrix(K, Q)
+                have_dense = True
+            _dense(t_old, t - t_old, y_old, Q, t_final, yb)
+            _, fx, fy, u = _evaluate(law, pa, lp, mode, direction, t_final, yb, out)
+            rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, nrow, t_final, yb, u, fx, fy, out)
+            nrow += 1
+        if status == EVENT:
+            _, fx, fy, u = _evaluate(law, pa, lp, mode, direction, t_end, y_end, out)
+            rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, nrow, t_end, y_end, u, fx, fy, out)
+            nrow += 1
+            t = t_end
+            y = y_end
+            break
+        if finished:
+            status = FINISHED
+            break
+        if nfev >= max_rhs_evals or nstep >= max_steps:
+            status = BUDGET
+            break
+    ws[_T] = t
+    ws[_H] = h_abs
+    ws[_Y:_Y + n] = y
+    ws[_F:_F + n] = f
+    ws[_NFEV] = nfev
+    ws[_NSTEP] = nstep
+    ws[_K] = k_sample
+    return status, event, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
