@@ -409,7 +409,7 @@ class SimulationSpec(_Spec):
     atol: Positive = 1.0e-10
     max_step: Positive | None = 0.01
     sample_rate: Positive = 200.0
-    method: Literal["RK45", "DOP853", "RK23"] = "RK45"
+    method: Literal["compiled", "RK45", "DOP853", "RK23"] = "compiled"
     max_samples: Annotated[Count, Field(le=MAX_SAMPLES_LIMIT)] = DEFAULT_MAX_SAMPLES
     max_rhs_evals: Annotated[Count, Field(le=MAX_RHS_EVALS_LIMIT)] = DEFAULT_MAX_RHS_EVALS
     max_wall_time: Positive | None = None

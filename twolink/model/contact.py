@@ -110,7 +110,8 @@ def flight_dynamics_kernel(pa: np.ndarray, state: np.ndarray, u: float) -> tuple
     ax = -(b00 * a1 + b01 * a2 + h[0]) / mt
     ay = -(b10 * a1 + b11 * a2 + h[1]) / mt
     dstate = np.empty(8)
-    dstate[0:4] = state[4:8]
+    for i in range(4):
+        dstate[i] = state[4 + i]
     dstate[4] = ax
     dstate[5] = ay
     dstate[6] = a1

@@ -107,6 +107,13 @@ def _guards_at(law, pa, lp, mode, direction, codes, t, y, out, g):
 
 
 @jit
+def _store(ws, at, v):
+    """ws[at:at + v.size] = v (an explicit loop: no slice-assignment machinery to compile)."""
+    for i in range(v.size):
+        ws[at + i] = v[i]
+
+
+@jit
 def _rms_norm(x):
     s = 0.0
     for v in x:
@@ -206,18 +213,24 @@ def _push(rows_t, rows_y, rows_u, rows_f, rows_r, n, t, y, u, fx, fy, out):
         nu = np.empty(cap)
         nf = np.empty((cap, 2))
         nr = np.empty((cap, 4))
-        nt[:n] = rows_t
-        ny[:n] = rows_y
-        nu[:n] = rows_u
-        nf[:n] = rows_f
-        nr[:n] = rows_r
+        for i in range(n):
+            nt[i] = rows_t[i]
+            nu[i] = rows_u[i]
+            for j in range(8):
+                ny[i, j] = rows_y[i, j]
+            for j in range(2):
+                nf[i, j] = rows_f[i, j]
+            for j in range(4):
+                nr[i, j] = rows_r[i, j]
         rows_t, rows_y, rows_u, rows_f, rows_r = nt, ny, nu, nf, nr
     rows_t[n] = t
-    rows_y[n, :] = y
+    for j in range(8):
+        rows_y[n, j] = y[j]
     rows_u[n] = u
     rows_f[n, 0] = fx
     rows_f[n, 1] = fy
-    rows_r[n, :] = out[0:4]
+    for j in range(4):
+        rows_r[n, j] = out[j]
     return rows_t, rows_y, rows_u, rows_f, rows_r
 
 
@@ -235,9 +248,10 @@ def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol
     """
     n = y0.size
     out = np.empty(LAW_OUT_SIZE)
-    ws[:] = 0.0
+    for i in range(ws.size):
+        ws[i] = 0.0
     ws[_T] = t0
-    ws[_Y:_Y + n] = y0
+    _store(ws, _Y, y0)
     rows_t = np.empty(1)
     rows_y = np.empty((1, 8))
     rows_u = np.empty(1)
@@ -250,20 +264,30 @@ def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol
     g = ws[_G:_G + codes.size]
     for i in range(codes.size):
         g[i] = _guard_value(codes[i], pa, direction, y0, fx, fy, out)
-    ws[_F:_F + n] = f0
+    _store(ws, _F, f0)
     # select_initial_step (order = error estimator order 4), direction +1
     interval = abs(t_bound - t0)
-    scale = atol + np.abs(y0) * rtol
-    d0 = _rms_norm(y0 / scale)
-    d1 = _rms_norm(f0 / scale)
+    d0 = 0.0
+    d1 = 0.0
+    for i in range(n):
+        scale = atol + abs(y0[i]) * rtol
+        d0 += (y0[i] / scale) ** 2
+        d1 += (f0[i] / scale) ** 2
+    d0 = math.sqrt(d0) / math.sqrt(n)
+    d1 = math.sqrt(d1) / math.sqrt(n)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, interval)
-    y1 = y0 + h0 * f0
+    y1 = np.empty(n)
+    for i in range(n):
+        y1[i] = y0[i] + h0 * f0[i]
     f1, _, _, _ = _evaluate(law, pa, lp, mode, direction, t0 + h0, y1, out)
     ws[_NFEV] = 2.0
     if out[5] != 0.0:
         return LAW_FAILED, rows_t, rows_y, rows_u, rows_f, rows_r
-    d2 = _rms_norm((f1 - f0) / scale) / h0
+    d2 = 0.0
+    for i in range(n):
+        d2 += ((f1[i] - f0[i]) / (atol + abs(y0[i]) * rtol)) ** 2
+    d2 = math.sqrt(d2) / math.sqrt(n) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
@@ -313,6 +337,8 @@ def phase_advance(
     K = np.empty((_N_STAGES + 1, n))
     Q = np.empty((n, 4))
     yb = np.empty(n)
+    ys = np.empty(n)
+    err = np.empty(n)
     g_new = np.empty(ng)
     t = ws[_T]
     y = ws[_Y:_Y + n].copy()
@@ -351,20 +377,21 @@ def phase_advance(
             h = t_new - t
             h_abs = abs(h)
             # rk_step
-            K[0] = f
+            for i in range(n):
+                K[0, i] = f[i]
             for s in range(1, _N_STAGES):
-                dy = np.zeros(n)
                 for i in range(n):
                     acc = 0.0
                     for j in range(s):
                         acc += K[j, i] * _A[s, j]
-                    dy[i] = acc * h
-                ks, _, _, _ = _evaluate(law, pa, lp, mode, direction, t + _C[s] * h, y + dy, out)
+                    ys[i] = y[i] + acc * h
+                ks, _, _, _ = _evaluate(law, pa, lp, mode, direction, t + _C[s] * h, ys, out)
                 if out[5] != 0.0:
                     ws[_T] = t + _C[s] * h
-                    ws[_Y:_Y + n] = y + dy
+                    _store(ws, _Y, ys)
                     return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
-                K[s] = ks
+                for i in range(n):
+                    K[s, i] = ks[i]
             for i in range(n):
                 acc = 0.0
                 for j in range(_N_STAGES):
@@ -373,11 +400,11 @@ def phase_advance(
             f_new, fx_new, fy_new, _ = _evaluate(law, pa, lp, mode, direction, t + h, y_new, out)
             if out[5] != 0.0:
                 ws[_T] = t + h
-                ws[_Y:_Y + n] = y_new
+                _store(ws, _Y, y_new)
                 return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
-            K[_N_STAGES] = f_new
+            for i in range(n):
+                K[_N_STAGES, i] = f_new[i]
             nfev += _N_STAGES
-            err = np.empty(n)
             for i in range(n):
                 acc = 0.0
                 for j in range(_N_STAGES + 1):
@@ -412,7 +439,7 @@ def phase_advance(
         ok = _guards_at(law, pa, lp, mode, direction, codes, t, y, out, g_new)
         if not ok:
             ws[_T] = t
-            ws[_Y:_Y + n] = y
+            _store(ws, _Y, y)
             return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
         t_end = t
         y_end = y
@@ -427,7 +454,8 @@ def phase_advance(
                 if event < 0 or root < t_end:
                     event = e
                     t_end = root
-        g[:] = g_new
+        for i in range(ng):
+            g[i] = g_new[i]
         if event >= 0:
             y_end = np.empty(n)
             _dense(t_old, t - t_old, y_old, Q, t_end, y_end)
@@ -466,8 +494,8 @@ def phase_advance(
             break
     ws[_T] = t
     ws[_H] = h_abs
-    ws[_Y:_Y + n] = y
-    ws[_F:_F + n] = f
+    _store(ws, _Y, y)
+    _store(ws, _F, f)
     ws[_NFEV] = nfev
     ws[_NSTEP] = nstep
     ws[_K] = k_sample
