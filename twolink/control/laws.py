@@ -209,12 +209,13 @@ def plan_power_coefficients(plan) -> np.ndarray:
     """theta2_d of a `FlightPlan` as power-basis coefficients in s = (t - t_takeoff) / T.
 
     Read from the plan's numpy ``Polynomial`` (``plan.poly``, converted to its default
-    domain) when it has one, else from ``plan.power_coefficients``.
+    domain) when it has one, else from ``plan.power_coefficients`` or ``plan.coefficients``
+    (the planner's power-basis coefficients once it no longer keeps a Polynomial).
     """
     poly = getattr(plan, "poly", None)
     if poly is not None:
         return np.asarray(poly.convert().coef, dtype=float)
-    return np.asarray(plan.power_coefficients, dtype=float)
+    return np.asarray(getattr(plan, "power_coefficients", None) or plan.coefficients, dtype=float)
 
 
 def plan_law(tracker, plan) -> tuple:

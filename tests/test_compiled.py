@@ -1,0 +1,195 @@
+"""The compiled hot path (`twolink.sim.compiled`, `twolink.control.laws`) against its references.
+
+* Jacobi elliptic functions against scipy;
+* each compiled torque law against its Python controller (torque and reference);
+* the compiled simulation against the scipy reference (RK45) on every committed experiment:
+  same outcome and events, event times to 1e-8 s, event and sample states to 1e-7;
+* the reference driver against a direct `solve_ivp` call.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.special import ellipj as scipy_ellipj
+
+from twolink.control.base import ConstantTorque, ZeroTorque
+from twolink.control.elliptic import ellipj
+from twolink.control.stance import Approach, StanceRegulator, design_regulator
+from twolink.control.zero_dynamics import equilibrium, make_orbit
+from twolink.experiment.build import build
+from twolink.experiment.loader import load_spec, sweep_points
+from twolink.model.contact import flight_dynamics
+from twolink.model.parameters import RobotParameters
+from twolink.model.state import Mode, make_state
+from twolink.sim.compiled import LAW_OUT_SIZE
+from twolink.sim.hybrid import SimulationOptions, simulate
+
+P = RobotParameters()
+PHI = math.pi - 0.5
+EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
+EVENT_TIME_TOL = 1e-8  # [s]
+STATE_TOL = 1e-7  # [m, rad, m/s, rad/s]
+
+
+def test_ellipj_matches_scipy():
+    rng = np.random.default_rng(1)
+    ms = np.r_[0.0, 1e-12, 1e-9, 2e-9, 0.01, 0.5, 0.99, 0.9999999999, 1.0, rng.uniform(0, 1, 60)]
+    us = np.r_[0.0, 1e-3, -2.0, rng.uniform(-40, 40, 30)]
+    worst = 0.0
+    for m in ms:
+        for u in us:
+            worst = max(worst, float(np.max(np.abs(np.array(ellipj(u, m)) - np.array(scipy_ellipj(u, m))))))
+    assert worst < 1e-12
+    assert all(math.isnan(v) for v in ellipj(0.3, 1.5))
+
+
+def _law_value(controller, mode, t, state):
+    kernel, lp = controller.compiled_law(mode)
+    out = np.empty(LAW_OUT_SIZE)
+    u = kernel(P.array, lp, float(t), np.ascontiguousarray(state, dtype=float), out)
+    return u, out
+
+
+def _random_states(n: int, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    eq = equilibrium(P, PHI)
+    out = []
+    for _ in range(n):
+        s = eq.state() + np.r_[0.0, 0.0, rng.normal(0, 0.3, 2), rng.normal(0, 1.0, 4)]
+        s[3] += 2 * math.pi * rng.integers(-1, 2)  # angle wrapping of the error
+        out.append(s)
+    return out
+
+
+@pytest.mark.parametrize("target", ["orbit", "equilibrium", "approach"])
+def test_regulator_law_matches_python(target):
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    ref = {
+        "orbit": make_orbit(P, PHI, 0.4, 1.3),
+        "equilibrium": eq,
+        "approach": Approach(eq, 0.7, np.array([eq.theta1 + 0.2, eq.theta2 - 0.3, 0.5, -0.4]), 0.25),
+    }[target]
+    for limit in (None, 40.0):
+        reg = StanceRegulator(P, design, ref, torque_limit=limit, t_ref0=0.2)
+        for i, s in enumerate(_random_states(20, 3)):
+            t = 0.37 * i
+            u, out = _law_value(reg, Mode.STANCE, t, s)
+            assert u == pytest.approx(reg(t, s, Mode.STANCE), rel=1e-12, abs=1e-9)
+            np.testing.assert_allclose(out[:4], reg.reference(t, Mode.STANCE), rtol=0, atol=1e-12)
+            assert out[5] == 0.0
+
+
+def test_regulator_law_fails_where_python_raises():
+    eq = equilibrium(P, PHI)
+    reg = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), eq, singular_tol=1e9)
+    u, out = _law_value(reg, Mode.STANCE, 0.0, eq.state())
+    assert out[5] != 0.0 and math.isnan(u) and out[4] < 0
+
+
+def test_constant_laws():
+    for c, value in ((ZeroTorque(), 0.0), (ConstantTorque(7.5), 7.5)):
+        u, out = _law_value(c, Mode.FLIGHT, 0.3, make_state(y=1.0))
+        assert u == value and np.isnan(out[:4]).all() and out[4] == np.inf
+
+
+@pytest.fixture(scope="module")
+def hop_runs():
+    """hop.yaml on both paths, with the controllers (their flight plans) kept."""
+    spec = load_spec(EXPERIMENTS / "hop.yaml")
+    runs = {}
+    for method in ("RK45", "compiled"):
+        s = build(spec)
+        runs[method] = (s, simulate(s.params, s.controller, s.initial_state, replace(s.options, method=method)))
+    return runs
+
+
+def test_tracker_law_matches_python(hop_runs):
+    setup, _ = hop_runs["compiled"]
+    hop = setup.controller
+    assert hop.plans, "the hop took off"
+    plan = hop.plans[0]
+    hop._plan = plan  # the controller in its flight phase
+    try:
+        rng = np.random.default_rng(5)
+        for s in _random_states(15, 7):
+            t = plan.t_takeoff + plan.T * rng.uniform(-0.2, 1.2)  # also outside the plan
+            u, out = _law_value(hop, Mode.FLIGHT, t, s)
+            assert u == pytest.approx(hop(t, s, Mode.FLIGHT), rel=1e-10, abs=1e-8)
+            np.testing.assert_allclose(out[:4], hop.reference(t, Mode.FLIGHT), rtol=1e-12, atol=1e-12)
+    finally:
+        hop._plan = None
+
+
+def _assert_same_run(ref, fast):
+    assert fast.outcome == ref.outcome
+    assert [e.kind for e in fast.events] == [e.kind for e in ref.events]
+    for a, b in zip(ref.events, fast.events):
+        assert (b.mode_before, b.mode_after) == (a.mode_before, a.mode_after)
+        assert abs(b.t - a.t) <= EVENT_TIME_TOL, (a.kind, a.t, b.t)
+        np.testing.assert_allclose(b.state, a.state, rtol=0, atol=STATE_TOL)
+    assert len(fast) == len(ref)
+    np.testing.assert_allclose(fast.t, ref.t, rtol=0, atol=EVENT_TIME_TOL)
+    np.testing.assert_allclose(fast.state, ref.state, rtol=0, atol=STATE_TOL)
+    assert fast.mode == ref.mode
+
+
+def _committed_runs():
+    """(id, spec) of every simulation the committed experiments make (sweeps: every point)."""
+    out = []
+    for path in sorted(EXPERIMENTS.glob("*.yaml")):
+        spec = load_spec(path)
+        if spec.kind == "simulate":
+            out.append((path.stem, spec))
+        elif spec.kind == "sweep":
+            out += [(f"{path.stem}[{i}]", pt) for i, pt in enumerate(sweep_points(spec, str(path)))]
+    return out
+
+
+COMMITTED = _committed_runs()
+
+
+def test_every_committed_simulation_is_compared():
+    names = {n.split("[")[0] for n, _ in COMMITTED}
+    simulating = {p.stem for p in EXPERIMENTS.glob("*.yaml") if load_spec(p).kind in ("simulate", "sweep")}
+    assert names == simulating and {"drop", "slide", "hop", "hop-soft-landing", "hop-amplitudes"} <= names
+
+
+@pytest.mark.parametrize("name,spec", COMMITTED, ids=[n for n, _ in COMMITTED])
+def test_compiled_reproduces_reference(name, spec, hop_runs):
+    if name == "hop":
+        (_, ref), (_, fast) = hop_runs["RK45"], hop_runs["compiled"]
+    else:
+        runs = []
+        for method in ("RK45", "compiled"):
+            s = build(spec)
+            runs.append(simulate(s.params, s.controller, s.initial_state, replace(s.options, method=method)))
+        ref, fast = runs
+    _assert_same_run(ref, fast)
+
+
+def test_reference_driver_is_solve_ivp():
+    """A passive fall to touchdown: the stepped reference gives solve_ivp's event and samples."""
+    s0 = make_state(y=0.3, theta1=0.81, theta2=1.02, dtheta1=1.0)
+    opts = SimulationOptions(t_final=0.6, method="RK45")
+    traj = simulate(P, ZeroTorque(), s0, opts)
+    touchdown = next(e for e in traj.events if e.kind == "touchdown")
+
+    def foot(t, y):
+        return y[1]
+
+    foot.terminal, foot.direction = True, -1.0
+    grid = np.arange(0.0, opts.t_final + 0.5 / opts.sample_rate, 1.0 / opts.sample_rate)
+    t_eval = np.append(grid[(grid > 0) & (grid < opts.t_final)], opts.t_final)
+    sol = solve_ivp(lambda t, y: flight_dynamics(P, y, 0.0)[0], (0.0, opts.t_final), s0, t_eval=t_eval,
+                    events=[foot], rtol=opts.rtol, atol=opts.atol)
+    assert touchdown.t == pytest.approx(sol.t_events[0][0], abs=1e-14)
+    flight_rows = [i for i, m in enumerate(traj.mode) if m is Mode.FLIGHT]
+    np.testing.assert_allclose(traj.t[flight_rows][1:-1], sol.t, rtol=0, atol=0)
+    np.testing.assert_allclose(traj.state[flight_rows][1:-1], sol.y.T, rtol=0, atol=1e-14)
