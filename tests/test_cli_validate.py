@@ -200,7 +200,7 @@ def test_missing_required_key(tmp_path: Path) -> None:
          "controller.singular_tol: must be > 0"),
         ("t_final: 2.0", "t_final: 0", "simulation.t_final: must be > 0 (got 0)"),
         ("t_final: 2.0", "t_final: -1.5", "simulation.t_final: must be > 0 (got -1.5)"),
-        ("t_final: 2.0", "method: euler", "simulation.method: must be one of 'RK45', 'DOP853' or 'RK23'"),
+        ("t_final: 2.0", "method: euler", "simulation.method: must be one of 'compiled', 'RK45', 'DOP853' or 'RK23'"),
         ("type: hop", "type: pid", "controller.type: must be one of 'zero', 'constant', 'regulator', 'hop'"),
         ("orbit: {amplitude: 0.2}", "poles: [-5, -5, 1, -5]", "controller.poles[2]: must be < 0 (got 1)"),
         ("orbit: {amplitude: 0.2}", "orbit: {amplitude: pi}", "controller.orbit.amplitude: must be in [0, pi)"),
