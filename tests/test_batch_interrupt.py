@@ -16,7 +16,7 @@ name: {name}
 kind: sweep
 initial: {{equilibrium: true}}
 controller: {{type: regulator, orbit: {{amplitude: 0.15}}}}
-simulation: {{t_final: 3.0}}
+simulation: {{t_final: 3.0, method: RK45}}  # the scipy reference: slow enough to be interrupted mid-run
 sweep: {{parameter: robot.m1, values: [1.5, 2.0, 2.5, 3.0, 3.5, 4.0]}}
 outputs: {{recording: false}}
 """
