@@ -206,16 +206,15 @@ def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_take
 
 
 def plan_power_coefficients(plan) -> np.ndarray:
-    """theta2_d of a `FlightPlan` as power-basis coefficients in s = (t - t_takeoff) / T.
+    """theta2_d of a `FlightPlan` as power-basis coefficients in s = (t - t_takeoff) / T (ascending).
 
-    Read from the plan's numpy ``Polynomial`` (``plan.poly``, converted to its default
-    domain) when it has one, else from ``plan.power_coefficients`` or ``plan.coefficients``
-    (the planner's power-basis coefficients once it no longer keeps a Polynomial).
+    ``plan.power_coefficients``; from a plan that only has a numpy ``Polynomial``
+    (``plan.poly``), its coefficients in the default domain.
     """
-    poly = getattr(plan, "poly", None)
-    if poly is not None:
-        return np.asarray(poly.convert().coef, dtype=float)
-    return np.asarray(getattr(plan, "power_coefficients", None) or plan.coefficients, dtype=float)
+    coefficients = getattr(plan, "power_coefficients", None)
+    if coefficients is not None:
+        return np.asarray(coefficients, dtype=float)
+    return np.asarray(plan.poly.convert().coef, dtype=float)
 
 
 def plan_law(tracker, plan) -> tuple:
