@@ -8,6 +8,18 @@ from twolink.model.state import make_state
 from twolink.sim.hybrid import SimulationOptions, simulate
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_code_ready():
+    """Compile or load the numba kernels once, before tests start subprocesses that need them.
+
+    Otherwise, after a source change, every CLI subprocess compiles them itself, and a test
+    that interrupts one mid-compile sees llvmlite's ignored-exception traceback.
+    """
+    from twolink.control.laws import warm_up
+
+    warm_up()
+
+
 @pytest.fixture(scope="session")
 def params() -> RobotParameters:
     return RobotParameters()

@@ -24,10 +24,10 @@ from functools import lru_cache
 import numpy as np
 
 from ..model.contact import flight_joint_response_kernel
+from ..model.dynamics import mass_matrix_and_bias_kernel
 from ..model.jit import jit
-from ..sim.compiled import LAW_SIGNATURE
+from ..sim.controller import LAW_SIGNATURE
 from .elliptic import ellipj
-from .stance import Approach, decoupling_and_alpha_kernel
 from .zero_dynamics import Equilibrium, Orbit
 
 # Law ids (lp[0]).
@@ -38,6 +38,21 @@ TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH = 0, 1, 2
 REGULATOR_TARGET = 9
 #: Start of the polynomial blocks in a tracker's array.
 TRACKER_POLY = 6
+
+
+@jit
+def decoupling_and_alpha_kernel(pa: np.ndarray, state: np.ndarray) -> tuple[float, float]:
+    """`twolink.control.stance.decoupling_and_alpha` on the parameter array and the full 8-state (compiled).
+
+    M_t and h_t depend only on (theta1, theta2, dtheta1, dtheta2), so the 8-state is used as is.
+    """
+    M, h = mass_matrix_and_bias_kernel(pa, state)
+    det = M[2, 2] * M[3, 3] - M[2, 3] * M[3, 2]
+    # c M^{-1} = (2, 1) adj(M) / det
+    r0 = (2.0 * M[3, 3] - M[3, 2]) / det
+    r1 = (-2.0 * M[2, 3] + M[2, 2]) / det
+    beta = r1
+    return beta, (r0 * h[2] + r1 * h[3]) / beta
 
 
 @jit
@@ -173,16 +188,19 @@ def constant_law(torque: float) -> tuple:
 
 
 def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float, t_ref0: float, target) -> tuple:
-    """(kernel, parameters) of the stance regulator with gain k and reference ``target``."""
+    """(kernel, parameters) of the stance regulator with gain k and reference ``target``.
+
+    ``target``: an `Orbit`, an `Equilibrium`, or ``("approach", [theta1_e, theta2_e, t0,
+    theta1_0, theta2_0, dtheta1_0, dtheta2_0, tau])`` for a `twolink.control.stance.Approach`.
+    """
     head = [REGULATOR, 0.0, *np.asarray(k, dtype=float), _limit(torque_limit), float(singular_tol), float(t_ref0)]
     if isinstance(target, Orbit):
         eq = target.equilibrium
         head[1] = TARGET_ORBIT
         tail = [eq.theta1, target.phi, target.k, target.k**2, eq.omega0, target.quarter, target.phase]
-    elif isinstance(target, Approach):
-        eq = target.equilibrium
+    elif isinstance(target, tuple) and target[0] == "approach":
         head[1] = TARGET_APPROACH
-        tail = [eq.theta1, eq.theta2, target.t0, *np.asarray(target.start, dtype=float), target.tau]
+        tail = list(target[1])
     elif isinstance(target, Equilibrium):
         head[1] = TARGET_EQUILIBRIUM
         tail = [target.theta1, target.theta2]
@@ -221,3 +239,36 @@ def plan_law(tracker, plan) -> tuple:
     """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``plan``."""
     return tracker_law(tracker.alpha1, tracker.alpha2, tracker.torque_limit, plan.t_takeoff, plan.T,
                        plan_power_coefficients(plan))
+
+
+def warm_up() -> None:
+    """Compile (or load from the on-disk cache) the numba code of both integrators and this law.
+
+    A process that starts workers (a batch, a test session) can call this once first, so
+    that the workers load the cached machine code instead of each compiling it.
+    """
+    from ..model.contact import flight_dynamics, flight_joint_response, slide_dynamics, stance_dynamics
+    from ..model.dynamics import mass_matrix_and_bias
+    from ..model.kinematics import heights
+    from ..model.parameters import RobotParameters
+    from ..sim.hybrid import SimulationOptions, simulate
+
+    class ZeroTorque:  # twolink.control.base.ZeroTorque, without importing it back
+        def __call__(self, t, state, mode):
+            return 0.0
+
+        def compiled_law(self, mode):
+            return constant_law(0.0)
+
+    p = RobotParameters()
+    drop = np.array([0.0, 0.3, 0.81, 1.02, 0.0, 0.0, 0.0, 0.0])  # flies, lands, slides, sticks, falls
+    for method in ("compiled", "RK45"):
+        simulate(p, ZeroTorque(), drop, SimulationOptions(t_final=1.0, method=method))
+    heights(p, drop)
+    heights(p, np.tile(drop, (2, 1)).T)
+    mass_matrix_and_bias(p, drop)
+    stance_dynamics(p, drop, 0.0)
+    slide_dynamics(p, drop, 0.0, 1)
+    flight_dynamics(p, drop, 0.0)
+    flight_joint_response(p, drop)
+    decoupling_and_alpha_kernel(p.array, drop)

@@ -27,12 +27,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.dynamics import mass_matrix_and_bias, mass_matrix_and_bias_kernel
-from ..model.jit import jit
+from ..model.dynamics import mass_matrix_and_bias
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.events import GUARD_LAW, Guard
 from ..sim.controller import ControllerFailure
+from .laws import decoupling_and_alpha_kernel, regulator_law
 from .zero_dynamics import Equilibrium, Orbit
 
 
@@ -43,21 +43,6 @@ def pinned_terms(p: RobotParameters, x: np.ndarray) -> tuple[np.ndarray, np.ndar
     state[6:8] = x[2:4]
     M, h = mass_matrix_and_bias(p, state)
     return M[2:4, 2:4], h[2:4]
-
-
-@jit
-def decoupling_and_alpha_kernel(pa: np.ndarray, state: np.ndarray) -> tuple[float, float]:
-    """`decoupling_and_alpha` on the parameter array and the full 8-state (compiled).
-
-    M_t and h_t depend only on (theta1, theta2, dtheta1, dtheta2), so the 8-state is used as is.
-    """
-    M, h = mass_matrix_and_bias_kernel(pa, state)
-    det = M[2, 2] * M[3, 3] - M[2, 3] * M[3, 2]
-    # c M^{-1} = (2, 1) adj(M) / det
-    r0 = (2.0 * M[3, 3] - M[3, 2]) / det
-    r1 = (-2.0 * M[2, 3] + M[2, 2]) / det
-    beta = r1
-    return beta, (r0 * h[2] + r1 * h[3]) / beta
 
 
 def decoupling_and_alpha(p: RobotParameters, x: np.ndarray) -> tuple[float, float]:
@@ -217,7 +202,7 @@ class StanceRegulator:
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         x = pinned_state(state)
-        beta, a = decoupling_and_alpha_kernel(self.p.array, np.asarray(state, dtype=float))
+        beta, a = decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(state, dtype=float))
         if abs(beta) < self.singular_tol:
             raise ControllerFailure(
                 "controller_singular",
@@ -237,14 +222,17 @@ class StanceRegulator:
 
     def compiled_law(self, mode: Mode) -> tuple | None:
         """(kernel, parameters) of this law for the compiled integrator (`twolink.control.laws`)."""
-        from .laws import regulator_law
-
-        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, self.target)
+        if isinstance(self.target, Approach):
+            a = self.target
+            target = ("approach", [a.equilibrium.theta1, a.equilibrium.theta2, a.t0, *a.start, a.tau])
+        else:
+            target = self.target
+        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, target)
 
     def guards(self, mode: Mode) -> list[Guard]:
         """Located event: |beta| falling to singular_tol ends the run as ``controller_singular``."""
         def g(t: float, s: np.ndarray) -> float:
-            return abs(decoupling_and_alpha_kernel(self.p.array, np.asarray(s, dtype=float))[0]) - self.singular_tol
+            return abs(decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(s, dtype=float))[0]) - self.singular_tol
 
         return [Guard("controller_singular", g, -1.0, code=GUARD_LAW)]
 

@@ -148,7 +148,7 @@ def stance_dynamics(
     The angular rows give M_tt theta'' = (0, u) - h_t; the translational rows then give
     F = M_xt theta'' + h_x, the force needed for zero foot acceleration.
     """
-    d, fx, fy = stance_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u))
+    d, fx, fy = stance_dynamics_kernel(p.array, np.ascontiguousarray(state, dtype=float), float(u))
     return d, (fx, fy)
 
 
@@ -160,7 +160,7 @@ def slide_dynamics(
     Constraint y'' = 0 with normal force Fy and dynamic friction Fx = -mu_d Fy direction.
     Eliminating Fy = M_y. q'' + h_y leaves a 3x3 system in (x'', theta1'', theta2'').
     """
-    d, fx, fy = slide_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u), int(direction))
+    d, fx, fy = slide_dynamics_kernel(p.array, np.ascontiguousarray(state, dtype=float), float(u), int(direction))
     return d, (fx, fy)
 
 
@@ -172,7 +172,7 @@ def flight_dynamics(
     Uses the block structure M = [[mt I, B], [B^T, D]]: the Schur complement
     D - B^T B / mt gives the angular accelerations, then x'' = -(B theta'' + h_x) / mt.
     """
-    d, _, _ = flight_dynamics_kernel(p.array, np.asarray(state, dtype=float), float(u))
+    d, _, _ = flight_dynamics_kernel(p.array, np.ascontiguousarray(state, dtype=float), float(u))
     return d, _ZERO_FORCE
 
 
@@ -182,7 +182,7 @@ def flight_joint_response(p: RobotParameters, state: np.ndarray) -> tuple[float,
     One evaluation of the mass matrix instead of two calls of `flight_dynamics`; used by the
     computed-torque tracker, whose torque is (theta2_d'' - ... - f) / g.
     """
-    return flight_joint_response_kernel(p.array, np.asarray(state, dtype=float))
+    return flight_joint_response_kernel(p.array, np.ascontiguousarray(state, dtype=float))
 
 
 def mode_dynamics(
@@ -190,7 +190,7 @@ def mode_dynamics(
 ) -> tuple[np.ndarray, tuple[float, float]]:
     """Dispatch to the dynamics of ``mode`` (``direction`` is the slip sign in slide)."""
     d, fx, fy = mode_dynamics_kernel(
-        p.array, np.asarray(state, dtype=float), float(u), MODE_CODE[mode], int(direction)
+        p.array, np.ascontiguousarray(state, dtype=float), float(u), MODE_CODE[mode], int(direction)
     )
     return d, ((0.0, 0.0) if mode is Mode.FLIGHT else (fx, fy))
 

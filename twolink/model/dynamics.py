@@ -76,7 +76,7 @@ def mass_matrix_and_bias(p: RobotParameters, state: np.ndarray) -> tuple[np.ndar
     Built from the Jacobians of the point masses: M = sum m_i J_i^T J_i and
     h = sum m_i J_i^T (dJ_i/dt q' + g e_y). Compiled: `mass_matrix_and_bias_kernel`.
     """
-    return mass_matrix_and_bias_kernel(p.array, np.asarray(state, dtype=float))
+    return mass_matrix_and_bias_kernel(p.array, np.ascontiguousarray(state, dtype=float))
 
 
 def mass_matrix(p: RobotParameters, q: np.ndarray) -> np.ndarray:

@@ -35,6 +35,7 @@ from scipy.integrate import RK45
 from ..model.contact import mode_dynamics_kernel
 from ..model.jit import jit
 from ..model.parameters import L1, L2, MU_S
+from .controller import LAW_OUT_SIZE, LAW_SIGNATURE
 from .events import (
     GUARD_CONE_MINUS, GUARD_CONE_PLUS, GUARD_FELL_JOINT, GUARD_FELL_TIP, GUARD_LIFTOFF,
     GUARD_SLIP_STOP, GUARD_TOUCHDOWN,
@@ -43,9 +44,6 @@ from .events import (
 __all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_start", "phase_advance"]
 
 _F8 = types.float64[::1]
-#: Signature of a compiled control law: u = law(pa, lp, t, state, out).
-LAW_SIGNATURE = types.float64(_F8, _F8, types.float64, _F8, _F8)
-LAW_OUT_SIZE = 6
 _LAW = types.FunctionType(LAW_SIGNATURE)
 
 # Status codes of `phase_advance`.

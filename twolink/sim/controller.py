@@ -10,7 +10,12 @@ torque [N m]. It may also provide
   changes its law at landing is consulted with its landing law);
 * ``reference(t, mode)`` — the desired ``(theta1, theta2, dtheta1, dtheta2)`` or ``None``,
   recorded alongside the trajectory;
-* ``guards(mode)`` — extra terminal guards (`twolink.sim.events.Guard`) for a phase.
+* ``guards(mode)`` — extra terminal guards (`twolink.sim.events.Guard`) for a phase;
+* ``compiled_law(mode)`` — ``(law, parameters)``: the same torque law in compiled form for
+  the compiled integrator (`twolink.sim.compiled`), valid until the next ``on_transition`` /
+  ``on_touchdown``; ``law`` is a numba function of signature `LAW_SIGNATURE`,
+  ``u = law(pa, lp, t, state, out)`` (see `twolink.sim.compiled` for ``out``). Without it
+  (or when it returns None) the phase runs on the scipy reference integrator.
 
 The protocol lives with the simulator (the layer that calls it) so that the simulator does
 not import the controllers above it; `twolink.control` implements it.
@@ -21,10 +26,17 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numba import types
 
 from ..model.state import Mode
 
-__all__ = ["Controller", "ControllerFailure"]
+__all__ = ["Controller", "ControllerFailure", "LAW_SIGNATURE", "LAW_OUT_SIZE"]
+
+_F8 = types.float64[::1]
+#: Signature of a compiled control law: u = law(pa, lp, t, state, out), all arrays float64 contiguous.
+LAW_SIGNATURE = types.float64(_F8, _F8, types.float64, _F8, _F8)
+#: Length of a law's ``out`` array: reference (4), the law's guard value, a failure flag.
+LAW_OUT_SIZE = 6
 
 
 class ControllerFailure(Exception):

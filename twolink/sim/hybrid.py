@@ -561,3 +561,4 @@ def simulate(
         if t >= options.t_final:
             break
     return rec.trajectory(events, outcome, message, reason)
+
