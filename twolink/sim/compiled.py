@@ -41,7 +41,7 @@ from .events import (
     GUARD_SLIP_STOP, GUARD_TOUCHDOWN,
 )
 
-__all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_start", "phase_advance"]
+__all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_advance"]
 
 _F8 = types.float64[::1]
 _LAW = types.FunctionType(LAW_SIGNATURE)
@@ -232,33 +232,21 @@ def _push(rows_t, rows_y, rows_u, rows_f, rows_r, n, t, y, u, fx, fy, out):
     return rows_t, rows_y, rows_u, rows_f, rows_r
 
 
-@jit(
-    types.Tuple((types.int64, _F8, types.float64[:, ::1], _F8, types.float64[:, ::1], types.float64[:, ::1]))(
-        _LAW, _F8, _F8, types.int64, types.int64, types.int64[::1], types.float64, _F8, types.float64,
-        types.float64, types.float64, types.float64, types.float64, _F8,
-    )
-)
-def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol, max_step, dt_sample, ws):
-    """Initialise the workspace ``ws`` for a phase from (t0, y0); returns (status, the start row).
+@jit
+def _start(law, pa, lp, mode, direction, codes, t_bound, rtol, atol, max_step, dt_sample, ws, out):
+    """Initialise the workspace for a phase from (t0, y0) = (ws[_T], ws[_Y:_Y + 8]).
 
     scipy's RK45 constructor: f0 = f(t0, y0), the initial step of `select_initial_step`, and the
-    guard values at the start (as solve_ivp evaluates them). status is RUNNING or LAW_FAILED.
+    guard values at the start (as solve_ivp evaluates them). Returns (ok, u, Fx, Fy) at the start.
     """
-    n = y0.size
-    out = np.empty(LAW_OUT_SIZE)
-    for i in range(ws.size):
-        ws[i] = 0.0
-    ws[_T] = t0
-    _store(ws, _Y, y0)
-    rows_t = np.empty(1)
-    rows_y = np.empty((1, 8))
-    rows_u = np.empty(1)
-    rows_f = np.empty((1, 2))
-    rows_r = np.empty((1, 4))
+    n = 8
+    t0 = ws[_T]
+    y0 = ws[_Y:_Y + n].copy()
     f0, fx, fy, u = _evaluate(law, pa, lp, mode, direction, t0, y0, out)
-    rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, 0, t0, y0, u, fx, fy, out)
     if out[5] != 0.0:
-        return LAW_FAILED, rows_t, rows_y, rows_u, rows_f, rows_r
+        return False, u, fx, fy
+    u0, fx0, fy0 = u, fx, fy
+    ref = out[0:4].copy()
     g = ws[_G:_G + codes.size]
     for i in range(codes.size):
         g[i] = _guard_value(codes[i], pa, direction, y0, fx, fy, out)
@@ -281,7 +269,7 @@ def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol
     f1, _, _, _ = _evaluate(law, pa, lp, mode, direction, t0 + h0, y1, out)
     ws[_NFEV] = 2.0
     if out[5] != 0.0:
-        return LAW_FAILED, rows_t, rows_y, rows_u, rows_f, rows_r
+        return False, u0, fx0, fy0
     d2 = 0.0
     for i in range(n):
         d2 += ((f1[i] - f0[i]) / (atol + abs(y0[i]) * rtol)) ** 2
@@ -298,7 +286,9 @@ def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol
     while k > 0 and (k - 1) * dt_sample > t0:
         k -= 1
     ws[_K] = k
-    return RUNNING, rows_t, rows_y, rows_u, rows_f, rows_r
+    for j in range(4):
+        out[j] = ref[j]
+    return True, u0, fx0, fy0
 
 
 @jit(
@@ -307,12 +297,12 @@ def phase_start(law, pa, lp, mode, direction, codes, t0, y0, t_bound, rtol, atol
     ))(
         _LAW, _F8, _F8, types.int64, types.int64, types.int64[::1], _F8, _F8,
         types.float64, types.float64, types.float64, types.float64, types.float64, types.float64,
-        types.int64, types.float64, types.float64,
+        types.int64, types.float64, types.float64, types.boolean,
     )
 )
 def phase_advance(
     law, pa, lp, mode, direction, codes, dirs, ws, t_bound, t_final, rtol, atol, max_step, dt_sample,
-    chunk_steps, max_rhs_evals, max_steps,
+    chunk_steps, max_rhs_evals, max_steps, start,
 ):
     """Take up to ``chunk_steps`` accepted RK45 steps from the workspace state.
 
@@ -321,6 +311,10 @@ def phase_advance(
     and, for status EVENT, the located event as the last row. ``ws`` then holds the state
     after the last step (or at the event). The run stops with status BUDGET once the
     phase's right-hand-side evaluations reach ``max_rhs_evals`` or its steps ``max_steps``.
+
+    With ``start`` the phase begins: (t0, y0) are read from ws[_T] and ws[_Y:_Y + 8], the
+    integrator is initialised (`_start`) and the first row is the start (with status
+    LAW_FAILED when the law cannot give a torque there).
     """
     n = 8
     ng = codes.size
@@ -332,6 +326,15 @@ def phase_advance(
     rows_r = np.empty((cap, 4))
     nrow = 0
     out = np.empty(LAW_OUT_SIZE)
+    if start:
+        ok, u, fx, fy = _start(law, pa, lp, mode, direction, codes, t_bound, rtol, atol, max_step, dt_sample,
+                               ws, out)
+        y_start = ws[_Y:_Y + n].copy()
+        rows_t, rows_y, rows_u, rows_f, rows_r = _push(rows_t, rows_y, rows_u, rows_f, rows_r, nrow, ws[_T],
+                                                       y_start, u, fx, fy, out)
+        nrow += 1
+        if not ok:
+            return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
     K = np.empty((_N_STAGES + 1, n))
     Q = np.empty((n, 4))
     yb = np.empty(n)

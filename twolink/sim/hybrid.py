@@ -385,22 +385,20 @@ def _compiled_phase(
     ws = np.zeros(c.WORKSPACE_BASE + len(guards))
     rtol = max(options.rtol, 100 * _EPS)
     dt = 1.0 / options.sample_rate
-    y0 = np.ascontiguousarray(state, dtype=float)
-    status, *row = c.phase_start(kernel, pa, lp, code, int(direction), codes, float(t0), y0, float(options.t_final),
-                                 rtol, float(options.atol), float(options.max_step), dt, ws)
-    rec.add_block(row[0], row[1], mode, row[2], row[3], row[4])
-    if status == c.LAW_FAILED:
-        rec.blocks.pop()
-        rec.n -= 1
-        _law_failure(controller, float(t0), y0, mode)
+    ws[c._T] = float(t0)
+    ws[c._Y:c._Y + 8] = state
     max_steps = options.max_steps if options.max_steps is not None else 2**62
+    start = True
     while True:
         status, index, *rows = c.phase_advance(
             kernel, pa, lp, code, int(direction), codes, dirs, ws, float(options.t_final), float(options.t_final),
             rtol, float(options.atol), float(options.max_step), dt, COMPILED_CHUNK_STEPS,
             float(options.max_rhs_evals - budget.rhs_evals),
-            float(max_steps - budget.steps),
+            float(max_steps - budget.steps), start,
         )
+        if start and status == c.LAW_FAILED and np.isnan(rows[2][0]):  # no torque at the start: no row
+            _law_failure(controller, float(t0), np.array(state, dtype=float), mode)
+        start = False
         rec.add_block(rows[0], rows[1], mode, rows[2], rows[3], rows[4])
         t = float(ws[c._T])
         y = ws[c._Y:c._Y + 8].copy()
