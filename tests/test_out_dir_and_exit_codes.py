@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 
 from click.testing import CliRunner
@@ -44,6 +45,7 @@ def test_out_at_a_symlink_to_a_run_directory_replaces_the_run_and_keeps_the_link
     target = tmp_path / "runs" / "drop-1"
     assert invoke("run", path, "--out", target).exit_code == 0
     first = json.loads((target / "summary.json").read_text())["provenance"]
+    time.sleep(1.1)  # the provenance timestamp has 1 s resolution, and a compiled drop takes milliseconds
     link = tmp_path / "latest"
     link.symlink_to(target, target_is_directory=True)
     result = invoke("run", path, "simulation.t_final=0.1", "--out", link)
