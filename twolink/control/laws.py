@@ -265,7 +265,6 @@ def warm_up() -> None:
     for method in ("compiled", "RK45"):
         simulate(p, ZeroTorque(), drop, SimulationOptions(t_final=1.0, method=method))
     heights(p, drop)
-    heights(p, np.tile(drop, (2, 1)).T)
     mass_matrix_and_bias(p, drop)
     stance_dynamics(p, drop, 0.0)
     slide_dynamics(p, drop, 0.0, 1)

@@ -63,8 +63,6 @@ def heights(p: RobotParameters, q: np.ndarray) -> tuple[float, float, float]:
     y, th1, th2 = q[1], q[2], q[3]
     if np.ndim(y) == 0:
         y_joint, y_tip = joint_tip_heights(p.l1, p.l2, float(y), float(th1), float(th2))
-    else:
-        y_joint, y_tip = joint_tip_heights(
-            p.l1, p.l2, np.asarray(y, dtype=float), np.asarray(th1, dtype=float), np.asarray(th2, dtype=float)
-        )
+    else:  # the same function, uncompiled: numpy evaluates it on the arrays
+        y_joint, y_tip = joint_tip_heights.py_func(p.l1, p.l2, np.asarray(y), np.asarray(th1), np.asarray(th2))
     return y, y_joint, y_tip

@@ -34,6 +34,7 @@ from scipy.integrate import RK45
 
 from ..model.contact import mode_dynamics_kernel
 from ..model.jit import jit
+from ..model.kinematics import joint_tip_heights
 from ..model.parameters import L1, L2, MU_S
 from .controller import LAW_OUT_SIZE, LAW_SIGNATURE
 from .events import (
@@ -87,11 +88,9 @@ def _guard_value(code, pa, direction, y, fx, fy, out):
         return direction * y[4]
     if code == GUARD_LIFTOFF:
         return fy
-    y_joint = y[1] + pa[L1] * math.cos(y[2])
-    if code == GUARD_FELL_JOINT:
-        return y_joint
-    if code == GUARD_FELL_TIP:
-        return y_joint - pa[L2] * math.cos(y[2] + y[3])
+    if code == GUARD_FELL_JOINT or code == GUARD_FELL_TIP:
+        y_joint, y_tip = joint_tip_heights(pa[L1], pa[L2], y[1], y[2], y[3])
+        return y_joint if code == GUARD_FELL_JOINT else y_tip
     return out[4]
 
 
