@@ -30,8 +30,9 @@ import numpy as np
 from ..model.dynamics import mass_matrix_and_bias
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
-from ..sim.events import Guard
+from ..sim.events import GUARD_LAW, Guard
 from ..sim.controller import ControllerFailure
+from .laws import decoupling_and_alpha_kernel, regulator_law
 from .zero_dynamics import Equilibrium, Orbit
 
 
@@ -50,13 +51,10 @@ def decoupling_and_alpha(p: RobotParameters, x: np.ndarray) -> tuple[float, floa
     beta = c M_t^{-1} e_2 with c = (2, 1); alpha = c M_t^{-1} h_t / beta, so that
     u = alpha(x) + v gives d^2/dt^2(2 theta1 + theta2) = beta(x) v (Section 2.1).
     """
-    Mt, ht = pinned_terms(p, x)
-    det = Mt[0, 0] * Mt[1, 1] - Mt[0, 1] * Mt[1, 0]
-    # c M^{-1} = (2, 1) adj(M) / det
-    r0 = (2.0 * Mt[1, 1] - Mt[1, 0]) / det
-    r1 = (-2.0 * Mt[0, 1] + Mt[0, 0]) / det
-    beta = r1
-    return beta, (r0 * ht[0] + r1 * ht[1]) / beta
+    state = np.zeros(8)
+    state[2:4] = x[0:2]
+    state[6:8] = x[2:4]
+    return decoupling_and_alpha_kernel(p.array, state)
 
 
 def alpha(p: RobotParameters, x: np.ndarray) -> float:
@@ -204,7 +202,7 @@ class StanceRegulator:
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         x = pinned_state(state)
-        beta, a = decoupling_and_alpha(self.p, x)
+        beta, a = decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(state, dtype=float))
         if abs(beta) < self.singular_tol:
             raise ControllerFailure(
                 "controller_singular",
@@ -222,12 +220,21 @@ class StanceRegulator:
     def reference(self, t: float, mode: Mode) -> np.ndarray:
         return self.w(t)
 
+    def compiled_law(self, mode: Mode) -> tuple | None:
+        """(kernel, parameters) of this law for the compiled integrator (`twolink.control.laws`)."""
+        if isinstance(self.target, Approach):
+            a = self.target
+            target = ("approach", [a.equilibrium.theta1, a.equilibrium.theta2, a.t0, *a.start, a.tau])
+        else:
+            target = self.target
+        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, target)
+
     def guards(self, mode: Mode) -> list[Guard]:
         """Located event: |beta| falling to singular_tol ends the run as ``controller_singular``."""
         def g(t: float, s: np.ndarray) -> float:
-            return abs(decoupling_and_alpha(self.p, pinned_state(s))[0]) - self.singular_tol
+            return abs(decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(s, dtype=float))[0]) - self.singular_tol
 
-        return [Guard("controller_singular", g, -1.0)]
+        return [Guard("controller_singular", g, -1.0, code=GUARD_LAW)]
 
 
 @dataclass(frozen=True)
