@@ -80,3 +80,27 @@ def test_counts_include_zero_and_sub_keys_are_checked(tmp_path):
     spec.write_text(slide + "expect:\n  - {metric: event_counts.tuchdown, max: 0}\n")
     result = CliRunner().invoke(main, ["validate", str(spec)])
     assert result.exit_code == 2 and "did you mean 'event_counts.touchdown'" in result.stderr
+
+
+def test_hop_metrics_do_not_count_the_start_in_the_air_as_a_takeoff():
+    """A hop run dropped from 0.3 m: its first take-off is the excited one after the rest, not t = 0."""
+    from test_gait import EQ, P, gait_controller
+
+    from twolink.experiment.metrics import hop_metrics
+    from twolink.sim.hybrid import SimulationOptions, simulate
+
+    ctrl = gait_controller(rest_time=0.5)
+    start = EQ.state()
+    start[1] = 0.3
+    tr = simulate(P, ctrl, start, SimulationOptions(t_final=2.6, max_step=0.01))
+    m = hop_metrics(tr, P, ctrl, EQ)
+    assert tr.events[0].mode_before is None and tr.events[0].t == 0.0
+    assert m["takeoff_time"] == ctrl.plans[0].t_takeoff > tr.events[1].t + 0.5  # after the drop's rest
+    assert m["takeoff_from"] in ("stance", "slide") and m["n"] == 1
+
+
+def test_gait_and_start_outcomes_are_known_outcomes():
+    from twolink.control.hop import HOPS_COMPLETED
+    from twolink.experiment.metrics import SIMULATION_OUTCOMES
+
+    assert {"thrown_off", HOPS_COMPLETED} <= SIMULATION_OUTCOMES

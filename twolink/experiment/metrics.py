@@ -146,7 +146,9 @@ def hop_metrics(
 ) -> dict[str, Any]:
     """Take-off, plan, flight, landing and recovery facts of the hop experiment (Section 3.2)."""
     out: dict[str, Any] = {"hops": len(controller.plans), "landings": len(controller.landings)}
-    takeoffs = [e for e in traj.events if e.mode_after is Mode.FLIGHT and e.mode_before is not Mode.FLIGHT]
+    # a take-off leaves the ground: the start of a run in the air (mode_before None) is none
+    takeoffs = [e for e in traj.events
+                if e.mode_after is Mode.FLIGHT and e.mode_before in (Mode.STANCE, Mode.SLIDE)]
     if not takeoffs:
         out["outcome"] = "slid" if traj.outcome == "completed" and any(
             e.mode_after is Mode.SLIDE for e in traj.events) else (
@@ -320,7 +322,7 @@ SWEEP_METRICS = frozenset({"parameter", "n_points", "point_columns", "outcome_co
 SIMULATION_OUTCOMES = frozenset({
     "completed", "fell", "chattering", "controller_singular", "no_drift_cancellation",
     "integration_failed", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
-    "landed_off_configuration", "landed_not_recovered",
+    "landed_off_configuration", "landed_not_recovered", "thrown_off", "hops_completed",
 })
 
 
