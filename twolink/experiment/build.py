@@ -91,9 +91,11 @@ def build_controller(
     if isinstance(c, HopControllerSpec):
         recover = StanceRegulator(p, design, eq, **kw)
         tracker = ComputedTorque(c.flight.alpha1, c.flight.alpha2, c.torque_limit)
+        gait = {} if c.gait is None else dict(hops=c.gait.hops, gait=c.gait.mode, rest_time=c.gait.rest_time,
+                                              rejoin=c.gait.rejoin)
         return HopController(
             excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance,
-            recovery_time=c.recovery_time,
+            recovery_time=c.recovery_time, **gait,
         ), eq, orbit, design
     return excite, eq, orbit, design
 

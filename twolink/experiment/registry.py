@@ -19,6 +19,7 @@ KINDS: dict[str, Any] = {
     "simulate": "twolink.experiment.kinds.simulate",
     "orbit_forces": "twolink.experiment.kinds.orbit_forces",
     "sweep": "twolink.experiment.kinds.sweep",
+    "gait": "twolink.experiment.kinds.gait",
 }
 _SHIPPED = frozenset(KINDS)
 

@@ -43,11 +43,13 @@ __all__ = [
     "ExperimentSpec",
     "FieldProblems",
     "FlightSpec",
+    "GaitSpec",
     "HopControllerSpec",
     "InitialSpec",
     "OrbitSpec",
     "OutputsSpec",
     "RegulatorControllerSpec",
+    "ReturnMapSpec",
     "RobotSpec",
     "ScanSpec",
     "SimulationSpec",
@@ -351,12 +353,33 @@ class RegulatorControllerSpec(_Spec):
     singular_tol: Positive = 1.0e-6
 
 
+def _rejoin(value: Any) -> Any:
+    if value == "nearest":
+        return value
+    return parse_angle(value)
+
+
+class GaitSpec(_Spec):
+    """Repeated hops (``controller.gait``): ``hops`` cycles, repeated by ``mode``.
+
+    ``rest``: recover toward the equilibrium for ``rest_time`` [s], then excite again (the
+    paper's way); ``continuous``: rejoin the exciting orbit at the landing, at the phase
+    ``rejoin`` (``nearest``, or a fixed orbit phase [rad]).
+    """
+
+    mode: Literal["rest", "continuous"] = "rest"
+    hops: Annotated[Count, Field(le=1000)] = 8
+    rest_time: Annotated[NonNegative, Field(le=1e3)] = 2.0
+    rejoin: Annotated[Union[Literal["nearest"], float], BeforeValidator(_rejoin)] = "nearest"
+
+
 class HopControllerSpec(RegulatorControllerSpec):
-    """Stance regulator plus the flight planner and tracker of Section 2.2."""
+    """Stance regulator plus the flight planner and tracker of Section 2.2 (and a gait of several hops)."""
 
     type: Literal["hop"]  # type: ignore[assignment]
     flight: FlightSpec = Field(default_factory=FlightSpec)
     recovery_time: NonNegative = 0.0
+    gait: GaitSpec | None = None
 
 
 ControllerSpec = Annotated[
@@ -462,6 +485,36 @@ class AnalysisSpec(_Spec):
         default_factory=_default_amplitudes
     )
     scan: ScanSpec = Field(default_factory=ScanSpec)
+
+
+class ReturnMapSpec(_Spec):
+    """Poincaré return-map analysis of a gait (``kind: gait`` only; section: each landing).
+
+    Newton's method from the gait's last landing to ``tol``, its starting Jacobian ``zero``
+    (a fixed-point iteration, enough for a contracting map) or ``finite_difference`` (step
+    ``newton_step``); the Jacobian's eigenvalues at the two ``fd_steps`` (central or forward
+    differences); ``perturbed_starts`` starts at distance ``perturbation`` (max norm) from the
+    fixed point, each iterated ``perturbed_hops`` times; ``cycle_time`` [s] bounds one cycle.
+    """
+
+    enabled: Flag = True
+    tol: Annotated[Positive, Field(ge=1e-12, le=1.0)] = 1.0e-7
+    initial_jacobian: Literal["zero", "finite_difference"] = "zero"
+    newton_step: Annotated[Positive, Field(le=0.1)] = 1.0e-3
+    max_iterations: Annotated[Count, Field(le=200)] = 30
+    fd_steps: Annotated[list[Annotated[Positive, Field(le=0.1)]], Field(min_length=2, max_length=2)] = Field(
+        default_factory=lambda: [1.0e-4, 3.0e-5])
+    central: Flag = False
+    perturbed_starts: Annotated[int, BeforeValidator(_not_bool), Field(ge=0, le=10)] = 2
+    perturbation: Annotated[Positive, Field(le=1.0)] = 1.0e-3
+    perturbed_hops: Annotated[Count, Field(le=50)] = 3
+    cycle_time: Annotated[Positive, Field(le=1e3)] = 6.0
+
+    @model_validator(mode="after")
+    def _distinct_steps(self) -> ReturnMapSpec:
+        if self.fd_steps[0] == self.fd_steps[1]:
+            raise FieldProblems([("fd_steps", "the two steps must differ (their agreement shows convergence)")])
+        return self
 
 
 SWEEP_FORBIDDEN_ROOTS = ("name", "description", "kind", "sweep")
@@ -630,6 +683,7 @@ class ExperimentSpec(_Spec):
     simulation: SimulationSpec = Field(default_factory=SimulationSpec)
     analysis: AnalysisSpec | None = None
     sweep: SweepSpec | None = None
+    return_map: ReturnMapSpec | None = None
     outputs: OutputsSpec = Field(default_factory=OutputsSpec)
     expect: list[Expectation] = Field(default_factory=list)
 
@@ -680,6 +734,13 @@ class ExperimentSpec(_Spec):
                         problems.append(("sweep.parameter", message))
         elif self.sweep is not None:
             problems.append(("sweep", "only used with kind: sweep"))
+        if self.kind == "gait":
+            if ctype != "hop":
+                problems.append(("controller.type", f"kind: gait needs a hop controller, not {ctype!r}"))
+            elif self.controller.gait is None:
+                problems.append(("controller.gait", "required for kind: gait"))
+        elif self.return_map is not None:
+            problems.append(("return_map", "only used with kind: gait"))
         if problems:
             raise FieldProblems(problems)
         return self

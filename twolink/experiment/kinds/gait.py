@@ -1,0 +1,526 @@
+"""``kind: gait``: repeated hops, their per-hop table, gait metrics and Poincaré return map (issue 12).
+
+One simulation of the hop controller's gait (``controller.gait``: ``rest`` or ``continuous``,
+``hops: K``) from the spec's initial state; every event gets the index of the hop whose cycle
+it falls in (``detail.hop``; a cycle runs from the previous landing to the hop's own landing,
+events after the last landing of a completed gait have none). Then, with ``return_map``,
+the return map P of the landing section (`twolink.control.return_map`): the fixed point by
+Newton's method from the gait's last landing, the Jacobian's eigenvalues at two
+finite-difference steps, the verdict, and the iterates of P from perturbed starts.
+
+Data files: ``trajectory.parquet``, ``events.json`` (by ``outputs.dataset``) and
+``recording.rrd`` (``outputs.recording``), written by the dataset and recording writers the
+simulate kind uses, over the whole gait; ``gait.json`` always (the per-hop table, the
+take-offs, the gait's landing sections and the return-map analysis). Figures
+(`twolink.outputs.gait_figures`): foot x and COM height over the gait with the hops shaded,
+the per-hop metrics against the hop index, the return map of the main component.
+
+Units: s, m, rad, m/s, rad/s, N m, J.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ...control.flight import dynamic_phase_bounds, geometric_phase, time_of_flight
+from ...control.gait import gait_metrics, hop_events, hop_table
+from ...control.return_map import (
+    SECTION_COORDINATES,
+    SECTION_UNITS,
+    CycleFailure,
+    LandingReturnMap,
+    find_fixed_point,
+    iterate_from,
+    section_coordinates,
+    stability,
+    step_sizes,
+)
+from ...model.dynamics import angular_momentum_com
+from ...model.kinematics import velocities
+from ...model.parameters import RobotParameters
+from ...model.state import Mode
+from ...outputs.report import (
+    ReportParts,
+    controller_rows,
+    format_value,
+    robot_rows,
+    simulation_rows,
+)
+from ...sim.hybrid import simulate
+from ...sim.trajectory import Trajectory
+from ..build import build
+from ..metrics import COMMON_METRICS, SIMULATION_OUTCOMES, common_metrics
+from ..rundir import raise_if_interrupted, read_run_file
+from ..spec import ExperimentSpec
+from .base import BaseKind, Figures, KindResult, RunContext, normalize
+
+__all__ = ["KIND", "GaitKind", "GaitData", "GAIT_METRICS", "label_hops", "takeoff_records", "drift_windows"]
+
+#: Top-level metrics of a gait run (besides `COMMON_METRICS`).
+GAIT_METRICS = frozenset({
+    "hops_requested", "hops_completed", "total_advance", "distance", "duration", "average_speed",
+    "stride_period", "stride_period_std", "stride_period_range", "advance_mean", "advance_std",
+    "advance_range", "work_positive", "work_absolute", "cost_of_transport", "cost_of_transport_absolute",
+    "max_landing_error", "max_advance_error", "min_clearance_foot", "min_clearance_joint",
+    "min_clearance_tip", "max_peak_torque",
+    "fixed_point_converged", "fixed_point_residual", "spectral_radius", "eigenvalue_difference",
+    "return_map_stable", "hops", "return_map",
+})
+_NO_DATASET = "deleted, or the run had outputs.dataset: false"
+_HIDDEN = frozenset({"hops", "return_map"})
+
+
+class GaitData:
+    """A gait run's data as saved: the trajectory, the event records and ``gait.json``."""
+
+    def __init__(self, trajectory: Trajectory, events: list[dict[str, Any]], gait: dict[str, Any]):
+        self.trajectory, self.events, self.gait = trajectory, events, gait
+
+
+# --------------------------------------------------------------------------- analysis
+
+
+def label_hops(traj: Trajectory, landings: Sequence[float], hops_requested: int) -> Trajectory:
+    """``traj`` with ``detail["hop"] = k`` on every event of hop k's cycle (previous landing < t <= landing).
+
+    Events after the last landing belong to the next hop if the gait went on (it failed
+    there), and to none when all ``hops_requested`` hops were completed (the final recovery).
+    """
+    bounds = list(landings)
+    events = []
+    for e in traj.events:
+        k = next((i + 1 for i, t in enumerate(bounds) if e.t <= t), None)
+        if k is None and len(bounds) < hops_requested:
+            k = len(bounds) + 1
+        events.append(e if k is None else replace(e, detail={**e.detail, "hop": k}))
+    return replace(traj, events=events)
+
+
+def drift_windows(p: RobotParameters, n_max: int) -> list[dict[str, Any]]:
+    """For each n = 1..n_max and each j, the interval of p_theta1 T [kg m^2] where Eq. 6 has the solution (n, j).
+
+    Eq. 6 needs D = n psi_g + 2 pi j inside U = (a, b) p_theta1 T (`dynamic_phase_bounds`), so
+    p_theta1 T must lie in (D / b, D / a) (for p_theta1 T > 0). Only windows with D > 0 and
+    p_theta1 T below 10 kg m^2 are listed.
+    """
+    psi = geometric_phase(p)
+    a, b = dynamic_phase_bounds(p, 1.0, 1.0)
+    out = []
+    for n in range(1, n_max + 1):
+        for j in range(-3, 8):
+            D = n * psi + 2.0 * math.pi * j
+            if D > 0 and D / b < 10.0:
+                out.append({"n": n, "j": j, "dynamic_phase": D, "pT_min": D / b, "pT_max": D / a})
+    return out
+
+
+def takeoff_records(traj: Trajectory, p: RobotParameters, plans: Sequence[Any]) -> list[dict[str, Any]]:
+    """Every take-off from the ground (completed hops and a failing one): time, p_theta1, T, p_theta1 T, n."""
+    out = []
+    by_time = {float(pl.t_takeoff): pl for pl in plans}
+    for e in traj.events:
+        if e.mode_after is not Mode.FLIGHT or e.mode_before not in (Mode.STANCE, Mode.SLIDE):
+            continue
+        vy = float(velocities(p, e.state).com[1])
+        T = time_of_flight(p, vy) if vy > 0 else None
+        pt = float(angular_momentum_com(p, e.state))
+        plan = by_time.get(float(e.t))
+        out.append({"hop": e.detail.get("hop"), "t": float(e.t), "from": e.mode_before.value,
+                    "p_theta1": pt, "time_of_flight": T, "p_theta1_T": pt * T if T is not None else None,
+                    "n": plan.n if plan is not None else None, "planned": plan is not None})
+    return out
+
+
+def _jsonable_eigs(lam: np.ndarray) -> list[list[float]]:
+    return [[float(z.real), float(z.imag)] for z in lam]
+
+
+def _main_component(V: np.ndarray | None, w: np.ndarray | None, landings: np.ndarray) -> int:
+    """The section coordinate shown in the return-map figure: the dominant eigenvector's largest
+    entry (scaled by the coordinate's size), else the coordinate that varies most over the gait."""
+    if V is not None and w is not None:
+        v = np.abs(V[:, int(np.argmax(np.abs(w)))])
+        return int(np.argmax(v))
+    if len(landings) >= 2:
+        return int(np.argmax(np.ptp(landings, axis=0) / np.maximum(1.0, np.abs(landings).max(axis=0))))
+    return 0
+
+
+def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray) -> dict[str, Any]:
+    """The return-map analysis of ``spec.return_map`` from the gait's landing sections (rows: hops)."""
+    rm = spec.return_map
+    gait = spec.controller.gait
+    out: dict[str, Any] = {"section": "touchdown of each planned flight, before the impact",
+                           "coordinates": list(SECTION_COORDINATES), "units": list(SECTION_UNITS),
+                           "mode": gait.mode, "rest_time": gait.rest_time if gait.mode == "rest" else None,
+                           "poles": list(spec.controller.poles)}
+    if len(landings) == 0:
+        out.update(status="no_landing", message="no hop landed: the map has no point of the section to start from")
+        return out
+    Pm = LandingReturnMap(setup.params, setup.controller, replace(setup.options, t_final=rm.cycle_time))
+    s0 = landings[-1]
+    jac0 = np.zeros((6, 6)) if rm.initial_jacobian == "zero" else None
+    fp = find_fixed_point(Pm, s0, tol=rm.tol, h=rm.newton_step, jac0=jac0, central=False,
+                          max_iterations=rm.max_iterations)
+    raise_if_interrupted()
+    out["fixed_point"] = {"s": [float(v) for v in fp.s], "residual": fp.residual if math.isfinite(fp.residual) else None,
+                          "tolerance": fp.tolerance, "converged": fp.converged, "evaluations": fp.evaluations,
+                          "iterations": fp.iterations, "method": fp.method, "message": fp.message,
+                          "start": [float(v) for v in s0]}
+    try:
+        P_star = Pm(fp.s)
+        out["fixed_point"]["P"] = [float(v) for v in P_star]
+    except CycleFailure as failure:
+        out["fixed_point"]["P"] = None
+        out["fixed_point"]["P_failure"] = str(failure)
+    V = w = None
+    try:
+        st = stability(Pm, fp.s, steps=tuple(rm.fd_steps), central=rm.central)
+    except CycleFailure as failure:
+        out["stability"] = None
+        out["stability_failure"] = (f"the map is undefined within a finite-difference step of the point "
+                                    f"({failure.outcome}: {failure.message})")
+    else:
+        w, V = np.linalg.eig(st.jacobians[1])
+        out["stability"] = {
+            "at": "fixed point" if fp.converged else "the point where the search stopped",
+            "steps": list(st.steps), "central": rm.central,
+            "step_sizes": [[float(v) for v in step_sizes(fp.s, h)] for h in st.steps],
+            "eigenvalues": [_jsonable_eigs(lam) for lam in st.eigenvalues],
+            "moduli": [[float(abs(z)) for z in lam] for lam in st.eigenvalues],
+            "eigenvalue_difference": st.eigenvalue_difference, "spectral_radius": st.spectral_radius,
+            "stable": st.stable, "verdict": st.verdict,
+        }
+    raise_if_interrupted()
+    comp = _main_component(V, w, landings)
+    out["main_component"] = comp
+    starts = []
+    if fp.converged and V is not None and rm.perturbed_starts > 0:
+        k = int(np.argmax(np.abs(w)))
+        dominant = np.real(V[:, k])
+        rng = np.random.default_rng(12)
+        directions = [("dominant eigenvector", dominant)]
+        directions += [(f"random direction {i}", rng.normal(size=6)) for i in range(1, rm.perturbed_starts)]
+        for label, d in directions[:rm.perturbed_starts]:
+            start = fp.s + rm.perturbation * d / np.max(np.abs(d))
+            conv = iterate_from(Pm, fp.s, start, rm.perturbed_hops)
+            raise_if_interrupted()
+            starts.append({"direction": label, "start": [float(v) for v in conv.start],
+                           "iterates": [[float(v) for v in it] for it in conv.iterates],
+                           "errors": [float(v) for v in conv.errors], "ratios": [float(v) for v in conv.ratios],
+                           "mean_rate": conv.mean_rate, "outcome": conv.outcome})
+    out["perturbed_starts"] = starts
+    out["evaluations"] = Pm.evaluations
+    out["status"] = "analysed"
+    return out
+
+
+def _max_or_none(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    return max(vals) if vals else None
+
+
+def _min_or_none(values: list[float | None]) -> float | None:
+    vals = [v for v in values if v is not None and math.isfinite(v)]
+    return min(vals) if vals else None
+
+
+# --------------------------------------------------------------------------- the kind
+
+
+class GaitKind(BaseKind):
+    """Repeated hops of the hop controller and their Poincaré analysis."""
+
+    name = "gait"
+    shows_progress = True
+    outcomes = SIMULATION_OUTCOMES
+
+    def check(self, spec: ExperimentSpec) -> None:
+        build(spec)
+
+    def metric_names(self, controller: str) -> frozenset[str]:
+        return COMMON_METRICS | GAIT_METRICS
+
+    def run_label(self, controller: str) -> str:
+        return "gait run"
+
+    def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
+        import pyarrow.parquet as pq
+
+        from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
+
+        setup = build(spec)
+        ctrl, p = setup.controller, setup.params
+        K = spec.controller.gait.hops
+        progress = ctx.progress
+        try:
+            shown = progress if progress is not None and progress.enabled else None
+            traj = simulate(p, ctrl, setup.initial_state, setup.options, progress=shown)
+        finally:
+            if progress is not None:
+                progress.close()
+        raise_if_interrupted()
+        breaks = ctrl.law_changes
+        hops = hop_table(traj, p, breaks)
+        gm = gait_metrics(traj, p, hops, breaks)
+        traj = label_hops(traj, [h.t_landing for h in hops], K)
+        landing_rows = [int(np.nonzero(traj.t == land.t)[0][0]) for _, land in hop_events(traj)][:len(hops)]
+        landings = np.array([section_coordinates(traj.state[i], near=traj.state[landing_rows[0]])
+                             for i in landing_rows]) if landing_rows else np.zeros((0, 6))
+        takeoffs = takeoff_records(traj, p, ctrl.plans)
+
+        outcome = traj.outcome
+        if outcome == "completed" and len(hops) < K:
+            outcome = "in_flight" if traj.mode[-1] is Mode.FLIGHT else "stood"
+        message = traj.message
+        if outcome == "completed":
+            message = f"{len(hops)} of {K} hops completed; {traj.message}"
+
+        metrics = common_metrics(traj, p)
+        g = gm.as_dict()
+        g.pop("outcome"), g.pop("message")
+        metrics.update(hops_requested=K, **g)
+        metrics["max_landing_error"] = _max_or_none(
+            [max(h.landing_error_theta1, h.landing_error_theta2) for h in hops])
+        x0 = float(traj.state[0, 0])
+        metrics["max_advance_error"] = (abs(sum(h.advance for h in hops) - (hops[-1].x_landing - x0))
+                                        if hops else None)
+        for part in ("foot", "joint", "tip"):  # lowest over the flights of the gait
+            metrics[f"min_clearance_{part}"] = _min_or_none([getattr(h, f"min_clearance_{part}") for h in hops])
+        metrics["max_peak_torque"] = _max_or_none([h.peak_torque for h in hops])
+        metrics["hops"] = [h.as_dict() for h in hops]
+
+        analysis = None
+        if spec.return_map is not None and spec.return_map.enabled:
+            analysis = return_map_analysis(spec, setup, landings)
+            st = analysis.get("stability") or {}
+            fp = analysis.get("fixed_point") or {}
+            metrics.update(fixed_point_converged=fp.get("converged"), fixed_point_residual=fp.get("residual"),
+                           spectral_radius=st.get("spectral_radius"),
+                           eigenvalue_difference=st.get("eigenvalue_difference"),
+                           return_map_stable=st.get("stable"))
+            metrics["return_map"] = {k: analysis.get(k) for k in ("status", "main_component", "evaluations")}
+
+        gait_record = normalize({
+            "mode": spec.controller.gait.mode, "hops_requested": K, "hops": [h.as_dict() for h in hops],
+            "law_changes": list(breaks), "takeoffs": takeoffs,
+            "landings": landings.tolist(), "landing_times": [h.t_landing for h in hops],
+            "drift_windows": drift_windows(p, spec.controller.flight.n_max),
+            "rejoin_phases": list(ctrl.rejoin_phases), "return_map": analysis,
+            "outcome": outcome, "message": message,
+        })
+        write_json(dest / "gait.json", gait_record)
+        records = normalize(events_records(traj))
+        table = trajectory_table(traj, p)
+        if spec.outputs.dataset:
+            pq.write_table(table, str(dest / "trajectory.parquet"))
+            write_json(dest / "events.json", records)
+        if spec.outputs.recording:
+            from ...outputs.recording import write_recording
+
+            write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
+        saved = GaitData(trajectory_from_table(table, records), records, gait_record)
+        return KindResult(outcome, message, metrics, p.as_dict(), data=saved, events=records)
+
+    def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> GaitData:
+        from ...outputs.dataset import read_json, read_trajectory, trajectory_from_table
+
+        events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
+        table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
+        gait = read_run_file(run_dir, "gait.json", read_json, "deleted")
+        return GaitData(trajectory_from_table(table, events), events, gait)
+
+    def figures(self, dest: Path, data: GaitData, p: RobotParameters, spec_dict: Mapping[str, Any],
+                summary: Mapping[str, Any]) -> Figures:
+        from ...outputs.gait_figures import gait_motion_figure, per_hop_figure, return_map_figure
+        from ...outputs.figures import save_figure
+
+        g = data.gait
+        figures: Figures = []
+        fig = gait_motion_figure(data.trajectory, p, g["hops"], title=f"{g['mode']} gait: foot and centre of mass")
+        save_figure(fig, dest / "gait_motion.png")
+        figures.append(("Foot x and centre-of-mass height over the whole gait; each hop's flight shaded and "
+                        "numbered, its cycle (previous landing to landing) bounded by dotted lines", "gait_motion.png"))
+        if g["hops"]:
+            fig = per_hop_figure(g["hops"], title="Per-hop metrics")
+            save_figure(fig, dest / "per_hop.png")
+            figures.append(("Per-hop advance, cycle time, flight time, landing error (log scale), joint work and "
+                            "peak torque against the hop index", "per_hop.png"))
+        rm = g.get("return_map")
+        if rm and rm.get("status") == "analysed":
+            fig = return_map_figure(g["landings"], rm, title="Return map at the landing section")
+            save_figure(fig, dest / "return_map.png")
+            c = rm["main_component"]
+            figures.append((f"Return map of the main component {SECTION_COORDINATES[c]} "
+                            f"[{SECTION_UNITS[c]}]: s_(k+1) against s_k for the gait's landings and the "
+                            "perturbed starts, the fixed point and the identity line", "return_map.png"))
+        return figures
+
+    def report_events(self, data: GaitData) -> Sequence[Mapping[str, Any]]:
+        return data.events
+
+    def report_parts(self, summary: Mapping[str, Any], spec_dict: Mapping[str, Any], data: Any) -> ReportParts:
+        c = spec_dict.get("controller") or {}
+        gs = c.get("gait") or {}
+        how = (f"rest {format_value(gs.get('rest_time'))} s at the equilibrium between hops" if gs.get("mode") == "rest"
+               else f"rejoin the orbit at the landing (phase {format_value(gs.get('rejoin'))})")
+        rows = [*controller_rows(summary, spec_dict), ("gait", f"{gs.get('mode')}, {gs.get('hops')} hops; {how}"),
+                *robot_rows(summary, spec_dict), *simulation_rows(spec_dict)]
+        rms = spec_dict.get("return_map")
+        if rms and rms.get("enabled"):
+            rows.append(("return map", f"Newton to {format_value(rms['tol'])} from the last landing "
+                                       f"({rms['initial_jacobian']} starting Jacobian), FD steps "
+                                       f"{format_value(rms['fd_steps'])} ({'central' if rms['central'] else 'forward'}), "
+                                       f"{rms['perturbed_starts']} perturbed starts of "
+                                       f"{format_value(rms['perturbation'])} × {rms['perturbed_hops']} hops"))
+        m = summary.get("metrics") or {}
+        g = data.gait if data is not None else {}
+        sections = [("Per-hop table", _hop_section(m.get("hops") or [])),
+                    ("Gait metrics", _gait_section(m)),
+                    ("Take-offs and the drift cancellation (Eq. 6)", _takeoff_section(g)),
+                    ("Return map", _return_map_section(g.get("return_map"), spec_dict))]
+        return ReportParts(run_rows=rows, sections=sections, hidden_metrics=_HIDDEN)
+
+    def key_metrics(self, summary: Mapping[str, Any]) -> Sequence[str]:
+        return ["hops_completed", "average_speed", "stride_period", "cost_of_transport", "spectral_radius"]
+
+
+# --------------------------------------------------------------------------- report sections
+
+
+def _fv(v: Any, digits: int = 4) -> str:
+    return format_value(v, digits)
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    def cell(c: Any) -> str:
+        return str(c).replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+    lines += ["| " + " | ".join(cell(c) for c in row) + " |" for row in rows]
+    return lines
+
+
+def _hop_section(hops: Sequence[Mapping[str, Any]]) -> list[str]:
+    if not hops:
+        return ["No hop was completed."]
+    rows = [[h["index"], _fv(h["t_takeoff"], 6), _fv(h["t_landing"], 6), h["n"], _fv(h["flight_time"]),
+             _fv(h["cycle_time"]), _fv(h["advance"]), _fv(h["landing_error_theta1"], 3),
+             _fv(h["landing_error_theta2"], 3), _fv(h["min_clearance_foot"]), _fv(h["min_clearance_joint"]),
+             _fv(h["min_clearance_tip"]), _fv(h["peak_torque"]), _fv(h["work_positive"]), _fv(h["work_absolute"])]
+            for h in hops]
+    header = ["hop", "take-off [s]", "landing [s]", "n", "flight [s]", "cycle [s]", "advance [m]",
+              "landing err θ1 [rad]", "landing err θ2 [rad]", "min foot [m]", "min joint [m]", "min tip [m]",
+              "peak |u| [N m]", "W+ [J]", "|W| [J]"]
+    return ["A hop's cycle runs from the previous landing (the start of the run for hop 1) to its own landing; "
+            "the landing error is |θ(landing) − θ(take-off)| mod 2π; the minimum foot clearance is its lowest "
+            "interior minimum in flight (— when it has none); W+ and |W| integrate the positive part and the "
+            "absolute value of the joint power u dθ2/dt over the cycle.", "", *_table(header, rows)]
+
+
+def _gait_section(m: Mapping[str, Any]) -> list[str]:
+    rows = [("hops completed", f"{m.get('hops_completed')} of {m.get('hops_requested')}"),
+            ("total advance (sum of the per-hop advances)", f"{_fv(m.get('total_advance'), 6)} m"),
+            ("distance, first to last landing", f"{_fv(m.get('distance'), 6)} m"),
+            ("duration, first to last landing", f"{_fv(m.get('duration'), 6)} s"),
+            ("average forward speed", f"{_fv(m.get('average_speed'), 6)} m/s"),
+            ("stride period (mean cycle time, hops 2..K)", f"{_fv(m.get('stride_period'), 6)} s"),
+            ("stride period std / range", f"{_fv(m.get('stride_period_std'), 3)} s / {_fv(m.get('stride_period_range'), 3)} s"),
+            ("advance per hop mean (hops 2..K)", f"{_fv(m.get('advance_mean'), 6)} m"),
+            ("advance std / range", f"{_fv(m.get('advance_std'), 3)} m / {_fv(m.get('advance_range'), 3)} m"),
+            ("joint work W+ / |W| (hops 2..K)", f"{_fv(m.get('work_positive'), 6)} J / {_fv(m.get('work_absolute'), 6)} J"),
+            ("cost of transport W+ / (m g d)", _fv(m.get("cost_of_transport"), 6)),
+            ("cost of transport, absolute work |W| / (m g d)", _fv(m.get("cost_of_transport_absolute"), 6))]
+    return ["Averages run over the steady cycles, from the first landing to the last (the first cycle starts "
+            "from the initial state and is left out); d is the foot's advance over that window, m g the weight.",
+            "", *_table(["", ""], rows)]
+
+
+def _takeoff_section(g: Mapping[str, Any]) -> list[str]:
+    tos = g.get("takeoffs") or []
+    if not tos:
+        return ["No take-off."]
+    rows = [[t.get("hop") or "—", _fv(t["t"], 6), t["from"], _fv(t["p_theta1"]), _fv(t["time_of_flight"]),
+             _fv(t["p_theta1_T"]), t["n"] if t["n"] is not None else "none (failed)"] for t in tos]
+    windows = g.get("drift_windows") or []
+    wrows = [[w["n"], w["j"], _fv(w["dynamic_phase"]), f"{_fv(w['pT_min'])} … {_fv(w['pT_max'])}"] for w in windows[:8]]
+    return ["At take-off the flight is fixed by p_θ1 (the angular momentum about the centre of mass) and the time of "
+            "flight T = 2 v_y / g; Eq. 6 asks for a leg rotation −2π n whose dynamic phase n ψ_g + 2π j lies in "
+            "U = (a, b) p_θ1 T, i.e. for p_θ1 T in a window of each (n, j). A take-off outside every window with "
+            "|n| ≤ n_max (or inside but without a leg motion clear of the ground) has no flight plan and ends the gait.",
+            "", *_table(["hop", "t [s]", "from", "p_θ1 [kg m²/s]", "T [s]", "p_θ1 T [kg m²]", "n"], rows),
+            "", "Windows of p_θ1 T in which Eq. 6 has the solution (n, j) (the lowest ones):", "",
+            *_table(["n", "j", "n ψ_g + 2π j [rad]", "p_θ1 T window [kg m²]"], wrows)]
+
+
+def _eig_text(z: Sequence[float]) -> str:
+    re_, im = z
+    return _fv(re_, 6) if abs(im) < 1e-12 else f"{_fv(re_, 6)} {'+' if im >= 0 else '−'} {_fv(abs(im), 6)}i"
+
+
+def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, Any]) -> list[str]:
+    if not rm:
+        return ["Not analysed (no `return_map` section, or `return_map.enabled: false`)."]
+    if rm.get("status") != "analysed":
+        return [f"Not analysed: {rm.get('message')}."]
+    coords = rm["coordinates"]
+    units = rm["units"]
+    out = [f"Section: the {rm['section']}, in s = ({', '.join(coords)}) [{', '.join(units)}] (x left out: the "
+           "dynamics do not depend on it). P maps one landing to the next by simulating one cycle of the gait.", ""]
+    fp = rm["fixed_point"]
+    what = "Fixed point s*" if fp["converged"] else "Where the search stopped (no fixed point found)"
+    out += [f"**{what}** — Newton's method from the gait's last landing: {fp['message']}; residual "
+            f"max |P(s) − s| = {_fv(fp['residual'], 3)} (tolerance {_fv(fp['tolerance'], 3)}), "
+            f"{fp['iterations']} iterations, {fp['evaluations']} evaluations of P.", ""]
+    prow = fp.get("P") or [None] * 6
+    out += _table(["", *coords], [["start (last landing)", *[_fv(v, 7) for v in fp["start"]]],
+                                  ["s", *[_fv(v, 7) for v in fp["s"]]],
+                                  ["P(s)", *[_fv(v, 7) for v in prow]]])
+    out.append("")
+    st = rm.get("stability")
+    if st is None:
+        out += [f"Eigenvalues: not computed — {rm.get('stability_failure')}.", ""]
+    else:
+        h1, h2 = st["steps"]
+        rows = [[i + 1, _eig_text(a), _eig_text(b), _fv(st["moduli"][1][i], 6)]
+                for i, (a, b) in enumerate(zip(*st["eigenvalues"]))]
+        out += [f"Eigenvalues of DP at the {st['at']} by {'central' if st['central'] else 'forward'} differences "
+                f"with steps h · max(1, |s_i|), at two steps (they agree to {_fv(st['eigenvalue_difference'], 3)}):", "",
+                *_table(["#", f"λ (h = {_fv(h1)})", f"λ (h = {_fv(h2)})", "|λ|"], rows), "",
+                f"**Spectral radius {_fv(st['spectral_radius'], 6)}: {st['verdict']}** "
+                f"({'below' if st['stable'] else 'not below'} 1). One eigenvalue is about 0: the flight returns the "
+                "take-off rates with the centre of mass at its take-off height, so the landing's vertical foot "
+                "velocity is fixed by the rest of the state (the image of P is 5-dimensional).", ""]
+    if rm.get("mode") == "rest":
+        poles = rm.get("poles") or []
+        lam = max(poles) if poles else None
+        decay = math.exp(lam * rm["rest_time"]) if lam is not None else None
+        out += [f"For the `rest` gait the map is trivially contracting: after each landing the regulator (poles "
+                f"{_fv(poles)} 1/s) holds the robot near the equilibrium for {_fv(rm['rest_time'])} s before "
+                f"exciting it again from the same orbit phase, so every deviation at the section is multiplied by "
+                f"the regulator's transition matrix over the rest, which decays like a polynomial times "
+                f"exp({_fv(lam)} t) (exp({_fv(lam)} × {_fv(rm['rest_time'])}) = {_fv(decay, 3)}). The spectral radius "
+                "goes to 0 as the rest grows: the gait is the single hop repeated, and its stability says nothing "
+                "about a hopping limit cycle. The `continuous` gait is the interesting case.", ""]
+    starts = rm.get("perturbed_starts") or []
+    if starts:
+        rho = st["spectral_radius"] if st else None
+        rows = [[s["direction"], " → ".join(_fv(e, 3) for e in s["errors"]), " ".join(_fv(r, 3) for r in s["ratios"]),
+                 _fv(s["mean_rate"], 4), s["outcome"]] for s in starts]
+        out += [f"Perturbed starts (distance max |s − s*| per hop; the spectral radius predicts a ratio of "
+                f"{_fv(rho, 4)} per hop along the dominant eigenvector):", "",
+                *_table(["start", "distance from s* per hop", "ratios", "mean ratio", "outcome"], rows), ""]
+    elif fp["converged"]:
+        out += ["No perturbed starts (`return_map.perturbed_starts: 0`, or no eigenvalues).", ""]
+    else:
+        out += ["No perturbed starts: there is no fixed point to perturb.", ""]
+    return out[:-1] if out and out[-1] == "" else out
+
+
+KIND = GaitKind()
