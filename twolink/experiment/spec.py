@@ -43,6 +43,7 @@ __all__ = [
     "ExperimentSpec",
     "FieldProblems",
     "FlightSpec",
+    "GaitSearchSpec",
     "GaitSpec",
     "HopControllerSpec",
     "InitialSpec",
@@ -517,6 +518,22 @@ class ReturnMapSpec(_Spec):
         return self
 
 
+class GaitSearchSpec(_Spec):
+    """Where to look for a gait (``kind: gait`` only): the spec's gait run once for every orbit
+    amplitude [rad] and rejoin phase (``nearest`` or [rad]) of these lists, without outputs."""
+
+    amplitudes: Annotated[list[Amplitude], Field(min_length=1, max_length=50)]
+    rejoin: Annotated[list[Annotated[Union[Literal["nearest"], float], BeforeValidator(_rejoin)]],
+                      Field(min_length=1, max_length=200)]
+
+    @model_validator(mode="after")
+    def _bounded(self) -> GaitSearchSpec:
+        if len(self.amplitudes) * len(self.rejoin) > 1000:
+            raise FieldProblems([("", f"{len(self.amplitudes)} amplitudes × {len(self.rejoin)} phases is more than "
+                                      "1000 runs")])
+        return self
+
+
 SWEEP_FORBIDDEN_ROOTS = ("name", "description", "kind", "sweep")
 
 
@@ -684,6 +701,7 @@ class ExperimentSpec(_Spec):
     analysis: AnalysisSpec | None = None
     sweep: SweepSpec | None = None
     return_map: ReturnMapSpec | None = None
+    gait_search: GaitSearchSpec | None = None
     outputs: OutputsSpec = Field(default_factory=OutputsSpec)
     expect: list[Expectation] = Field(default_factory=list)
 
@@ -739,8 +757,9 @@ class ExperimentSpec(_Spec):
                 problems.append(("controller.type", f"kind: gait needs a hop controller, not {ctype!r}"))
             elif self.controller.gait is None:
                 problems.append(("controller.gait", "required for kind: gait"))
-        elif self.return_map is not None:
-            problems.append(("return_map", "only used with kind: gait"))
+        else:
+            problems += [(key, "only used with kind: gait") for key in ("return_map", "gait_search")
+                         if getattr(self, key) is not None]
         if problems:
             raise FieldProblems(problems)
         return self

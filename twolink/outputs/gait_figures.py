@@ -9,7 +9,8 @@ built without pyplot. `twolink.outputs.figures.save_figure` writes the PNG.
 * `per_hop_figure` - advance, cycle and flight time, landing error, joint work and peak torque
   against the hop index;
 * `return_map_figure` - s_{k+1} against s_k of the main section coordinate for the gait's
-  landings and the perturbed starts, with the fixed point and the identity line.
+  landings and the perturbed starts, with the fixed point and the identity line;
+* `search_figure` - hops completed against the rejoin phase, one line per orbit amplitude.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from ..model.kinematics import positions
 from ..model.parameters import RobotParameters
 from ..sim.trajectory import Trajectory
 
-__all__ = ["gait_motion_figure", "per_hop_figure", "return_map_figure"]
+__all__ = ["gait_motion_figure", "per_hop_figure", "return_map_figure", "search_figure"]
 
 _FLIGHT = {"facecolor": "#8ecae6", "alpha": 0.45}
 
@@ -138,28 +139,71 @@ def return_map_figure(
 ) -> Figure:
     """s_{k+1} against s_k of the main coordinate: the gait's landings, the perturbed starts, s* and the identity.
 
-    Left: everything; right: a window around s* as wide as the perturbed starts reach (or, without
-    them, as the last landings spread), where the iterates close in on the fixed point.
+    Left: everything; right (with perturbed starts): a window around s* as wide as they reach,
+    where the iterates close in on the fixed point.
     """
     c = int(analysis["main_component"])
     name, unit = analysis["coordinates"][c], analysis["units"][c]
     L = np.asarray(landings, dtype=float).reshape(-1, 6)
     s_c = float(analysis["fixed_point"]["s"][c])
     near = [np.asarray(s["iterates"], dtype=float)[:, c] for s in analysis.get("perturbed_starts") or []]
-    spread = max((float(np.max(np.abs(v - s_c))) for v in near), default=0.0)
-    if spread == 0.0 and len(L) >= 2:
-        spread = float(np.max(np.abs(L[-3:, c] - s_c)))
-    half = 1.3 * max(spread, 1e-6 * max(1.0, abs(s_c)))
-    fig = _figure((11.0, 5.4))
-    ax_all, ax_zoom = fig.subplots(1, 2)
-    _return_map_panel(ax_all, L, analysis, c, None, legend=True)
-    _return_map_panel(ax_zoom, L, analysis, c, (s_c - half, s_c + half), legend=False)
-    ax_all.set_title("all iterates", fontsize="medium")
-    ax_zoom.set_title(f"near the {'fixed point' if analysis['fixed_point']['converged'] else 'last point'}"
-                      f" (± {half:.3g} {unit})", fontsize="medium")
-    for ax in (ax_all, ax_zoom):
+    if not near:  # no perturbed starts (no fixed point): one panel with everything
+        fig = _figure((6.4, 5.6))
+        axes = [fig.subplots()]
+        _return_map_panel(axes[0], L, analysis, c, None, legend=True)
+    else:
+        spread = max(float(np.max(np.abs(v - s_c))) for v in near)
+        half = 1.3 * max(spread, 1e-6 * max(1.0, abs(s_c)))
+        fig = _figure((11.0, 5.4))
+        axes = list(fig.subplots(1, 2))
+        _return_map_panel(axes[0], L, analysis, c, None, legend=True)
+        _return_map_panel(axes[1], L, analysis, c, (s_c - half, s_c + half), legend=False)
+        axes[0].set_title("all iterates", fontsize="medium")
+        axes[1].set_title(f"near the fixed point (± {half:.3g} {unit})", fontsize="medium")
+    for ax in axes:
         ax.set_xlabel(f"{name}_k [{unit}]")
         ax.set_ylabel(f"{name}_k+1 [{unit}]")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+_ENDING_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">")
+
+
+def search_figure(rows: Sequence[Mapping[str, Any]], *, title: str | None = None) -> Figure:
+    """Hops completed against the rejoin phase [rad] (``nearest`` drawn left of the numbers), per amplitude.
+
+    The marker says how each run ended (its failure reason, or its outcome).
+    """
+    fig = _figure((9.0, 4.6))
+    ax = fig.subplots()
+    numeric = sorted({float(r["rejoin"]) for r in rows if r["rejoin"] != "nearest"})
+    nearest_x = (numeric[0] - 0.1 * max(numeric[-1] - numeric[0], 1.0)) if numeric else 0.0
+
+    def x_of(r: Mapping[str, Any]) -> float:
+        return nearest_x if r["rejoin"] == "nearest" else float(r["rejoin"])
+
+    endings = sorted({r.get("reason") or r["outcome"] for r in rows})
+    marker = {e: _ENDING_MARKERS[i % len(_ENDING_MARKERS)] for i, e in enumerate(endings)}
+    for a in sorted({r["amplitude"] for r in rows}):
+        sel = sorted((r for r in rows if r["amplitude"] == a), key=x_of)
+        line, = ax.plot([x_of(r) for r in sel], [r["hops_completed"] for r in sel], linewidth=0.8,
+                        label=f"amplitude {a:g} rad")
+        for r in sel:
+            ax.plot([x_of(r)], [r["hops_completed"]], marker=marker[r.get("reason") or r["outcome"]],
+                    color=line.get_color(), linestyle="none", markersize=5)
+    for e in endings:
+        ax.plot([], [], marker=marker[e], color="0.3", linestyle="none", label=e)
+    if any(r["rejoin"] == "nearest" for r in rows):
+        ax.axvline(0.5 * (nearest_x + (numeric[0] if numeric else nearest_x + 1)), color="0.7", linewidth=0.8)
+        ax.annotate("nearest", xy=(nearest_x, 0.0), xycoords=("data", "axes fraction"), ha="center",
+                    va="bottom", fontsize="small")
+    ax.set_xlabel("rejoin phase [rad]")
+    ax.set_ylabel("hops completed")
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="x-small", ncols=2)
     if title:
         fig.suptitle(title)
     return fig

@@ -54,7 +54,7 @@ from ...outputs.report import (
 )
 from ...sim.hybrid import simulate
 from ...sim.trajectory import Trajectory
-from ..build import build
+from ..build import BuildError, build
 from ..metrics import COMMON_METRICS, SIMULATION_OUTCOMES, common_metrics
 from ..rundir import raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
@@ -70,7 +70,7 @@ GAIT_METRICS = frozenset({
     "max_landing_error", "max_advance_error", "min_clearance_foot", "min_clearance_joint",
     "min_clearance_tip", "max_peak_torque",
     "fixed_point_converged", "fixed_point_residual", "spectral_radius", "eigenvalue_difference",
-    "return_map_stable", "hops", "return_map",
+    "return_map_stable", "hops", "return_map", "search_runs", "search_max_hops", "search_endings",
 })
 _NO_DATASET = "deleted, or the run had outputs.dataset: false"
 _HIDDEN = frozenset({"hops", "return_map"})
@@ -152,8 +152,11 @@ def _main_component(V: np.ndarray | None, w: np.ndarray | None, landings: np.nda
     return 0
 
 
-def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray) -> dict[str, Any]:
-    """The return-map analysis of ``spec.return_map`` from the gait's landing sections (rows: hops)."""
+def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray, failed: bool) -> dict[str, Any]:
+    """The return-map analysis of ``spec.return_map`` from the gait's landing sections (rows: hops).
+
+    ``failed``: the gait ended with a failing hop after its last landing.
+    """
     rm = spec.return_map
     gait = spec.controller.gait
     out: dict[str, Any] = {"section": "touchdown of each planned flight, before the impact",
@@ -164,7 +167,18 @@ def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray) 
         out.update(status="no_landing", message="no hop landed: the map has no point of the section to start from")
         return out
     Pm = LandingReturnMap(setup.params, setup.controller, replace(setup.options, t_final=rm.cycle_time))
-    s0 = landings[-1]
+    # the gait's landings are iterates of P: s_(k+1) = P(s_k). Start from the last landing, unless the
+    # gait failed in the cycle after it (P is undefined there): then from the landing nearest a fixed point.
+    steps = np.max(np.abs(np.diff(landings, axis=0)), axis=1) if len(landings) >= 2 else np.zeros(0)
+    if failed and steps.size:
+        k = int(np.argmin(steps))
+        s0 = landings[k]
+        out["start"] = (f"landing {k + 1} of the gait, the one P moves least (max |s_(k+1) - s_k| = "
+                        f"{steps[k]:.3g}): the gait failed in the cycle after its last landing, where P is undefined")
+    else:
+        s0 = landings[-1]
+        out["start"] = f"the gait's last landing (landing {len(landings)})"
+    out["gait_steps"] = [float(v) for v in steps]
     jac0 = np.zeros((6, 6)) if rm.initial_jacobian == "zero" else None
     fp = find_fixed_point(Pm, s0, tol=rm.tol, h=rm.newton_step, jac0=jac0, central=False,
                           max_iterations=rm.max_iterations)
@@ -189,7 +203,7 @@ def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray) 
     else:
         w, V = np.linalg.eig(st.jacobians[1])
         out["stability"] = {
-            "at": "fixed point" if fp.converged else "the point where the search stopped",
+            "at": "fixed point" if fp.converged else "point where the search stopped",
             "steps": list(st.steps), "central": rm.central,
             "step_sizes": [[float(v) for v in step_sizes(fp.s, h)] for h in st.steps],
             "eigenvalues": [_jsonable_eigs(lam) for lam in st.eigenvalues],
@@ -219,6 +233,43 @@ def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray) 
     out["evaluations"] = Pm.evaluations
     out["status"] = "analysed"
     return out
+
+
+def gait_search(spec: ExperimentSpec, ctx: RunContext) -> list[dict[str, Any]]:
+    """The spec's gait run at every (amplitude, rejoin phase) of ``spec.gait_search``, without outputs.
+
+    Each row: the amplitude [rad], the rejoin phase, the outcome and its reason, the hops completed,
+    and p_theta1 T [kg m^2] at every take-off (the quantity Eq. 6 needs inside a window).
+    """
+    c = spec.controller
+    rows = []
+    progress = ctx.progress
+    for a in spec.gait_search.amplitudes:
+        for r in spec.gait_search.rejoin:
+            variant = spec.model_copy(update={"controller": c.model_copy(update={
+                "orbit": c.orbit.model_copy(update={"amplitude": a}),
+                "gait": c.gait.model_copy(update={"rejoin": r})})})
+            row: dict[str, Any] = {"amplitude": a, "rejoin": r}
+            try:
+                setup = build(variant)
+            except BuildError as err:
+                rows.append({**row, "outcome": "build_error", "reason": err.key, "hops_completed": 0,
+                             "p_theta1_T": [], "message": err.message})
+                continue
+            if progress is not None and progress.enabled:
+                progress.restart(f"search a = {a:g}, rejoin {format_value(r)}", spec.simulation.t_final)
+            try:
+                traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options,
+                                progress=progress if progress is not None and progress.enabled else None)
+            finally:
+                if progress is not None:
+                    progress.close()
+            raise_if_interrupted()
+            done = len(setup.controller.landings)
+            tos = takeoff_records(traj, setup.params, setup.controller.plans)
+            rows.append({**row, "outcome": traj.outcome, "reason": traj.reason or None, "hops_completed": done,
+                         "p_theta1_T": [t["p_theta1_T"] for t in tos], "message": traj.message})
+    return rows
 
 
 def _max_or_none(values: list[float | None]) -> float | None:
@@ -298,22 +349,30 @@ class GaitKind(BaseKind):
 
         analysis = None
         if spec.return_map is not None and spec.return_map.enabled:
-            analysis = return_map_analysis(spec, setup, landings)
+            analysis = return_map_analysis(spec, setup, landings, failed=len(hops) < K)
             st = analysis.get("stability") or {}
             fp = analysis.get("fixed_point") or {}
             metrics.update(fixed_point_converged=fp.get("converged"), fixed_point_residual=fp.get("residual"),
                            spectral_radius=st.get("spectral_radius"),
                            eigenvalue_difference=st.get("eigenvalue_difference"),
-                           return_map_stable=st.get("stable"))
+                           return_map_stable=st.get("stable") if fp.get("converged") else None)
             metrics["return_map"] = {k: analysis.get(k) for k in ("status", "main_component", "evaluations")}
 
+        search = gait_search(spec, ctx) if spec.gait_search is not None else None
+        if search is not None:
+            metrics["search_runs"] = len(search)
+            metrics["search_max_hops"] = max(r["hops_completed"] for r in search)
+            counts: dict[str, int] = {}
+            for r in search:
+                counts[r["reason"] or r["outcome"]] = counts.get(r["reason"] or r["outcome"], 0) + 1
+            metrics["search_endings"] = dict(sorted(counts.items()))
         gait_record = normalize({
             "mode": spec.controller.gait.mode, "hops_requested": K, "hops": [h.as_dict() for h in hops],
             "law_changes": list(breaks), "takeoffs": takeoffs,
             "landings": landings.tolist(), "landing_times": [h.t_landing for h in hops],
             "drift_windows": drift_windows(p, spec.controller.flight.n_max),
             "rejoin_phases": list(ctrl.rejoin_phases), "return_map": analysis,
-            "outcome": outcome, "message": message,
+            "outcome": outcome, "message": message, "search": search,
         })
         write_json(dest / "gait.json", gait_record)
         records = normalize(events_records(traj))
@@ -352,6 +411,13 @@ class GaitKind(BaseKind):
             save_figure(fig, dest / "per_hop.png")
             figures.append(("Per-hop advance, cycle time, flight time, landing error (log scale), joint work and "
                             "peak torque against the hop index", "per_hop.png"))
+        if g.get("search"):
+            from ...outputs.gait_figures import search_figure
+
+            fig = search_figure(g["search"], title="Search: hops completed")
+            save_figure(fig, dest / "search.png")
+            figures.append(("Hops completed by the gait at each rejoin phase, one line per orbit amplitude; "
+                            "marker: how the run ended", "search.png"))
         rm = g.get("return_map")
         if rm and rm.get("status") == "analysed":
             fig = return_map_figure(g["landings"], rm, title="Return map at the landing section")
@@ -385,6 +451,8 @@ class GaitKind(BaseKind):
                     ("Gait metrics", _gait_section(m)),
                     ("Take-offs and the drift cancellation (Eq. 6)", _takeoff_section(g)),
                     ("Return map", _return_map_section(g.get("return_map"), spec_dict))]
+        if g.get("search") is not None:
+            sections.append(("Search for the gait over amplitudes and rejoin phases", _search_section(g["search"], gs)))
         return ReportParts(run_rows=rows, sections=sections, hidden_metrics=_HIDDEN)
 
     def key_metrics(self, summary: Mapping[str, Any]) -> Sequence[str]:
@@ -475,11 +543,11 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
            "dynamics do not depend on it). P maps one landing to the next by simulating one cycle of the gait.", ""]
     fp = rm["fixed_point"]
     what = "Fixed point s*" if fp["converged"] else "Where the search stopped (no fixed point found)"
-    out += [f"**{what}** — Newton's method from the gait's last landing: {fp['message']}; residual "
+    out += [f"**{what}** — Newton's method from {rm.get('start')}: {fp['message']}; residual "
             f"max |P(s) − s| = {_fv(fp['residual'], 3)} (tolerance {_fv(fp['tolerance'], 3)}), "
             f"{fp['iterations']} iterations, {fp['evaluations']} evaluations of P.", ""]
     prow = fp.get("P") or [None] * 6
-    out += _table(["", *coords], [["start (last landing)", *[_fv(v, 7) for v in fp["start"]]],
+    out += _table(["", *coords], [["start", *[_fv(v, 7) for v in fp["start"]]],
                                   ["s", *[_fv(v, 7) for v in fp["s"]]],
                                   ["P(s)", *[_fv(v, 7) for v in prow]]])
     out.append("")
@@ -493,8 +561,12 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
         out += [f"Eigenvalues of DP at the {st['at']} by {'central' if st['central'] else 'forward'} differences "
                 f"with steps h · max(1, |s_i|), at two steps (they agree to {_fv(st['eigenvalue_difference'], 3)}):", "",
                 *_table(["#", f"λ (h = {_fv(h1)})", f"λ (h = {_fv(h2)})", "|λ|"], rows), "",
-                f"**Spectral radius {_fv(st['spectral_radius'], 6)}: {st['verdict']}** "
-                f"({'below' if st['stable'] else 'not below'} 1). One eigenvalue is about 0: the flight returns the "
+                (f"**Spectral radius {_fv(st['spectral_radius'], 6)}: {st['verdict']}** "
+                 f"({'below' if st['stable'] else 'not below'} 1). " if fp["converged"] else
+                 f"**Spectral radius {_fv(st['spectral_radius'], 6)} at that point.** No fixed point was found, so "
+                 f"there is no gait to call stable or unstable; an eigenvalue {'above' if not st['stable'] else 'below'}"
+                 f" 1 says that P {'expands' if not st['stable'] else 'contracts'} deviations there. ")
+                + "One eigenvalue is about 0: the flight returns the "
                 "take-off rates with the centre of mass at its take-off height, so the landing's vertical foot "
                 "velocity is fixed by the rest of the state (the image of P is 5-dimensional).", ""]
     if rm.get("mode") == "rest":
@@ -521,6 +593,28 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
     else:
         out += ["No perturbed starts: there is no fixed point to perturb.", ""]
     return out[:-1] if out and out[-1] == "" else out
+
+
+def _search_section(rows: Sequence[Mapping[str, Any]], gs: Mapping[str, Any]) -> list[str]:
+    amps = sorted({r["amplitude"] for r in rows})
+    phases = []
+    for r in rows:
+        if r["rejoin"] not in phases:
+            phases.append(r["rejoin"])
+    best = max(r["hops_completed"] for r in rows)
+    endings: dict[str, int] = {}
+    for r in rows:
+        key = f"{r['outcome']} ({r['reason']})" if r.get("reason") else r["outcome"]
+        endings[key] = endings.get(key, 0) + 1
+    out = [f"The gait of this spec ({gs.get('mode')}, {gs.get('hops')} hops) was run {len(rows)} times: orbit "
+           f"amplitudes {_fv(amps)} rad × {len(phases)} rejoin phases ({_fv(phases[0])} … {_fv(phases[-1])}). "
+           f"The most hops completed by any run: **{best}** of {gs.get('hops')}.", "",
+           *_table(["how the runs ended", "runs"], sorted(endings.items(), key=lambda kv: -kv[1])), "",
+           "Each run (p_θ1 T at each take-off, the last one the take-off that failed unless the gait completed):", ""]
+    out += _table(["amplitude [rad]", "rejoin", "outcome", "reason", "hops", "p_θ1 T at take-offs [kg m²]"],
+                  [[_fv(r["amplitude"]), _fv(r["rejoin"]), r["outcome"], r.get("reason") or "—", r["hops_completed"],
+                    ", ".join(_fv(v, 3) for v in r["p_theta1_T"] if v is not None) or "—"] for r in rows])
+    return out
 
 
 KIND = GaitKind()

@@ -1,0 +1,71 @@
+# The continuous hopping gait (issue 12): the hop of experiments/hop.yaml repeated without a rest:
+# at each landing the regulator goes straight back onto the exciting orbit. At the paper's
+# parameters no such gait of eight hops exists; this experiment shows why, computed:
+# - the gait at the rejoin phase 4.2 rad (where the longest continuous runs were found) completes
+#   three hops and fails at the fourth take-off: p_theta1 T drifts out of the window in which
+#   Eq. 6 has a solution (see the take-off table);
+# - Newton's method on the return map stops on the edge of the map's domain, where the Jacobian
+#   has a real eigenvalue near 2 (unstable);
+# - the search over orbit amplitudes and rejoin phases (gait_search) finds no run of more than a
+#   few hops.
+name: gait-continuous
+description: >
+  Continuous hopping gait at the paper's parameters (no rest between hops; the regulator rejoins
+  the orbit at phase 4.2 rad at each landing): how far it gets, why it fails (Eq. 6 at the
+  take-offs), the return map where Newton's method stops, and a search over amplitudes and
+  rejoin phases.
+kind: gait
+
+robot: {}
+
+initial:
+  equilibrium: true
+
+controller:
+  type: hop
+  phi: pi - 0.5
+  orbit:
+    amplitude: 0.54
+    phase: 2.7
+    allow_under_ground: true
+  poles: [-5, -5, -5, -5]
+  flight:
+    n_max: 3
+    alpha1: 10.0
+    alpha2: 25.0
+  gait:
+    mode: continuous
+    hops: 8
+    rejoin: 4.2               # [rad] orbit phase rejoined at each landing
+
+simulation:
+  t_final: 10.0
+  max_step: 0.01
+
+return_map:
+  tol: 1.0e-7
+  initial_jacobian: finite_difference  # no contraction to lean on: a Newton step from the start
+  newton_step: 1.0e-3
+  fd_steps: [1.0e-4, 3.0e-5]
+  central: false
+  perturbed_starts: 2
+  perturbation: 1.0e-3
+  perturbed_hops: 3
+  cycle_time: 3.0
+
+gait_search:
+  amplitudes: [0.52, 0.54, 0.56]
+  rejoin: [nearest, 0.0, 0.5236, 1.0472, 1.5708, 2.0944, 2.618, 3.1416, 3.6652, 3.8, 4.0, 4.1, 4.2,
+           4.25, 4.3, 4.4, 4.6, 4.7124, 5.236, 5.7596]
+
+expect:
+  - metric: hops_completed      # the continuous gait does not reach eight hops here
+    max: 7
+  - metric: fixed_point_converged
+    equals: false
+  - metric: spectral_radius     # where Newton stops, the map expands (eigenvalue near 2)
+    min: 1.0
+  - metric: max_landing_error   # the hops it does complete land as planned
+    max: 1.0e-6
+  - metric: search_max_hops     # no amplitude and phase searched gives eight continuous hops
+    max: 7
