@@ -573,13 +573,20 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
         poles = rm.get("poles") or []
         lam = max(poles) if poles else None
         decay = math.exp(lam * rm["rest_time"]) if lam is not None else None
-        out += [f"For the `rest` gait the map is trivially contracting: after each landing the regulator (poles "
-                f"{_fv(poles)} 1/s) holds the robot near the equilibrium for {_fv(rm['rest_time'])} s before "
-                f"exciting it again from the same orbit phase, so every deviation at the section is multiplied by "
-                f"the regulator's transition matrix over the rest, which decays like a polynomial times "
-                f"exp({_fv(lam)} t) (exp({_fv(lam)} × {_fv(rm['rest_time'])}) = {_fv(decay, 3)}). The spectral radius "
-                "goes to 0 as the rest grows: the gait is the single hop repeated, and its stability says nothing "
-                "about a hopping limit cycle. The `continuous` gait is the interesting case.", ""]
+        found = fp["converged"] and st is not None
+        verdict = (f"Here, with {_fv(rm['rest_time'])} s of rest, the measured spectral radius is "
+                   f"{_fv(st['spectral_radius'], 4)}." if found else
+                   f"Here, with {_fv(rm['rest_time'])} s of rest, no fixed point was found: the rest is too short "
+                   "for this argument (the deviations left after it still carry the next take-off out of the "
+                   "domain of the flight planner).")
+        out += [f"For the `rest` gait the map is trivially contracting once the rest is long enough: after each "
+                f"landing the regulator (poles {_fv(poles)} 1/s) holds the robot near the equilibrium for "
+                f"{_fv(rm['rest_time'])} s before exciting it again from the same orbit phase, so every deviation "
+                f"at the section is multiplied by the regulator's transition matrix over the rest, which decays "
+                f"like a polynomial times exp({_fv(lam)} t) (exp({_fv(lam)} × {_fv(rm['rest_time'])}) = "
+                f"{_fv(decay, 3)}), and the spectral radius goes to 0 as the rest grows: the gait is the single "
+                f"hop repeated, and its stability says nothing about a hopping limit cycle. {verdict} The "
+                "`continuous` gait is the interesting case.", ""]
     starts = rm.get("perturbed_starts") or []
     if starts:
         rho = st["spectral_radius"] if st else None

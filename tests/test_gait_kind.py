@@ -1,0 +1,232 @@
+"""``kind: gait`` end to end through ``twolink run`` (issue 12): a short rest gait (1 s rests) of two hops with its
+return map, checked against the dataset it saved; the report, the figures, the re-render and the
+per-hop event labels."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from twolink.cli import main
+from twolink.control.return_map import SECTION_COORDINATES
+from twolink.control.stance import wrap_angle
+from twolink.experiment.loader import SpecError, load_spec
+from twolink.experiment.registry import get_kind
+from twolink.model.kinematics import positions
+from twolink.model.parameters import RobotParameters
+from twolink.outputs.dataset import read_json
+from twolink.outputs.report import format_value
+
+SPEC = {
+    "name": "gait-short",
+    "kind": "gait",
+    "initial": {"equilibrium": True},
+    "controller": {
+        "type": "hop", "phi": "pi - 0.5",
+        "orbit": {"amplitude": 0.54, "phase": 2.7, "allow_under_ground": True},
+        "gait": {"mode": "rest", "hops": 2, "rest_time": 1.0},
+    },
+    "simulation": {"t_final": 3.2, "max_step": 0.01},
+    "return_map": {"tol": 1e-6, "fd_steps": [1e-4, 3e-5], "perturbed_starts": 1, "perturbed_hops": 2,
+                   "cycle_time": 3.0},
+    "expect": [{"metric": "hops_completed", "min": 2}, {"metric": "max_landing_error", "max": 1e-6}],
+}
+P = RobotParameters()
+TWO_PI = 2.0 * math.pi
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("gait")
+    spec = tmp / "gait.yaml"
+    spec.write_text(yaml.safe_dump(SPEC))
+    out = tmp / "run"
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+@pytest.fixture(scope="module")
+def saved(run_dir):
+    summary = read_json(run_dir / "summary.json")
+    events = read_json(run_dir / "events.json")
+    table = pq.read_table(run_dir / "trajectory.parquet").to_pydict()
+    cols = {k: np.asarray(v) for k, v in table.items() if k != "mode"}
+    return summary, events, cols, read_json(run_dir / "gait.json")
+
+
+def _takeoffs_and_landings(events):
+    pairs = []
+    for i, e in enumerate(events):
+        if e["mode_after"] == "flight" and e["mode_before"] in ("stance", "slide"):
+            land = next(f for f in events[i + 1:] if f["kind"] == "touchdown")
+            pairs.append((e, land))
+    return pairs
+
+
+def _row(cols, t, after):
+    idx = np.nonzero(cols["t"] == t)[0]
+    return int(idx[-1] if after else idx[0])
+
+
+def test_the_run_writes_the_whole_gait(run_dir, saved):
+    summary, events, cols, gait = saved
+    for name in ("spec.yaml", "summary.json", "report.md", "trajectory.parquet", "events.json", "recording.rrd",
+                 "gait.json", "gait_motion.png", "per_hop.png", "return_map.png"):
+        assert (run_dir / name).is_file(), name
+    assert summary["outcome"] == "completed" and summary["kind"] == "gait"
+    assert summary["metrics"]["hops_completed"] == 2 == len(gait["hops"])
+    assert all(e["passed"] for e in summary["expectations"])
+    assert cols["t"][-1] == pytest.approx(3.2)  # the dataset covers the whole gait and the recovery after it
+
+
+def test_each_hop_lands_in_its_takeoff_configuration_and_the_advances_add_up(saved):
+    summary, events, cols, _ = saved
+    pairs = _takeoffs_and_landings(events)
+    assert len(pairs) == 2
+    for to, land in pairs:
+        a, b = _row(cols, to["t"], after=True), _row(cols, land["t"], after=False)
+        d = np.array([cols["theta1"][b] - cols["theta1"][a], cols["theta2"][b] - cols["theta2"][a]])
+        assert np.all(np.abs(wrap_angle(d)) < 1e-6), d
+    hops = summary["metrics"]["hops"]
+    last = _row(cols, pairs[-1][1]["t"], after=False)
+    assert sum(h["advance"] for h in hops) == pytest.approx(cols["x"][last] - cols["x"][0], abs=1e-12)
+    assert summary["metrics"]["total_advance"] == pytest.approx(cols["x"][last] - cols["x"][0], abs=1e-12)
+
+
+def test_speed_and_cost_of_transport_equal_a_direct_computation_from_the_dataset(saved):
+    summary, events, cols, gait = saved
+    m = summary["metrics"]
+    (_, land1), (_, land2) = _takeoffs_and_landings(events)
+    i1, i2 = _row(cols, land1["t"], after=False), _row(cols, land2["t"], after=False)
+    d = cols["x"][i2] - cols["x"][i1]
+    assert m["average_speed"] == pytest.approx(d / (land2["t"] - land1["t"]), rel=1e-12)
+    # W+ by the trapezoidal rule on the dataset's samples, each smooth piece on its own (events repeat a
+    # time; the rest's end is a jump of the torque): the kinks of max(P, 0) cost O(dt^2)
+    t, power = cols["t"][i1:i2 + 1], np.nan_to_num(cols["u"] * cols["dtheta2"])[i1:i2 + 1]
+    cuts = sorted({0, t.size, *(np.nonzero(np.diff(t) <= 0)[0] + 1),
+                   *(int(np.searchsorted(t, tb)) for tb in gait["law_changes"] if t[0] < tb < t[-1])})
+    w_pos = sum(np.trapezoid(np.maximum(power[a:b], 0), t[a:b]) for a, b in zip(cuts[:-1], cuts[1:]))
+    w_abs = sum(np.trapezoid(np.abs(power[a:b]), t[a:b]) for a, b in zip(cuts[:-1], cuts[1:]))
+    weight = P.total_mass * P.g
+    assert m["cost_of_transport"] == pytest.approx(w_pos / (weight * d), rel=0.01)
+    assert m["cost_of_transport_absolute"] == pytest.approx(w_abs / (weight * d), rel=0.01)
+    assert m["cost_of_transport_absolute"] > m["cost_of_transport"] > 0
+
+
+def test_every_event_is_labelled_with_its_hop_in_the_dataset_and_the_recording(run_dir, saved):
+    from test_outputs_recording import chunks_of
+
+    _, events, _, gait = saved
+    l1, l2 = gait["landing_times"]
+    for e in events:
+        expected = 1 if e["t"] <= l1 else 2 if e["t"] <= l2 else None  # none in the recovery after the gait
+        assert e["detail"].get("hop") == expected, e
+    assert any(e["detail"].get("hop") == 2 for e in events) and events[-1]["detail"].get("hop") is None
+    (batch,) = chunks_of(run_dir / "recording.rrd", "/events")
+    texts = [t[0] for t in batch.column("TextLog:text").to_pylist()]
+    assert len(texts) == len(events)
+    for text, e in zip(texts, events):
+        hop = e["detail"].get("hop")
+        assert (f"hop={hop}" in text) if hop is not None else ("hop=" not in text), text
+
+
+def _section(report: str, title: str) -> str:
+    return report.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
+
+
+def test_the_report_shows_the_summarys_values(run_dir, saved):
+    summary, _, _, gait = saved
+    report = (run_dir / "report.md").read_text()
+    m = summary["metrics"]
+    table = _section(report, "Per-hop table")
+    rows = [line for line in table.splitlines() if re.match(r"\| \d+ \|", line)]
+    assert len(rows) == 2
+    for line, h in zip(rows, m["hops"]):
+        cells = [c.strip() for c in line.strip("|").split(" | ")]
+        assert cells[1] == format_value(h["t_takeoff"], 6) and cells[2] == format_value(h["t_landing"], 6)
+        assert cells[3] == str(h["n"]) and cells[6] == format_value(h["advance"], 4)
+    metrics = _section(report, "Gait metrics")
+    for key in ("average_speed", "stride_period", "cost_of_transport", "cost_of_transport_absolute", "distance"):
+        assert format_value(m[key], 6) in metrics, key
+    assert f"{m['hops_completed']} of 2" in metrics
+    rm = _section(report, "Return map")
+    st = gait["return_map"]["stability"]
+    assert format_value(m["spectral_radius"], 6) in rm and m["spectral_radius"] == st["spectral_radius"]
+    assert "**Spectral radius" in rm and ": stable**" in rm
+    assert "trivially contracting" in rm
+    assert format_value(gait["return_map"]["fixed_point"]["residual"], 3) in rm
+    assert "dominant eigenvector" in rm
+    assert "## Take-offs and the drift cancellation (Eq. 6)" in report
+    assert "| 0.1 | 0.1 |" not in report  # (no stray table of defaults)
+
+
+def test_the_fixed_point_is_a_fixed_point_and_the_eigenvalues_agree(saved):
+    summary, _, _, gait = saved
+    fp = gait["return_map"]["fixed_point"]
+    assert fp["converged"] and summary["metrics"]["fixed_point_converged"] is True
+    assert np.max(np.abs(np.subtract(fp["P"], fp["s"]))) <= fp["tolerance"] == 1e-6
+    st = gait["return_map"]["stability"]
+    assert st["eigenvalue_difference"] < 1e-2 and st["stable"] and st["spectral_radius"] < 1
+    start = gait["return_map"]["perturbed_starts"][0]
+    assert start["outcome"] == "converged"
+    assert start["ratios"][-1] == pytest.approx(st["spectral_radius"], rel=0.2)  # the rate the radius predicts
+
+
+def test_figures_are_drawn_from_the_saved_data(run_dir, saved):
+    from twolink.outputs.gait_figures import gait_motion_figure, per_hop_figure, return_map_figure
+
+    summary, _, cols, gait = saved
+    data = get_kind("gait").load(run_dir, yaml.safe_load((run_dir / "spec.yaml").read_text()), summary)
+    fig = gait_motion_figure(data.trajectory, P, gait["hops"])
+    ax_x, ax_y = fig.axes[:2]
+    assert np.array_equal(ax_x.lines[0].get_ydata(), cols["x"])
+    com_y = positions(P, data.trajectory.state.T).com[1]
+    assert np.allclose(ax_y.lines[0].get_ydata(), com_y) and np.allclose(com_y, cols["y_com"], atol=1e-12)
+    assert len(ax_x.patches) == 2  # one shaded flight per hop
+    fig = per_hop_figure(gait["hops"])
+    assert np.array_equal(fig.axes[0].lines[0].get_ydata(), [h["advance"] for h in gait["hops"]])
+    rm = gait["return_map"]
+    fig = return_map_figure(gait["landings"], rm)
+    c = rm["main_component"]
+    star = next(line for line in fig.axes[0].lines if line.get_marker() == "*")
+    assert star.get_xdata()[0] == rm["fixed_point"]["s"][c] and star.get_ydata()[0] == rm["fixed_point"]["P"][c]
+    gait_line = fig.axes[0].lines[0]
+    L = np.asarray(gait["landings"])
+    assert np.array_equal(gait_line.get_xdata(), L[:-1, c]) and np.array_equal(gait_line.get_ydata(), L[1:, c])
+    assert SECTION_COORDINATES[c] in fig.axes[0].get_xlabel()
+
+
+def test_twolink_report_re_renders_byte_identically(run_dir):
+    names = ("report.md", "gait_motion.png", "per_hop.png", "return_map.png")
+    before = {n: (run_dir / n).read_bytes() for n in names}
+    result = CliRunner().invoke(main, ["report", str(run_dir)])
+    assert result.exit_code == 0, result.output
+    for n in names:
+        assert (run_dir / n).read_bytes() == before[n], n
+
+
+def _problem(tmp_path, data) -> str:
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(SpecError) as err:
+        load_spec(path)
+    return str(err.value)
+
+
+def test_gait_spec_problems_are_one_line_each(tmp_path):
+    no_gait = {**SPEC, "controller": {k: v for k, v in SPEC["controller"].items() if k != "gait"}}
+    assert "controller.gait" in _problem(tmp_path, no_gait) and "required for kind: gait" in _problem(tmp_path, no_gait)
+    simulate = {**SPEC, "kind": "simulate", "expect": []}
+    assert "return_map" in _problem(tmp_path, simulate) and "only used with kind: gait" in _problem(tmp_path, simulate)
+    bad = {**SPEC, "controller": {**SPEC["controller"], "gait": {"mode": "gallop"}}}
+    assert "controller.gait.mode" in _problem(tmp_path, bad)
+    same = {**SPEC, "return_map": {"fd_steps": [1e-4, 1e-4]}}
+    assert "return_map.fd_steps" in _problem(tmp_path, same)
