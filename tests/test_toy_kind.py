@@ -154,4 +154,7 @@ def test_unregistered_kind_is_a_spec_error(tmp_path: Path) -> None:
     spec.write_text(SPEC)
     result = invoke("validate", spec)
     assert result.exit_code == 2
-    assert "kind: must be one of 'simulate', 'orbit_forces' or 'sweep' (got 'drop_energy')" in result.stderr
+    shipped = [repr(n) for n in registry.kind_names()]  # every shipped kind, in registration order
+    assert shipped[:3] == ["'simulate'", "'orbit_forces'", "'sweep'"]
+    listed = f"{', '.join(shipped[:-1])} or {shipped[-1]}"
+    assert f"kind: must be one of {listed} (got 'drop_energy')" in result.stderr
