@@ -95,7 +95,7 @@ def test_each_hop_lands_in_its_takeoff_configuration_and_the_advances_add_up(sav
         a, b = _row(cols, to["t"], after=True), _row(cols, land["t"], after=False)
         d = np.array([cols["theta1"][b] - cols["theta1"][a], cols["theta2"][b] - cols["theta2"][a]])
         assert np.all(np.abs(wrap_angle(d)) < 1e-6), d
-    hops = summary["metrics"]["hops"]
+    hops = summary["metrics"]["hop_table"]
     last = _row(cols, pairs[-1][1]["t"], after=False)
     assert sum(h["advance"] for h in hops) == pytest.approx(cols["x"][last] - cols["x"][0], abs=1e-12)
     assert summary["metrics"]["total_advance"] == pytest.approx(cols["x"][last] - cols["x"][0], abs=1e-12)
@@ -149,7 +149,7 @@ def test_the_report_shows_the_summarys_values(run_dir, saved):
     table = _section(report, "Per-hop table")
     rows = [line for line in table.splitlines() if re.match(r"\| \d+ \|", line)]
     assert len(rows) == 2
-    for line, h in zip(rows, m["hops"]):
+    for line, h in zip(rows, m["hop_table"]):
         cells = [c.strip() for c in line.strip("|").split(" | ")]
         assert cells[1] == format_value(h["t_takeoff"], 6) and cells[2] == format_value(h["t_landing"], 6)
         assert cells[3] == str(h["n"]) and cells[6] == format_value(h["advance"], 4)

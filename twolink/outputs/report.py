@@ -74,6 +74,10 @@ METRIC_UNITS: dict[str, str] = {
     "cone_exit_amplitude": "rad", "negative_fy_amplitude": "rad", "largest_valid_amplitude": "rad",
     "scan_min": "rad", "scan_max": "rad", "amplitude": "rad", "period": "s", "min_cone_margin": "N",
     "min_Fy": "N", "max_Fy": "N", "min_Fx": "N", "max_Fx": "N",
+    "total_advance": "m", "distance": "m", "duration": "s", "stride_period": "s", "stride_period_std": "s",
+    "stride_period_range": "s", "advance_mean": "m", "advance_std": "m", "advance_range": "m",
+    "work_positive": "J", "work_absolute": "J", "max_landing_error": "rad", "max_advance_error": "m",
+    "max_peak_torque": "N m",
 }
 
 _ROBOT_UNITS = {"m1": "kg", "m2": "kg", "m3": "kg", "l1": "m", "l2": "m", "g": "m/s^2", "mu_s": "", "mu_d": ""}

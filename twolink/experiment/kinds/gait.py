@@ -70,10 +70,10 @@ GAIT_METRICS = frozenset({
     "max_landing_error", "max_advance_error", "min_clearance_foot", "min_clearance_joint",
     "min_clearance_tip", "max_peak_torque",
     "fixed_point_converged", "fixed_point_residual", "spectral_radius", "eigenvalue_difference",
-    "return_map_stable", "hops", "return_map", "search_runs", "search_max_hops", "search_endings",
+    "return_map_stable", "hop_table", "return_map", "search_runs", "search_max_hops", "search_endings",
 })
 _NO_DATASET = "deleted, or the run had outputs.dataset: false"
-_HIDDEN = frozenset({"hops", "return_map"})
+_HIDDEN = frozenset({"hop_table", "return_map"})
 
 
 class GaitData:
@@ -345,7 +345,7 @@ class GaitKind(BaseKind):
         for part in ("foot", "joint", "tip"):  # lowest over the flights of the gait
             metrics[f"min_clearance_{part}"] = _min_or_none([getattr(h, f"min_clearance_{part}") for h in hops])
         metrics["max_peak_torque"] = _max_or_none([h.peak_torque for h in hops])
-        metrics["hops"] = [h.as_dict() for h in hops]
+        metrics["hop_table"] = [h.as_dict() for h in hops]
 
         analysis = None
         if spec.return_map is not None and spec.return_map.enabled:
@@ -447,7 +447,7 @@ class GaitKind(BaseKind):
                                        f"{format_value(rms['perturbation'])} × {rms['perturbed_hops']} hops"))
         m = summary.get("metrics") or {}
         g = data.gait if data is not None else {}
-        sections = [("Per-hop table", _hop_section(m.get("hops") or [])),
+        sections = [("Per-hop table", _hop_section(m.get("hop_table") or [])),
                     ("Gait metrics", _gait_section(m)),
                     ("Take-offs and the drift cancellation (Eq. 6)", _takeoff_section(g)),
                     ("Return map", _return_map_section(g.get("return_map"), spec_dict))]
