@@ -230,3 +230,13 @@ def test_gait_spec_problems_are_one_line_each(tmp_path):
     assert "controller.gait.mode" in _problem(tmp_path, bad)
     same = {**SPEC, "return_map": {"fd_steps": [1e-4, 1e-4]}}
     assert "return_map.fd_steps" in _problem(tmp_path, same)
+
+
+def test_the_python_api_reads_the_gait_back_with_its_trajectory(run_dir, saved):
+    import twolink.api as api
+
+    summary, _, cols, _ = saved
+    res = api.open_run(run_dir)
+    assert res.kind == "gait" and res.outcome == summary["outcome"]
+    assert np.array_equal(res.trajectory.column("x").to_numpy(), cols["x"])
+    assert res.metrics["hops_completed"] == 2

@@ -77,10 +77,10 @@ _HIDDEN = frozenset({"hop_table", "return_map"})
 
 
 class GaitData:
-    """A gait run's data as saved: the trajectory, the event records and ``gait.json``."""
+    """A gait run's data as saved: the trajectory (and its dataset table), the event records and ``gait.json``."""
 
-    def __init__(self, trajectory: Trajectory, events: list[dict[str, Any]], gait: dict[str, Any]):
-        self.trajectory, self.events, self.gait = trajectory, events, gait
+    def __init__(self, trajectory: Trajectory, events: list[dict[str, Any]], gait: dict[str, Any], table: Any = None):
+        self.trajectory, self.events, self.gait, self.table = trajectory, events, gait, table
 
 
 # --------------------------------------------------------------------------- analysis
@@ -384,7 +384,7 @@ class GaitKind(BaseKind):
             from ...outputs.recording import write_recording
 
             write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
-        saved = GaitData(trajectory_from_table(table, records), records, gait_record)
+        saved = GaitData(trajectory_from_table(table, records), records, gait_record, table)
         return KindResult(outcome, message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> GaitData:
@@ -393,7 +393,7 @@ class GaitKind(BaseKind):
         events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
         table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
         gait = read_run_file(run_dir, "gait.json", read_json, "deleted")
-        return GaitData(trajectory_from_table(table, events), events, gait)
+        return GaitData(trajectory_from_table(table, events), events, gait, table)
 
     def figures(self, dest: Path, data: GaitData, p: RobotParameters, spec_dict: Mapping[str, Any],
                 summary: Mapping[str, Any]) -> Figures:
