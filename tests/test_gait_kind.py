@@ -240,3 +240,47 @@ def test_the_python_api_reads_the_gait_back_with_its_trajectory(run_dir, saved):
     assert res.kind == "gait" and res.outcome == summary["outcome"]
     assert np.array_equal(res.trajectory.column("x").to_numpy(), cols["x"])
     assert res.metrics["hops_completed"] == 2
+
+
+def test_a_continuous_gait_ends_at_the_takeoff_whose_p_theta1_T_leaves_every_window(tmp_path):
+    """The continuous gait rejoining at 4.2 rad: the failing take-off's p_theta1 T is outside every
+    window of Eq. 6 (the run says eq6_no_solution), the planned ones inside their n's window; the
+    events after the last landing belong to the hop that failed."""
+    data = {**SPEC, "name": "gait-continuous-short",
+            "controller": {**SPEC["controller"], "gait": {"mode": "continuous", "hops": 8, "rejoin": 4.2}},
+            "simulation": {"t_final": 6.0, "max_step": 0.01}, "outputs": {"recording": False, "report": False},
+            "expect": []}
+    data.pop("return_map")
+    spec = tmp_path / "c.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 0, result.output
+    summary = read_json(tmp_path / "run" / "summary.json")
+    gait = read_json(tmp_path / "run" / "gait.json")
+    events = read_json(tmp_path / "run" / "events.json")
+    K = summary["metrics"]["hops_completed"]
+    assert summary["outcome"] == "no_drift_cancellation" and summary["metrics"]["reason"] == "eq6_no_solution"
+    assert 1 <= K < 8 and f"hop {K + 1} of 8 failed ({K} completed)" in summary["message"]
+    tos = gait["takeoffs"]
+    assert len(tos) == K + 1 and [t["hop"] for t in tos] == list(range(1, K + 2))
+    windows = gait["drift_windows"]
+    for t in tos[:-1]:
+        w = next(w for w in windows if w["n"] == t["n"] and w["pT_min"] < t["p_theta1_T"] < w["pT_max"])
+        assert w["n"] == 1
+    last = tos[-1]["p_theta1_T"]
+    assert tos[-1]["n"] is None and not any(w["pT_min"] < last < w["pT_max"] for w in windows)
+    after = [e for e in events if e["t"] > gait["landing_times"][-1]]
+    assert after and all(e["detail"]["hop"] == K + 1 for e in after)
+
+
+def test_the_drift_windows_are_where_eq6_has_its_solutions():
+    """A p_theta1 T inside a listed window of (n, j) is exactly where the planner's Eq. 6 search finds (n, j)."""
+    from twolink.control.flight import drift_cancellations, dynamic_phase_bounds, geometric_phase
+    from twolink.experiment.kinds.gait import drift_windows
+
+    windows = drift_windows(P, 3)
+    psi = geometric_phase(P)
+    for pT in np.linspace(0.5, 9.9, 300):
+        listed = {(w["n"], w["j"]) for w in windows if w["pT_min"] < pT < w["pT_max"]}
+        found = {(c.n, c.j) for c in drift_cancellations(psi, dynamic_phase_bounds(P, pT, 1.0), 3)}
+        assert listed == found, pT

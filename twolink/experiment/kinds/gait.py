@@ -103,21 +103,22 @@ def label_hops(traj: Trajectory, landings: Sequence[float], hops_requested: int)
 
 
 def drift_windows(p: RobotParameters, n_max: int) -> list[dict[str, Any]]:
-    """For each n = 1..n_max and each j, the interval of p_theta1 T [kg m^2] where Eq. 6 has the solution (n, j).
+    """For each 0 < |n| <= n_max and each j, the interval of p_theta1 T [kg m^2] where Eq. 6 has the solution (n, j).
 
     Eq. 6 needs D = n psi_g + 2 pi j inside U = (a, b) p_theta1 T (`dynamic_phase_bounds`), so
-    p_theta1 T must lie in (D / b, D / a) (for p_theta1 T > 0). Only windows with D > 0 and
-    p_theta1 T below 10 kg m^2 are listed.
+    p_theta1 T must lie in (D / b, D / a) (for p_theta1 T > 0, hence D > 0). The windows that
+    start below 10 kg m^2 are listed, lowest first.
     """
     psi = geometric_phase(p)
     a, b = dynamic_phase_bounds(p, 1.0, 1.0)
     out = []
-    for n in range(1, n_max + 1):
-        for j in range(-3, 8):
+    for n in [k for k in range(-n_max, n_max + 1) if k != 0]:
+        j0 = math.floor(-n * psi / (2.0 * math.pi)) + 1  # the smallest j with D > 0
+        for j in range(j0, j0 + 12):
             D = n * psi + 2.0 * math.pi * j
-            if D > 0 and D / b < 10.0:
+            if D / b < 10.0:
                 out.append({"n": n, "j": j, "dynamic_phase": D, "pT_min": D / b, "pT_max": D / a})
-    return out
+    return sorted(out, key=lambda w: (w["pT_min"], abs(w["n"])))
 
 
 def takeoff_records(traj: Trajectory, p: RobotParameters, plans: Sequence[Any]) -> list[dict[str, Any]]:
