@@ -519,11 +519,21 @@ def _takeoff_section(g: Mapping[str, Any]) -> list[str]:
              _fv(t["p_theta1_T"]), t["n"] if t["n"] is not None else "none (failed)"] for t in tos]
     windows = g.get("drift_windows") or []
     wrows = [[w["n"], w["j"], _fv(w["dynamic_phase"]), f"{_fv(w['pT_min'])} … {_fv(w['pT_max'])}"] for w in windows[:8]]
+    why: list[str] = []
+    failed = tos[-1]
+    if not failed["planned"] and failed["p_theta1_T"] is not None:
+        pT = failed["p_theta1_T"]
+        inside = [w for w in windows if w["pT_min"] < pT < w["pT_max"]]
+        where = (f"inside the window of (n, j) = ({inside[0]['n']}, {inside[0]['j']}), but no leg motion of the "
+                 "planner's family keeps the masses clear of the ground" if inside else "outside every window")
+        why = ["", f"p_θ1 T over the take-offs: {' → '.join(_fv(t['p_theta1_T'], 3) for t in tos)} kg m². The take-off "
+                   f"of hop {failed.get('hop') or '—'} at t = {_fv(failed['t'], 6)} s has p_θ1 T = {_fv(pT, 4)} kg m², "
+                   f"{where}: no flight plan, and the gait ends there."]
     return ["At take-off the flight is fixed by p_θ1 (the angular momentum about the centre of mass) and the time of "
             "flight T = 2 v_y / g; Eq. 6 asks for a leg rotation −2π n whose dynamic phase n ψ_g + 2π j lies in "
             "U = (a, b) p_θ1 T, i.e. for p_θ1 T in a window of each (n, j). A take-off outside every window with "
             "|n| ≤ n_max (or inside but without a leg motion clear of the ground) has no flight plan and ends the gait.",
-            "", *_table(["hop", "t [s]", "from", "p_θ1 [kg m²/s]", "T [s]", "p_θ1 T [kg m²]", "n"], rows),
+            "", *_table(["hop", "t [s]", "from", "p_θ1 [kg m²/s]", "T [s]", "p_θ1 T [kg m²]", "n"], rows), *why,
             "", "Windows of p_θ1 T in which Eq. 6 has the solution (n, j) (the lowest ones):", "",
             *_table(["n", "j", "n ψ_g + 2π j [rad]", "p_θ1 T window [kg m²]"], wrows)]
 
