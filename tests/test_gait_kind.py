@@ -249,7 +249,7 @@ def test_a_continuous_gait_ends_at_the_takeoff_whose_p_theta1_T_leaves_every_win
     data = {**SPEC, "name": "gait-continuous-short",
             "controller": {**SPEC["controller"], "gait": {"mode": "continuous", "hops": 8, "rejoin": 4.2}},
             "simulation": {"t_final": 6.0, "max_step": 0.01}, "outputs": {"recording": False, "report": False},
-            "expect": []}
+            "expect": [], "gait_search": {"amplitudes": [0.53, 0.54], "rejoin": ["nearest", 4.2]}}
     data.pop("return_map")
     spec = tmp_path / "c.yaml"
     spec.write_text(yaml.safe_dump(data))
@@ -271,6 +271,20 @@ def test_a_continuous_gait_ends_at_the_takeoff_whose_p_theta1_T_leaves_every_win
     assert tos[-1]["n"] is None and not any(w["pT_min"] < last < w["pT_max"] for w in windows)
     after = [e for e in events if e["t"] > gait["landing_times"][-1]]
     assert after and all(e["detail"]["hop"] == K + 1 for e in after)
+    # the search ran the same gait: its run at (0.54, 4.2) is this run
+    rows = gait["search"]
+    assert summary["metrics"]["search_runs"] == 4 == len(rows)
+    same = next(r for r in rows if r["amplitude"] == 0.54 and r["rejoin"] == 4.2)
+    assert same["hops_completed"] == K and same["p_theta1_T"] == [t["p_theta1_T"] for t in tos]
+    assert summary["metrics"]["search_max_hops"] == max(r["hops_completed"] for r in rows)
+    assert sum(summary["metrics"]["search_endings"].values()) == 4
+
+    from twolink.outputs.gait_figures import search_figure
+
+    mesh = search_figure(rows).axes[0].collections[0]
+    grid = np.asarray(mesh.get_array()).reshape(2, 2)  # rows: amplitudes 0.53, 0.54; columns: nearest, 4.2
+    assert grid[1, 1] == K and grid.tolist() == [[r["hops_completed"] for r in rows if r["amplitude"] == a]
+                                                 for a in (0.53, 0.54)]
 
 
 def test_the_drift_windows_are_where_eq6_has_its_solutions():

@@ -10,7 +10,7 @@ built without pyplot. `twolink.outputs.figures.save_figure` writes the PNG.
   against the hop index;
 * `return_map_figure` - s_{k+1} against s_k of the main section coordinate for the gait's
   landings and the perturbed starts, with the fixed point and the identity line;
-* `search_figure` - hops completed against the rejoin phase, one line per orbit amplitude.
+* `search_figure` - hops completed over the (rejoin phase, amplitude) grid of a gait search.
 """
 
 from __future__ import annotations
@@ -168,42 +168,43 @@ def return_map_figure(
     return fig
 
 
-_ENDING_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">")
-
-
 def search_figure(rows: Sequence[Mapping[str, Any]], *, title: str | None = None) -> Figure:
-    """Hops completed against the rejoin phase [rad] (``nearest`` drawn left of the numbers), per amplitude.
+    """Hops completed at each (rejoin phase, orbit amplitude) of a gait search, as a grid of cells.
 
-    The marker says how each run ended (its failure reason, or its outcome).
+    x: the rejoin phases in the order searched (``nearest`` first when searched), y: the amplitudes
+    [rad]; the colour and the number in a cell are the hops completed by that run.
     """
-    fig = _figure((9.0, 4.6))
+    from matplotlib import colormaps
+    from matplotlib.colors import BoundaryNorm
+
+    phases: list[Any] = []
+    for r in rows:
+        if r["rejoin"] not in phases:
+            phases.append(r["rejoin"])
+    amps = sorted({float(r["amplitude"]) for r in rows})
+    grid = np.full((len(amps), len(phases)), np.nan)
+    for r in rows:
+        grid[amps.index(float(r["amplitude"])), phases.index(r["rejoin"])] = r["hops_completed"]
+    top = int(np.nanmax(grid)) if np.isfinite(grid).any() else 0
+    cmap = colormaps["viridis"].resampled(top + 1)
+    norm = BoundaryNorm(np.arange(-0.5, top + 1.5), cmap.N)
+    fig = _figure((11.0, 1.6 + 0.32 * len(amps)))
     ax = fig.subplots()
-    numeric = sorted({float(r["rejoin"]) for r in rows if r["rejoin"] != "nearest"})
-    nearest_x = (numeric[0] - 0.1 * max(numeric[-1] - numeric[0], 1.0)) if numeric else 0.0
-
-    def x_of(r: Mapping[str, Any]) -> float:
-        return nearest_x if r["rejoin"] == "nearest" else float(r["rejoin"])
-
-    endings = sorted({r.get("reason") or r["outcome"] for r in rows})
-    marker = {e: _ENDING_MARKERS[i % len(_ENDING_MARKERS)] for i, e in enumerate(endings)}
-    for a in sorted({r["amplitude"] for r in rows}):
-        sel = sorted((r for r in rows if r["amplitude"] == a), key=x_of)
-        line, = ax.plot([x_of(r) for r in sel], [r["hops_completed"] for r in sel], linewidth=0.8,
-                        label=f"amplitude {a:g} rad")
-        for r in sel:
-            ax.plot([x_of(r)], [r["hops_completed"]], marker=marker[r.get("reason") or r["outcome"]],
-                    color=line.get_color(), linestyle="none", markersize=5)
-    for e in endings:
-        ax.plot([], [], marker=marker[e], color="0.3", linestyle="none", label=e)
-    if any(r["rejoin"] == "nearest" for r in rows):
-        ax.axvline(0.5 * (nearest_x + (numeric[0] if numeric else nearest_x + 1)), color="0.7", linewidth=0.8)
-        ax.annotate("nearest", xy=(nearest_x, 0.0), xycoords=("data", "axes fraction"), ha="center",
-                    va="bottom", fontsize="small")
+    mesh = ax.pcolormesh(np.arange(len(phases) + 1) - 0.5, np.arange(len(amps) + 1) - 0.5, grid, cmap=cmap,
+                         norm=norm, edgecolors="white", linewidth=0.4)
+    if grid.size <= 1500:
+        for (i, j), v in np.ndenumerate(grid):
+            if np.isfinite(v):
+                ax.text(j, i, f"{int(v)}", ha="center", va="center", fontsize=6,
+                        color="white" if v < 0.6 * max(top, 1) else "black")
+    labels = ["nearest" if ph == "nearest" else f"{float(ph):.3g}" for ph in phases]
+    step = max(1, len(phases) // 16)
+    ax.set_xticks(np.arange(len(phases))[::step], labels[::step], rotation=45, ha="right", fontsize="small")
+    ax.set_yticks(np.arange(len(amps)), [f"{a:g}" for a in amps], fontsize="small")
     ax.set_xlabel("rejoin phase [rad]")
-    ax.set_ylabel("hops completed")
-    ax.yaxis.get_major_locator().set_params(integer=True)
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize="x-small", ncols=2)
+    ax.set_ylabel("orbit amplitude [rad]")
+    cbar = fig.colorbar(mesh, ax=ax, ticks=range(top + 1), fraction=0.03)
+    cbar.set_label("hops completed")
     if title:
         fig.suptitle(title)
     return fig

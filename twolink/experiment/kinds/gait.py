@@ -417,8 +417,8 @@ class GaitKind(BaseKind):
 
             fig = search_figure(g["search"], title="Search: hops completed")
             save_figure(fig, dest / "search.png")
-            figures.append(("Hops completed by the gait at each rejoin phase, one line per orbit amplitude; "
-                            "marker: how the run ended", "search.png"))
+            figures.append(("Hops completed by the gait at each rejoin phase and orbit amplitude searched "
+                            "(how each run ended: gait.json, key search)", "search.png"))
         rm = g.get("return_map")
         if rm and rm.get("status") == "analysed":
             fig = return_map_figure(g["landings"], rm, title="Return map at the landing section")
@@ -615,23 +615,34 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
 
 def _search_section(rows: Sequence[Mapping[str, Any]], gs: Mapping[str, Any]) -> list[str]:
     amps = sorted({r["amplitude"] for r in rows})
-    phases = []
+    phases: list[Any] = []
     for r in rows:
         if r["rejoin"] not in phases:
             phases.append(r["rejoin"])
     best = max(r["hops_completed"] for r in rows)
+
+    def ending(r: Mapping[str, Any]) -> str:
+        return f"{r['outcome']} ({r['reason']})" if r.get("reason") else r["outcome"]
+
     endings: dict[str, int] = {}
     for r in rows:
-        key = f"{r['outcome']} ({r['reason']})" if r.get("reason") else r["outcome"]
-        endings[key] = endings.get(key, 0) + 1
+        endings[ending(r)] = endings.get(ending(r), 0) + 1
     out = [f"The gait of this spec ({gs.get('mode')}, {gs.get('hops')} hops) was run {len(rows)} times: orbit "
-           f"amplitudes {_fv(amps)} rad × {len(phases)} rejoin phases ({_fv(phases[0])} … {_fv(phases[-1])}). "
-           f"The most hops completed by any run: **{best}** of {gs.get('hops')}.", "",
-           *_table(["how the runs ended", "runs"], sorted(endings.items(), key=lambda kv: -kv[1])), "",
-           "Each run (p_θ1 T at each take-off, the last one the take-off that failed unless the gait completed):", ""]
-    out += _table(["amplitude [rad]", "rejoin", "outcome", "reason", "hops", "p_θ1 T at take-offs [kg m²]"],
-                  [[_fv(r["amplitude"]), _fv(r["rejoin"]), r["outcome"], r.get("reason") or "—", r["hops_completed"],
-                    ", ".join(_fv(v, 3) for v in r["p_theta1_T"] if v is not None) or "—"] for r in rows])
+           f"amplitudes {_fv(amps)} rad × {len(phases)} rejoin phases ({_fv(phases[0])}, {_fv(phases[1]) if len(phases) > 1 else ''} "
+           f"… {_fv(phases[-1])}). The most hops completed by any run: **{best}** of {gs.get('hops')}.", "",
+           *_table(["how the runs ended", "runs"], sorted(endings.items(), key=lambda kv: (-kv[1], kv[0]))), "",
+           "Per amplitude (every run, with p_θ1 T at each of its take-offs, is in `gait.json`, key `search`):", ""]
+    table = []
+    for a in amps:
+        sel = [r for r in rows if r["amplitude"] == a]
+        top = max(r["hops_completed"] for r in sel)
+        at = [r for r in sel if r["hops_completed"] == top]
+        last = [r["p_theta1_T"][-1] for r in at if r["p_theta1_T"] and r["p_theta1_T"][-1] is not None]
+        table.append([_fv(a), len(sel), top, ", ".join(_fv(r["rejoin"]) for r in at[:8]) + (" …" if len(at) > 8 else ""),
+                      ", ".join(sorted({ending(r) for r in at})),
+                      f"{_fv(min(last), 3)} … {_fv(max(last), 3)}" if last else "—"])
+    out += _table(["amplitude [rad]", "runs", "most hops", "at rejoin phases", "how those ended",
+                   "p_θ1 T at their failing take-off [kg m²]"], table)
     return out
 
 
