@@ -221,11 +221,10 @@ def test_plan_is_the_least_effort_feasible_root_found_by_brute_force(takeoff_pla
     assert info.value.outcome == "no_drift_cancellation"
 
 
-@pytest.mark.xfail(strict=True, reason="SLSQP from the one-coefficient roots stops in a local minimum: a "
-                   "feasible plan with (c0, c1) = (-30.4, 90) needs 47877 rad^2/s^3, the planner's 52735")
 def test_two_coefficient_plan_is_no_worse_than_a_brute_force_grid(takeoff_plans):
-    """With two coefficients the plan should be the least effort over the feasible set; a grid over
-    c1 (roots in c0 for each) finds a lower feasible effort than SLSQP does."""
+    """With two coefficients the plan is the least effort over the feasible set: no feasible root of a
+    grid over c1 (roots in c0 for each, by the independent search) needs less. (SLSQP started only
+    from the one-coefficient roots stopped at 52735 rad^2/s^3; the grid has 47877 at (-30.4, 90).)"""
     from planner_brute_force import brute_force_plan
 
     s0, one, two = takeoff_plans

@@ -390,32 +390,243 @@ def _psi_g_quadrature(p: RobotParameters) -> float:
     return geometric_phase_quadrature(p)
 
 
-def _minimise_effort(
-    p: RobotParameters, make_poly, c0: np.ndarray, target: float, margin: float, T: float,
-    p_theta1: float, theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float],
-) -> tuple[float, float, np.ndarray] | None:
-    """Least-effort bump coefficients with D(c) = target and every predicted height >= margin (SLSQP).
+class _EffortQuadratic:
+    """effort(base + B c, T) = c^T H c + 2 g^T c + e0 [rad^2/s^3], exactly: theta2_d'' is affine in c.
 
-    Returns (effort, clearance, c), or None when the solver ends off the constraints.
+    ``base`` is theta2_d's power coefficients at c = 0, the columns of ``B`` the bumps' (`effort`'s
+    Hilbert-type Gram matrix of the powers of s, divided by T^3, in the basis of theta2_d'').
+    """
+
+    def __init__(self, base: np.ndarray, B: np.ndarray, T: float):
+        d0, dB = polyder(base, 2), polyder(B, 2, axis=0)
+        i = np.arange(d0.size)
+        gram = 1.0 / (i[:, None] + i[None, :] + 1.0) / T**3
+        self.H = dB.T @ gram @ dB
+        self.g = dB.T @ gram @ d0
+        self.e0 = float(d0 @ gram @ d0)
+
+    def __call__(self, c: np.ndarray) -> np.ndarray:
+        """Effort at c, or at each row of a (..., k) array of them."""
+        return np.einsum("...i,ij,...j->...", c, self.H, c) + 2.0 * (c @ self.g) + self.e0
+
+    def gradient(self, c: np.ndarray) -> np.ndarray:
+        return 2.0 * (self.H @ c + self.g)
+
+
+class _DynamicPhaseWithGradient:
+    """D(c) of Eq. 6 and its gradient: theta2_d at the Gauss-Legendre nodes is fixed + Phi^T c.
+
+    D = T/2 sum_i w_i c1 p / (a - b cos theta_i), a = c2 + c3, b = 2 c4, so
+    dD/dc = -T/2 sum_i w_i c1 p b sin theta_i / (a - b cos theta_i)^2 Phi_i.
+    """
+
+    def __init__(self, p: RobotParameters, p_theta1: float, T: float, base: np.ndarray, B: np.ndarray):
+        self.fixed = polyval(_GL_S, base)
+        self.Phi = polyval(_GL_S, B)  # (k, nodes)
+        self.numerator = _GL_WEIGHTS * p.c1 * p_theta1
+        self.a, self.b, self.half_T = p.c2 + p.c3, 2.0 * p.c4, 0.5 * T
+
+    def __call__(self, c: np.ndarray) -> float:
+        den = self.a - self.b * np.cos(self.fixed + c @ self.Phi)
+        return self.half_T * float(np.sum(self.numerator / den))
+
+    def gradient(self, c: np.ndarray) -> np.ndarray:
+        th = self.fixed + c @ self.Phi
+        den = self.a - self.b * np.cos(th)
+        return -self.half_T * self.Phi @ (self.numerator * self.b * np.sin(th) / den**2)
+
+    def along_first(self, e: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """D at c = (x_j, e_g) for rows e_g of ``e`` (G, k - 1) and each x_j of ``x`` (G, X): (G, X)."""
+        th = (self.fixed + e @ self.Phi[1:])[:, None, :] + x[:, :, None] * self.Phi[0]
+        np.cos(th, out=th)
+        th *= -self.b
+        th += self.a
+        np.divide(self.numerator, th, out=th)
+        return self.half_T * th.sum(axis=-1)
+
+
+def _interior_minima_index(h: np.ndarray) -> np.ndarray:
+    """Indices of the interior local minima of a sampled curve, as `interior_minima` finds them."""
+    return np.flatnonzero((h[1:-1] <= h[:-2]) & (h[1:-1] < h[2:])) + 1
+
+
+class _ClearanceWithJacobian:
+    """`clearance_margins`' three constraint curves (foot, joint, tip) and their Jacobians in c.
+
+    theta1 comes from Eq. 5 by cumulative Simpson, so d theta1 / dc is the cumulative Simpson
+    integral of d rate / d theta2 Phi + d rate / d theta2' Phi'; the heights relative to the foot
+    are y_joint = l1 cos theta1, y_tip = y_joint - l2 cos(theta1 + theta2), and the foot is the
+    ballistic COM height minus the COM's height relative to the foot.
+    """
+
+    #: Interior minima of each curve handed to the optimiser (the lowest; fewer are padded).
+    PER_CURVE = 4
+
+    def __init__(self, p: RobotParameters, base: np.ndarray, B: np.ndarray, T: float, p_theta1: float,
+                 theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float], margin: float):
+        s = _CLEARANCE_S
+        tau = s * T
+        self.p, self.T, self.p_theta1, self.theta1_0 = p, T, p_theta1, theta1_0
+        self.th2_0, self.dth2_0 = polyval(s, base), polyval(s, polyder(base)) / T
+        self.Phi, self.dPhi = polyval(s, B), polyval(s, polyder(B, axis=0)) / T  # (k, N)
+        self.y_com = com0[1] + vcom0[1] * tau - 0.5 * p.g * tau**2
+        self.floor = np.array([margin * _FOOT_TAPER - _FOOT_SLACK, np.full(s.size, margin), np.full(s.size, margin)])
+        self.h = T / (s.size - 1)
+
+    def curves(self, c: np.ndarray, jacobian: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """(3, N) heights minus their bounds (>= 0 when clear) and, optionally, their (3, N, k) Jacobian."""
+        p = self.p
+        th2 = self.th2_0 + c @ self.Phi
+        dth2 = self.dth2_0 + c @ self.dPhi
+        cos2, sin2 = np.cos(th2), np.sin(th2)
+        den = p.c2 + p.c3 - 2.0 * p.c4 * cos2
+        rate = (p.c1 * self.p_theta1 + (p.c4 * cos2 - p.c3) * dth2) / den
+        th1 = self.theta1_0 + _cumulative_simpson(rate, self.h)
+        s1, s12 = np.sin(th1), np.sin(th1 + th2)
+        yj = p.l1 * np.cos(th1)
+        yt = yj - p.l2 * np.cos(th1 + th2)
+        m2, m3 = p.m2 / p.total_mass, p.m3 / p.total_mass
+        foot = self.y_com - (m2 * yj + m3 * yt)
+        G = np.array([foot, foot + yj, foot + yt]) - self.floor
+        if not jacobian:
+            return G, None
+        d_rate = ((-p.c4 * sin2 * dth2 - 2.0 * p.c4 * sin2 * rate) / den) * self.Phi \
+            + ((p.c4 * cos2 - p.c3) / den) * self.dPhi  # (k, N)
+        d_th1 = np.array([_cumulative_simpson(row, self.h) for row in d_rate])
+        d_th2 = self.Phi
+        dyj = -p.l1 * s1 * d_th1
+        dyt = dyj + p.l2 * s12 * (d_th1 + d_th2)
+        d_foot = -(m2 * dyj + m3 * dyt)
+        J = np.array([d_foot, d_foot + dyj, d_foot + dyt]).transpose(0, 2, 1)  # (3, N, k)
+        return G, J
+
+    def reduced(self, c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The curves' lowest interior minima (PER_CURVE each, padded with an inactive 1 m) and their Jacobian."""
+        G, J = self.curves(c, jacobian=True)
+        m = self.PER_CURVE
+        vals, rows = np.ones(3 * m), np.zeros((3 * m, c.size))
+        for i in range(3):
+            idx = _interior_minima_index(G[i])
+            idx = idx[np.argsort(G[i, idx])[:m]]
+            vals[i * m:i * m + idx.size] = G[i, idx]
+            rows[i * m:i * m + idx.size] = J[i, idx]
+        return vals, rows
+
+
+#: The multi-start grid over the extra coefficients: points per (whitened) axis, by the number of
+#: coefficients, and points along the first coefficient at each of them.
+_GRID_PER_AXIS = {2: 41, 3: 13, 4: 7}
+_GRID_ALONG_FIRST = 161
+#: Distinct grid starts polished by SLSQP.
+_STARTS = 4
+
+
+def _grid_starts(E: _EffortQuadratic, D: _DynamicPhaseWithGradient, clear: _ClearanceWithJacobian,
+                 target: float, bound: float) -> list[np.ndarray]:
+    """Starts for SLSQP: solutions of D(c) = target of least effort on a grid over the region effort < bound.
+
+    The region is an ellipsoid (the effort is a positive-definite quadratic). Over its shadow on the
+    extra coefficients (c_1, ...) -- again an ellipsoid, of the Schur complement S -- a grid is laid
+    in coordinates u with (e - e_c)^T S (e - e_c) = |u|^2; at each grid point the first coefficient
+    is scanned over the chord of the region and the sign changes of D - target are located by linear
+    interpolation. The lowest-effort ones that clear the ground, at least two grid steps apart in the
+    effort's own metric, are returned (at most `_STARTS`).
+    """
+    H, g, k = E.H, E.g, E.g.size
+    h00, h0e, g0 = H[0, 0], H[0, 1:], g[0]
+    S = H[1:, 1:] - np.outer(h0e, h0e) / h00
+    q = g[1:] - h0e * g0 / h00
+    e_c = -np.linalg.solve(S, q)
+    rho = bound - (E.e0 - g0 * g0 / h00 + q @ e_c)
+    if not rho > 0.0:
+        return []
+    n = _GRID_PER_AXIS[k]
+    r = math.sqrt(rho)
+    axis = np.linspace(-r, r, n)
+    u = np.stack(np.meshgrid(*[axis] * (k - 1), indexing="ij"), axis=-1).reshape(-1, k - 1)
+    u = u[np.einsum("ij,ij->i", u, u) < rho]
+    e = e_c + np.linalg.solve(np.linalg.cholesky(S).T, u.T).T
+    x_mid = -(e @ h0e + g0) / h00
+    half = np.sqrt(np.maximum(rho - np.einsum("ij,ij->i", u, u), 0.0) / h00)
+    x = x_mid[:, None] + half[:, None] * np.linspace(-1.0, 1.0, _GRID_ALONG_FIRST)
+    d = D.along_first(e, x) - target
+    gi, xi = np.nonzero((np.sign(d[:, :-1]) * np.sign(d[:, 1:]) <= 0) & (d[:, :-1] != d[:, 1:]))
+    d0, d1 = d[gi, xi], d[gi, xi + 1]
+    roots = x[gi, xi] - d0 * (x[gi, xi + 1] - x[gi, xi]) / (d1 - d0)
+    cands = np.column_stack([roots, e[gi]])
+    efforts = E(cands)
+    order = np.argsort(efforts)
+    whiten = np.linalg.cholesky(E.H).T  # c^T H c = |whiten c|^2
+    spacing = 2.0 * (2.0 * r / (n - 1))
+    starts: list[np.ndarray] = []
+    for i in order[:100]:
+        if efforts[i] >= bound or len(starts) == _STARTS:
+            break
+        c = cands[i]
+        if any(np.linalg.norm(whiten @ (c - s)) < spacing for s in starts):
+            continue
+        G = clear.curves(c)[0]  # off D = target by the interpolation: its end points are not checked
+        if all(G[i, _interior_minima_index(G[i])].min(initial=np.inf) >= 0.0 for i in range(3)):
+            starts.append(c)
+    return starts
+
+
+def _minimise_effort(
+    p: RobotParameters, make_poly, order0: int, k: int, target: float, margin: float, T: float,
+    p_theta1: float, theta1_0: float, com0: tuple[float, float], vcom0: tuple[float, float],
+    bound: float, seeds: list[np.ndarray],
+) -> list[tuple[float, float, np.ndarray]]:
+    """Least-effort k bump coefficients with D(c) = target and every predicted height >= margin.
+
+    The effort is a positive-definite quadratic in c (`_EffortQuadratic`), so a plan better than
+    ``bound`` [rad^2/s^3] (the best known) lies in an ellipsoid; SLSQP is started from the
+    ``seeds`` and from `_grid_starts` over that ellipsoid, with the exact gradients of the effort and
+    of D (Eq. 6) and, for the clearance, the lowest interior minima of the predicted heights'
+    margins with their Jacobians (`_ClearanceWithJacobian`). Each optimum then has D met to
+    rounding by Newton steps in c_0 and is kept when the planner's own checks (`_dynamic_phase`,
+    `clearance_margins` on every sample) accept it.
+
+    Returns the accepted optima as (effort, clearance, c), possibly none.
     """
     from scipy.optimize import minimize
 
-    def margins(c: np.ndarray) -> tuple[np.ndarray, float]:
-        return clearance_margins(p, make_poly(c), T, p_theta1, theta1_0, com0, vcom0, margin)
+    base = make_poly(np.zeros(k))
+    B = np.zeros((base.size, k))
+    for i in range(k):
+        b = _bump(i, order0)
+        B[:b.size, i] = b
+    E = _EffortQuadratic(base, B, T)
+    D = _DynamicPhaseWithGradient(p, p_theta1, T, base, B)
+    clear = _ClearanceWithJacobian(p, base, B, T, p_theta1, theta1_0, com0, vcom0, margin)
+    memo: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
-    res = minimize(
-        lambda c: effort(make_poly(c), T), c0, method="SLSQP",
-        constraints=[
-            {"type": "eq", "fun": lambda c: _dynamic_phase(p, p_theta1, T, make_poly(c)) - target},
-            {"type": "ineq", "fun": lambda c: margins(c)[0]},
-        ],
-        options={"maxiter": 200, "ftol": 1e-12},
-    )
-    c = res.x
-    cons, clearance = margins(c)
-    if abs(_dynamic_phase(p, p_theta1, T, make_poly(c)) - target) > 1e-9 or cons.min() < -1e-9:
-        return None
-    return effort(make_poly(c), T), clearance, c
+    def reduced(c: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        key = c.tobytes()
+        if key not in memo:
+            memo.clear()
+            memo[key] = clear.reduced(c)
+        return memo[key]
+
+    constraints = [
+        {"type": "eq", "fun": lambda c: D(c) - target, "jac": lambda c: D.gradient(c)[None, :]},
+        {"type": "ineq", "fun": lambda c: reduced(c)[0], "jac": lambda c: reduced(c)[1]},
+    ]
+    scale = 1.0 / max(bound, 1e-300)
+    out = []
+    for c0 in list(seeds) + _grid_starts(E, D, clear, target, bound):
+        res = minimize(lambda c: scale * E(c), np.asarray(c0, float), jac=lambda c: scale * E.gradient(c),
+                       method="SLSQP", constraints=constraints, options={"maxiter": 100, "ftol": 1e-12})
+        c = np.array(res.x, dtype=float)
+        for _ in range(3):  # D = target to rounding, along c_0
+            slope = D.gradient(c)[0]
+            if slope == 0.0:
+                break
+            c[0] -= (D(c) - target) / slope
+        poly = make_poly(c)
+        cons, clearance = clearance_margins(p, poly, T, p_theta1, theta1_0, com0, vcom0, margin)
+        if abs(_dynamic_phase(p, p_theta1, T, poly) - target) <= 1e-9 and cons.min() >= -1e-9:
+            out.append((effort(poly, T), clearance, c))
+    return out
 
 
 #: The scan of the first bump coefficient for sign changes of the Eq. 6 residual.
@@ -471,7 +682,8 @@ def plan_flight(
     com0 = (float(r.com[0]), float(r.com[1]))
     vcom0 = (float(v.com[0]), vy)
     extra = np.zeros(coefficients - 1)
-    bump0 = _bump(0, 2 if ddtheta2_0 is None else 3)
+    order0 = 2 if ddtheta2_0 is None else 3
+    bump0 = _bump(0, order0)
     scans: dict[int, tuple[_DynamicPhaseAlongBump, np.ndarray]] = {}  # n -> (D(c), D on the scan)
     tried = []
     torque_bound = False  # some plan cleared the ground but needed more than max_torque
@@ -504,11 +716,11 @@ def plan_flight(
                 feasible.append((efforts[i], clearance, roots[i]))
                 if coefficients == 1 and max_torque is None:
                     break  # the least effort plan that clears the ground is the plan
-        if coefficients > 1:
-            for c0 in [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:3]] or roots[:3]:
-                opt = _minimise_effort(p, make_poly, c0, target, min_clearance, T, p_theta1, th1_0, com0, vcom0)
-                if opt is not None:
-                    feasible.append(opt)
+        if coefficients > 1 and roots:
+            seeds = [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:1]] or roots[:3]
+            bound = min(f[0] for f in feasible) if feasible else max(efforts)
+            feasible += _minimise_effort(p, make_poly, order0, coefficients, target, min_clearance, T,
+                                         p_theta1, th1_0, com0, vcom0, bound, seeds)
         tried.append(f"n={cand.n}, j={cand.j}: {len(roots)} roots"
                      + (f", the best misses the clearance bound by {-best_clearance:.3g} m"
                         if roots and best_clearance < 0 else ""))
