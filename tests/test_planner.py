@@ -127,3 +127,53 @@ def test_predicted_torque_inverts_the_flight_joint_response():
     for i in range(21):
         f, g = flight_joint_response(p, np.array([0.0, 0.0, th1[i], th2[i], 0.0, 0.0, w1[i], w2[i]]))
         assert u[i] == pytest.approx((acc[i] - f) / g, rel=1e-10, abs=1e-10)
+
+
+def test_multi_coefficient_pieces_are_the_effort_the_dynamic_phase_the_clearance_and_their_derivatives():
+    """The pieces SLSQP is given with 2-4 coefficients equal the planner's own functions, and their
+    gradients equal central differences of them (effort quadratic, D of Eq. 6, the three height margins)."""
+    from twolink.control.flight import (
+        _bump, _ClearanceWithJacobian, _dynamic_phase, _DynamicPhaseWithGradient, _EffortQuadratic,
+        _theta2_polynomial, clearance_margins)
+
+    p = RobotParameters()
+    rng = np.random.default_rng(5)
+    T, p_theta1, theta1_0, com0, vcom0, margin = 0.36, 6.6, 1.1, (0.1, 0.6), (0.4, 1.8), 0.01
+    for k, acc0 in ((2, None), (3, -2.6), (4, -2.6)):
+        order0 = 2 if acc0 is None else 3
+        make = lambda c: _theta2_polynomial(0.35, -5.0, 1, T, c, acc0)  # noqa: E731
+        base = make(np.zeros(k))
+        B = np.zeros((base.size, k))
+        for i in range(k):
+            B[:_bump(i, order0).size, i] = _bump(i, order0)
+        E = _EffortQuadratic(base, B, T)
+        D = _DynamicPhaseWithGradient(p, p_theta1, T, base, B)
+        clear = _ClearanceWithJacobian(p, base, B, T, p_theta1, theta1_0, com0, vcom0, margin)
+        c = rng.uniform(-60.0, 60.0, k)
+        assert E(c) == pytest.approx(effort(make(c), T), rel=1e-11)
+        assert D(c) == pytest.approx(_dynamic_phase(p, p_theta1, T, make(c)), rel=1e-12)
+        G, J = clear.curves(c, jacobian=True)
+        cons, _ = clearance_margins(p, make(c), T, p_theta1, theta1_0, com0, vcom0, margin)
+        assert G.ravel() == pytest.approx(cons, abs=1e-12)
+        h = 1e-5
+        for i in range(k):
+            dc = np.zeros(k)
+            dc[i] = h
+            assert E.gradient(c)[i] == pytest.approx((E(c + dc) - E(c - dc)) / (2 * h), rel=1e-7)
+            assert D.gradient(c)[i] == pytest.approx((D(c + dc) - D(c - dc)) / (2 * h), rel=1e-6, abs=1e-9)
+            numeric = (clear.curves(c + dc)[0] - clear.curves(c - dc)[0]) / (2 * h)
+            assert J[:, :, i] == pytest.approx(numeric, rel=1e-5, abs=1e-8)
+
+
+def test_more_bump_coefficients_never_need_more_effort():
+    """The families are nested (zero extra coefficients give the smaller family), so the least effort
+    cannot rise with the number of coefficients. At this take-off SLSQP started from the
+    one-coefficient roots only gave 89281 rad^2/s^3 with four coefficients and 87425 with three."""
+    args, kwargs = first_takeoff("hop-amplitudes.yaml", 0.52)
+    efforts = []
+    for k in (1, 2, 3, 4):
+        plan = plan_flight(*args[:4], k, *args[5:], **kwargs)
+        assert len(plan.coefficients) == k and plan.predicted_clearance > 0
+        efforts.append(plan.effort)
+    assert all(b <= a * (1 + 1e-9) for a, b in zip(efforts, efforts[1:]))
+    assert efforts[-1] < efforts[0]

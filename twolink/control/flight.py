@@ -645,8 +645,9 @@ def plan_flight(
     (`clearance_margins`: the joint and tip always, the foot with a bound that tapers to
     take-off and landing), the one of least effort int theta2_d''^2 dt is taken: the
     gentlest leg motion that cancels the drift. With ``coefficients`` > 1 further bumps
-    s^k b(s) are added (b as in the module docstring) and SLSQP lowers the effort further
-    under the same constraints. ``ddtheta2_0`` [rad/s^2], when given, is matched by
+    s^k b(s) are added (b as in the module docstring) and `_minimise_effort` lowers the effort
+    further under the same constraints, by SLSQP from the best feasible root and from a grid of
+    starts over the region of lower effort. ``ddtheta2_0`` [rad/s^2], when given, is matched by
     theta2_d''(0) so the torque does not jump at take-off (then b = s^3 (1 - s)^2). With
     ``max_torque`` [N m] a plan whose exact tracking (`predicted_torque`) needs more is refused.
 
