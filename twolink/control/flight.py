@@ -393,8 +393,9 @@ def _psi_g_quadrature(p: RobotParameters) -> float:
 class _EffortQuadratic:
     """effort(base + B c, T) = c^T H c + 2 g^T c + e0 [rad^2/s^3], exactly: theta2_d'' is affine in c.
 
-    ``base`` is theta2_d's power coefficients at c = 0, the columns of ``B`` the bumps' (`effort`'s
-    Hilbert-type Gram matrix of the powers of s, divided by T^3, in the basis of theta2_d'').
+    ``base`` holds theta2_d's power coefficients at c = 0 and the columns of ``B`` the bumps'. With
+    d0, dB their second s-derivatives and Q_ij = 1 / (i + j + 1) / T^3 (as in `effort`):
+    H = dB^T Q dB (positive definite, the bumps being independent), g = dB^T Q d0, e0 = d0^T Q d0.
     """
 
     def __init__(self, base: np.ndarray, B: np.ndarray, T: float):
@@ -566,7 +567,7 @@ def _grid_starts(E: _EffortQuadratic, D: _DynamicPhaseWithGradient, clear: _Clea
         if any(np.linalg.norm(whiten @ (c - s)) < spacing for s in starts):
             continue
         G = clear.curves(c)[0]  # off D = target by the interpolation: its end points are not checked
-        if all(G[i, _interior_minima_index(G[i])].min(initial=np.inf) >= 0.0 for i in range(3)):
+        if all(curve[_interior_minima_index(curve)].min(initial=np.inf) >= 0.0 for curve in G):
             starts.append(c)
     return starts
 
@@ -586,7 +587,7 @@ def _minimise_effort(
     rounding by Newton steps in c_0 and is kept when the planner's own checks (`_dynamic_phase`,
     `clearance_margins` on every sample) accept it.
 
-    Returns the accepted optima as (effort, clearance, c), possibly none.
+    Returns the distinct accepted optima as (effort, clearance, c), possibly none.
     """
     from scipy.optimize import minimize
 
@@ -624,7 +625,8 @@ def _minimise_effort(
             c[0] -= (D(c) - target) / slope
         poly = make_poly(c)
         cons, clearance = clearance_margins(p, poly, T, p_theta1, theta1_0, com0, vcom0, margin)
-        if abs(_dynamic_phase(p, p_theta1, T, poly) - target) <= 1e-9 and cons.min() >= -1e-9:
+        accepted = abs(_dynamic_phase(p, p_theta1, T, poly) - target) <= 1e-9 and cons.min() >= -1e-9
+        if accepted and not any(np.allclose(c, other, rtol=1e-7, atol=1e-9) for _, _, other in out):
             out.append((effort(poly, T), clearance, c))
     return out
 
@@ -718,7 +720,8 @@ def plan_flight(
                 if coefficients == 1 and max_torque is None:
                     break  # the least effort plan that clears the ground is the plan
         if coefficients > 1 and roots:
-            seeds = [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:1]] or roots[:3]
+            seeds = [c for _, _, c in sorted(feasible, key=lambda f: f[0])[:3]] or roots[:3]
+            # a better plan has less effort than the best feasible root; without one, search where the roots are
             bound = min(f[0] for f in feasible) if feasible else max(efforts)
             feasible += _minimise_effort(p, make_poly, order0, coefficients, target, min_clearance, T,
                                          p_theta1, th1_0, com0, vcom0, bound, seeds)
