@@ -1,0 +1,389 @@
+"""Run a gait map: every grid point through `evaluate_point`, cached, on a pool or a Dask cluster.
+
+``twolink run MAP_SPEC [--jobs N | --scheduler ADDRESS] [--no-cache] [--cache-dir DIR]``
+
+* **Points** come from `twolink.experiment.grid.expand_grid`; a point whose values make an
+  invalid spec is a row with outcome ``invalid`` and is not run.
+* **Cache.** Each point's row is stored under `point_key` (SHA-256 of its resolved spec
+  without name/description/outputs/expect, and of `code_version`: the twolink version and a
+  hash of the package's source files, so changed code never reuses old results) in
+  ``<cache>/<code version>/<key[:2]>/<key>.json``. ``<cache>`` is ``--cache-dir``, else
+  ``$TWOLINK_CACHE_DIR``, else ``$XDG_CACHE_HOME/twolink/points`` (``~/.cache/twolink/points``).
+  It lives outside the run directory, which is replaced atomically at the end of a run, so
+  an interrupted map keeps the points it finished and a re-run (or a finer grid sharing
+  values) computes only the missing ones. Entries are written by this process as results
+  arrive (Dask workers need no access to it). Old code versions' directories can be deleted.
+* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool; a
+  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
+  The rows do not depend on the executor; a Dask worker running other code (another code
+  version) is refused.
+* **Progress** on a terminal (stderr): points done / total, hops so far, time left; nothing
+  otherwise.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import click
+
+from ..outputs.dataset import read_json, write_json
+from ..outputs.map_figures import metric_maps_figure, outcome_map_figure
+from ..outputs.map_report import render_map_report
+from ..outputs.map_table import map_table, read_map_rows, write_map_table
+from ..outputs.figures import save_figure
+from ..outputs.yaml_text import dump_yaml
+from .grid import GridPoint, MapSpec, expand_grid, key_unit, reproduce_command
+from .map_analysis import HOPPED, category, map_metrics
+from .points import MAP_COLUMNS, _INT_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
+
+__all__ = ["MapError", "MapResult", "PointCache", "default_cache_dir", "run_map", "run_points", "HEAT_METRICS"]
+
+#: Metrics drawn as heat maps over the hopping points (name, unit).
+HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
+                ("advance", "min_clearance_foot", "takeoff_tracking_error", "peak_torque")]
+
+
+class MapError(Exception):
+    """The map cannot run (no Dask, no scheduler, a worker with other code); one line for the user."""
+
+
+# --------------------------------------------------------------------------- cache
+
+
+def default_cache_dir() -> Path:
+    """``$TWOLINK_CACHE_DIR``, else ``$XDG_CACHE_HOME/twolink/points``, else ``~/.cache/twolink/points``."""
+    if os.environ.get("TWOLINK_CACHE_DIR"):
+        return Path(os.environ["TWOLINK_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "twolink" / "points"
+
+
+class PointCache:
+    """Rows of points by `point_key`, one JSON file each, for one code version."""
+
+    def __init__(self, root: str | os.PathLike[str], version: str | None = None) -> None:
+        self.version = version or code_version()
+        self.root = Path(root) / self.version
+
+    def _path(self, key: str) -> Path:
+        return self.root / key[:2] / f"{key}.json"
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        """The cached row, or None (missing or unreadable entries are misses)."""
+        try:
+            entry = read_json(self._path(key))
+        except (OSError, ValueError):
+            return None
+        if not isinstance(entry, dict) or entry.get("key") != key or not isinstance(entry.get("row"), dict):
+            return None
+        return entry["row"]
+
+    def put(self, key: str, row: Mapping[str, Any]) -> None:
+        """Store a row (atomically: a reader never sees half a file). Unwritable caches are ignored."""
+        path = self._path(key)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+            with os.fdopen(fd, "w", encoding="utf-8") as f:
+                json.dump({"key": key, "code_version": self.version, "row": row}, f, sort_keys=True)
+            os.replace(tmp, path)
+        except OSError:
+            return
+
+
+# --------------------------------------------------------------------------- executors
+
+
+def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
+           on_result: Callable[[int, dict[str, Any]], None]) -> None:
+    if jobs <= 1 or len(todo) <= 1:
+        for index, spec in todo:
+            on_result(index, evaluate_point(spec))
+        return
+    from .runner import raise_if_interrupted, signals_as_interrupt
+
+    context = multiprocessing.get_context("spawn")
+    with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=context) as pool:
+        futures: dict[Future, int] = {pool.submit(evaluate_point, spec): index for index, spec in todo}
+        try:
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                raise_if_interrupted()
+                for future in done:
+                    on_result(futures[future], future.result())
+        except BaseException:
+            for process in multiprocessing.active_children():
+                process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+
+
+def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
+          on_result: Callable[[int, dict[str, Any]], None], version: str) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise MapError("--scheduler needs dask.distributed: pip install 'twolink[dask]'") from None
+    try:
+        client = Client(scheduler, timeout="10s", set_as_default=False)
+    except (OSError, TimeoutError) as err:
+        raise MapError(f"cannot connect to the Dask scheduler at {scheduler}: {err}") from None
+    try:
+        keys = [f"twolink-point-{point_key(spec)[:24]}-{index}" for index, spec in todo]
+        futures = client.map(evaluate_remote, [spec for _, spec in todo], key=keys, pure=False)
+        where = dict(zip((f.key for f in futures), (index for index, _ in todo)))
+        try:
+            for future in as_completed(futures):
+                row, worker_version = future.result()
+                if worker_version != version:
+                    raise MapError(f"a Dask worker runs other twolink code ({worker_version}, here {version}); "
+                                   "install the same twolink on every worker")
+                on_result(where[future.key], row)
+        except BaseException:
+            client.cancel(futures)
+            raise
+    finally:
+        client.close()
+
+
+def run_points(todo: Sequence[tuple[int, dict[str, Any]]], on_result: Callable[[int, dict[str, Any]], None], *,
+               jobs: int = 1, scheduler: str | None = None) -> None:
+    """Evaluate every ``(index, spec dict)`` and call ``on_result(index, row)`` as each finishes."""
+    if scheduler:
+        _dask(todo, scheduler, on_result, code_version())
+    else:
+        _local(todo, jobs, on_result)
+
+
+# --------------------------------------------------------------------------- progress
+
+
+class _Progress:
+    """click's progress bar over the points still to compute, on a terminal only."""
+
+    def __init__(self, label: str, todo: int, done: int, total: int, hops: int, enabled: bool) -> None:
+        self.done, self.total, self.hops = done, total, hops
+        self._bar = None
+        if enabled and todo:
+            self._bar = click.progressbar(length=todo, label=label, file=sys.stderr, show_eta=True,
+                                          show_percent=False, show_pos=False, item_show_func=self._text)
+            self._bar.__enter__()
+
+    def _text(self, _: Any) -> str:
+        return f"{self.done}/{self.total} points, {self.hops} hop{'s' if self.hops != 1 else ''}"
+
+    def step(self, hopped: bool) -> None:
+        self.done += 1
+        self.hops += hopped
+        if self._bar is not None:
+            self._bar.update(1, current_item=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.__exit__(None, None, None)
+            self._bar = None
+
+
+# --------------------------------------------------------------------------- the run
+
+
+@dataclass
+class MapResult:
+    """What `run_map` produced: rows in grid order, the summary, failed expectations, counts."""
+
+    out_dir: Path
+    rows: list[dict[str, Any]]
+    summary: dict[str, Any]
+    failures: list[str] = field(default_factory=list)
+    computed: int = 0
+    cached: int = 0
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    @property
+    def outcome(self) -> str:
+        return self.summary["outcome"]
+
+
+def _invalid_row(point: GridPoint) -> dict[str, Any]:
+    return {"outcome": "invalid", "reason": point.reason, "message": point.message, **dict.fromkeys(MAP_COLUMNS)}
+
+
+def compute_rows(
+    m: MapSpec, points: Sequence[GridPoint], *, jobs: int = 1, scheduler: str | None = None,
+    cache: PointCache | None = None, progress: bool = False,
+) -> tuple[list[dict[str, Any]], int, int]:
+    """Rows of every point in grid order, and how many were computed and taken from the cache."""
+    rows: dict[int, dict[str, Any]] = {}
+    todo: list[tuple[int, dict[str, Any]]] = []
+    keys: dict[int, str] = {}
+    for p in points:
+        if p.spec is None:
+            rows[p.index] = _invalid_row(p)
+            continue
+        spec = p.spec.resolved_dict()
+        keys[p.index] = point_key(spec)
+        hit = cache.get(keys[p.index]) if cache is not None else None
+        if hit is not None:
+            rows[p.index] = hit
+        else:
+            todo.append((p.index, spec))
+    cached = len(rows) - sum(1 for p in points if p.spec is None)
+    bar = _Progress(m.name, len(todo), len(rows), len(points),
+                    sum(1 for r in rows.values() if r["outcome"] == HOPPED), progress)
+
+    def on_result(index: int, row: dict[str, Any]) -> None:
+        rows[index] = row
+        if cache is not None:
+            cache.put(keys[index], row)
+        bar.step(row["outcome"] == HOPPED)
+
+    try:
+        run_points(todo, on_result, jobs=jobs, scheduler=scheduler)
+    finally:
+        bar.close()
+    by_index = {p.index: p for p in points}
+    out = []
+    for index in sorted(rows):
+        out.append({"index": index, **by_index[index].values, **rows[index]})
+    return out, len(todo), cached
+
+
+def _figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> list[tuple[str, str]]:
+    units = {k: key_unit(k) for k in m.keys}
+    figures = []
+    fig = outcome_map_figure(rows, m.axes, units, title=f"{m.name}: outcome of each point")
+    save_figure(fig, dest / "outcome_map.png")
+    figures.append((f"Outcome and reason of each of the {len(rows)} points over {m.keys[0]} and {m.keys[1]}",
+                    "outcome_map.png"))
+    if any(r["outcome"] == HOPPED for r in rows) and m.point_kind == "simulate":
+        fig = metric_maps_figure(rows, m.axes, units, HEAT_METRICS, hopped=HOPPED,
+                                 title=f"{m.name}: metrics of the hopping points (grey: no hop)")
+        save_figure(fig, dest / "metric_maps.png")
+        figures.append(("Advance, lowest foot height in flight, take-off tracking error and peak joint torque "
+                        "of the hopping points", "metric_maps.png"))
+    return figures
+
+
+def map_summary(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int, executor: str,
+                wall: float, started: datetime, spec_path: str | None, overrides: Sequence[str]) -> dict[str, Any]:
+    """The map's summary: metrics of `map_analysis.map_metrics` with reproduce commands, expectations."""
+    from types import SimpleNamespace
+
+    from .runner import _check_expectations, provenance
+
+    by_index = {r["index"]: r for r in rows}
+    metrics = map_metrics(rows, m.keys, m.point_kind, m.base.controller.type)
+
+    def command(index: int) -> str:
+        r = by_index[index]
+        return reproduce_command(m, GridPoint(index, {k: r[k] for k in m.keys}, None))
+
+    for b in metrics["best"].values():
+        b["command"] = command(b["index"])
+    if metrics.get("paper_like"):
+        metrics["paper_like"]["command"] = command(metrics["paper_like"]["index"])
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[category(r)] = counts.get(category(r), 0) + 1
+    expectations = _check_expectations(SimpleNamespace(expect=m.expect), metrics, "completed")
+    return json.loads(json.dumps({
+        "name": m.name, "description": m.description, "kind": "map", "point_kind": m.point_kind,
+        "controller": m.base.controller.type, "outcome": "completed",
+        "message": f"{len(rows)} points, {metrics['hop_count']} hopped",
+        "grid": [{"key": k, "values": v} for k, v in m.axes],
+        "units": {k: key_unit(k) for k in m.keys},
+        "metric_units": {n: u for n, (u, _) in MAP_COLUMNS.items()},
+        "metrics": metrics,
+        "category_counts": dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))),
+        "points": {"total": len(rows), "computed": computed, "cached": cached,
+                   "invalid": sum(1 for r in rows if r["outcome"] == "invalid")},
+        "code_version": code_version(), "executor": executor,
+        "spec_path": spec_path, "overrides": list(overrides),
+        "expectations": expectations, "expectations_passed": all(e["passed"] for e in expectations),
+        "provenance": provenance(wall, started),
+    }, default=str))
+
+
+def run_map(
+    m: MapSpec, out_dir: str | os.PathLike[str], *, jobs: int = 1, scheduler: str | None = None,
+    cache_dir: str | os.PathLike[str] | None = None, use_cache: bool = True, quiet: bool = False,
+    spec_path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = (),
+) -> MapResult:
+    """Run every point of ``m`` and write the map's directory (replaced atomically when complete).
+
+    Writes ``spec.yaml`` (the resolved map spec), ``map.parquet``, ``summary.json`` and, with
+    ``outputs.report``, ``report.md``, ``outcome_map.png`` and ``metric_maps.png``. The point
+    count is printed before the points start (unless ``quiet``); progress on a terminal.
+
+    Raises
+    ------
+    MapError
+        Dask is missing, the scheduler cannot be reached, or a worker runs other code.
+    OutputDirError
+        ``out_dir`` cannot be replaced.
+    """
+    from .runner import _staging
+
+    out_dir = Path(out_dir)
+    started = datetime.now(timezone.utc)
+    t0 = time.perf_counter()
+    points = expand_grid(m)
+    cache = PointCache(cache_dir or default_cache_dir()) if use_cache else None
+    executor = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local process{'es' if jobs > 1 else ''}"
+    if not quiet:
+        sizes = " x ".join(str(len(v)) for _, v in m.axes)
+        click.echo(f"{m.name}: {sizes} = {len(points)} points over {', '.join(m.keys)} on {executor}"
+                   + ("" if use_cache else " (cache off)"))
+    rows, computed, cached = compute_rows(m, points, jobs=jobs, scheduler=scheduler, cache=cache,
+                                          progress=not quiet and sys.stderr.isatty())
+    with _staging(out_dir) as tmp:
+        (tmp / "spec.yaml").write_text("# resolved twolink map spec\n" + dump_yaml(m.mapping), encoding="utf-8")
+        table = map_table(rows, m.axes, MAP_COLUMNS, {k: key_unit(k) for k in m.keys}, code_version(), _INT_COLUMNS)
+        write_map_table(tmp / "map.parquet", table)
+        rows_saved, _ = read_map_rows(tmp / "map.parquet")  # everything below is drawn from the saved rows
+        summary = map_summary(m, rows_saved, computed=computed, cached=cached, executor=executor,
+                              wall=time.perf_counter() - t0, started=started,
+                              spec_path=None if spec_path is None else str(spec_path), overrides=overrides)
+        write_json(tmp / "summary.json", summary)
+        if m.outputs.report:
+            figures = _figures(tmp, rows_saved, m)
+            (tmp / "report.md").write_text(render_map_report(summary, figures), encoding="utf-8")
+    failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
+    result = MapResult(out_dir, rows_saved, summary, failures, computed, cached)
+    if not quiet:
+        counts = ", ".join(f"{c} {n}" for c, n in summary["category_counts"].items())
+        click.echo(f"{m.name}: {summary['message']} ({computed} computed, {cached} cached) — {counts}")
+        if failures:
+            click.echo(f"  expectations: {len(summary['expectations']) - len(failures)}/"
+                       f"{len(summary['expectations'])} passed; FAILED:")
+            for f in failures:
+                click.echo(f"    {f}")
+        elif summary["expectations"]:
+            click.echo(f"  expectations: all {len(summary['expectations'])} passed")
+        click.echo(f"  output: {out_dir}")
+    return result
+
+
+def iter_reproduce(summary: Mapping[str, Any]) -> Iterable[str]:
+    """Every reproduce command of a map summary (best points, then the paper-like hop)."""
+    m = summary["metrics"]
+    for b in (m.get("best") or {}).values():
+        yield b["command"]
+    if m.get("paper_like"):
+        yield m["paper_like"]["command"]
