@@ -55,6 +55,10 @@ HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
                 ("advance", "min_clearance_foot", "takeoff_tracking_error", "peak_torque")]
 
 
+#: How long to wait for a Dask scheduler to answer.
+DASK_CONNECT_TIMEOUT = "10s"
+
+
 class MapError(Exception):
     """The map cannot run (no Dask, no scheduler, a worker with other code); one line for the user."""
 
@@ -138,7 +142,7 @@ def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
     except ImportError:
         raise MapError("--scheduler needs dask.distributed: pip install 'twolink[dask]'") from None
     try:
-        client = Client(scheduler, timeout="10s", set_as_default=False)
+        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
     except (OSError, TimeoutError) as err:
         raise MapError(f"cannot connect to the Dask scheduler at {scheduler}: {err}") from None
     try:
@@ -146,7 +150,9 @@ def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
         futures = client.map(evaluate_remote, [spec for _, spec in todo], key=keys, pure=False)
         where = dict(zip((f.key for f in futures), (index for index, _ in todo)))
         try:
-            for future in as_completed(futures):
+            with client.as_current():  # as_completed finds its client there, not in a global default
+                completed = as_completed(futures)
+            for future in completed:
                 row, worker_version = future.result()
                 if worker_version != version:
                     raise MapError(f"a Dask worker runs other twolink code ({worker_version}, here {version}); "

@@ -1,0 +1,377 @@
+"""Gait maps (issue 11): grids, per-point outcomes and reasons, the cache, executors, outputs."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import shlex
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from twolink.experiment import map_run
+from twolink.experiment.grid import (
+    MAX_POINTS,
+    GridAxis,
+    axis_values,
+    expand_grid,
+    load_map_spec,
+    map_spec_from_mapping,
+    reproduce_command,
+    yaml_scalar,
+)
+from twolink.experiment.loader import SpecError, parse_override, validate_mapping
+from twolink.experiment.map_analysis import category
+from twolink.experiment.map_run import PointCache, run_map
+from twolink.experiment.points import MAP_COLUMNS, code_version, evaluate_point, point_key
+from twolink.experiment.runner import run_experiment
+from twolink.outputs.map_figures import metric_maps_figure, outcome_map_figure
+from twolink.outputs.map_table import read_map_rows
+
+HOP_BASE = {
+    "name": "hopmap",
+    "kind": "map",
+    "initial": {"equilibrium": True},
+    "controller": {"type": "hop", "phi": "pi - 0.5",
+                   "orbit": {"amplitude": 0.54, "phase": 2.7, "allow_under_ground": True}},
+    "simulation": {"t_final": 1.0},
+    "outputs": {"recording": False},
+}
+#: The passive drop (it flies, lands and falls within 0.35 s): a cheap point.
+DROP_BASE = {
+    "name": "dropmap",
+    "kind": "map",
+    "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
+    "controller": {"type": "zero"},
+    "simulation": {"t_final": 0.15},
+    "outputs": {"recording": False},
+}
+
+
+def _map(base, grid, **extra):
+    data = copy.deepcopy(base)
+    data["grid"] = grid
+    data.update(extra)
+    return data
+
+
+def _write(tmp_path, data, name="map.yaml"):
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+    return path
+
+
+@pytest.fixture(autouse=True)
+def _private_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("TWOLINK_CACHE_DIR", str(tmp_path / "cache"))
+
+
+# --------------------------------------------------------------------------- grids
+
+
+def test_axis_forms_and_rounding():
+    assert axis_values(GridAxis(values=[1, "pi/2"])) == [1, "pi/2"]
+    assert axis_values(GridAxis(start=0.0, stop=1.0, num=5)) == [0.0, 0.25, 0.5, 0.75, 1.0]
+    assert axis_values(GridAxis(start=0.4, stop=0.7, step=0.1)) == [0.4, 0.5, 0.6, 0.7]  # stop included
+    assert axis_values(GridAxis(start="pi/2", stop="pi", num=2)) == [pytest.approx(math.pi / 2), pytest.approx(math.pi)]
+    coarse = axis_values(GridAxis(start=0.4, stop=0.62, num=12))
+    fine = axis_values(GridAxis(start=0.4, stop=0.62, num=23))
+    assert fine[::2] == coarse  # exactly: a finer grid shares the coarser grid's values (and cache)
+    for bad in ({"start": 0, "stop": 1}, {"start": 0, "stop": 1, "num": 3, "step": 0.1},
+                {"values": [1], "num": 2}, {"start": 1, "stop": 0, "step": 0.1}, {"stop": 1, "num": 2}):
+        with pytest.raises(ValueError):
+            GridAxis.model_validate(bad)
+
+
+def test_cartesian_product_first_key_slowest():
+    m = map_spec_from_mapping(_map(DROP_BASE, {"robot.m1": [1.0, 2.0, 3.0], "robot.m3": {"start": 5, "stop": 7, "num": 2}}))
+    points = expand_grid(m)
+    assert m.n_points == len(points) == 6
+    assert [tuple(p.values.values()) for p in points] == [
+        (1.0, 5.0), (1.0, 7.0), (2.0, 5.0), (2.0, 7.0), (3.0, 5.0), (3.0, 7.0)]
+    for p in points:
+        assert (p.spec.robot.m1, p.spec.robot.m3) == tuple(p.values.values())
+        assert p.spec.kind == "simulate" and p.spec.expect == []
+        # everything else is the base spec's
+        assert p.spec.initial == m.base.initial and p.spec.simulation == m.base.simulation
+
+
+@pytest.mark.parametrize("grid, key, words", [
+    ({"robot.m1": [1.0, 2.0]}, "grid", "at least two keys"),
+    ({"robot.m1": [1.0], "robot.mass": [1.0]}, "grid.robot.mass", "not a spec key"),
+    ({"robot.m1": [1.0], "name": ["a"]}, "grid.name", "cannot vary"),
+    ({"robot.m1": [1.0], "robot": [{}]}, "grid.robot", "overlaps"),
+    ({"robot.m1": {"start": 1, "stop": 2}, "robot.m2": [1.0]}, "grid.robot.m1", "exactly one of num and step"),
+    ({"robot.m1": {"start": 1, "stop": 2, "num": 200}, "robot.m2": {"start": 1, "stop": 2, "num": 200}},
+     "grid", "40000 points, more than max_points"),
+    ({"robot.m1": {"start": 1, "stop": 2, "num": 10}, "robot.m2": [1.0, 2.0], "max_points": 15},
+     "grid", "20 points, more than max_points = 15"),
+    ({"robot.m1": [1.0], "robot.m2": [1.0], "max_points": MAX_POINTS + 1}, "grid.max_points", "must be an integer"),
+    ({"robot.m1": [1.0], "robot.m2": [1.0], "point_kind": "sweep"}, "grid.point_kind", "must be one of"),
+    ({"robot.m1": {"start": 0, "stop": 1, "step": 1e-9}, "robot.m2": [1.0]}, "grid.robot.m1", "more than max_points"),
+])
+def test_grid_problems_name_file_and_key(tmp_path, grid, key, words):
+    path = _write(tmp_path, _map(DROP_BASE, grid))
+    with pytest.raises(SpecError) as info:
+        load_map_spec(str(path))
+    problems = info.value.problems
+    assert any(p.file == str(path) and p.key_path == key and words in p.message for p in problems), problems
+
+
+def test_base_problems_are_the_loaders(tmp_path):
+    data = _map(DROP_BASE, {"robot.m1": [1.0], "robot.m2": [1.0]})
+    data["robot"] = {"m1": -1}
+    with pytest.raises(SpecError) as info:
+        load_map_spec(str(_write(tmp_path, data)))
+    assert [(p.key_path, p.message) for p in info.value.problems] == [("robot.m1", "must be > 0 (got -1)")]
+
+
+# --------------------------------------------------------------------------- outcomes and reasons
+
+
+def _hop(**changes):
+    d = {k: copy.deepcopy(v) for k, v in HOP_BASE.items() if k not in ("kind",)}
+    for key, value in changes.items():
+        node = d
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return d
+
+
+REASON_CASES = {
+    # a hop that lands in its take-off configuration and recovers
+    "hopped": (_hop(**{"simulation.t_final": 2.0}), "hopped", "hopped"),
+    # a small orbit at an early phase takes off with too little angular momentum for any n of Eq. 6
+    "eq6_no_solution": (_hop(**{"controller.orbit.amplitude": 0.48, "controller.orbit.phase": 2.5}),
+                        "no_drift_cancellation", "eq6_no_solution"),
+    # a large orbit: Eq. 6 has solutions, but no leg motion of the family keeps the masses up
+    "no_clear_leg_motion": (_hop(**{"controller.orbit.amplitude": 0.60}), "no_drift_cancellation",
+                            "no_clear_leg_motion"),
+    # the hop of hop.yaml with a limit below the torque its flight plans need (about 214 N m
+    # unlimited); the limit also changes the take-off, so not every lower limit ends so
+    "torque_limit": (_hop(**{"controller.torque_limit": 180.0}), "no_drift_cancellation", "torque_limit"),
+    # released 5 cm above the ground with no vertical speed: the "take-off" at t = 0 is not rising
+    "com_not_rising": (_hop(**{"initial.y": 0.05, "simulation.t_final": 0.2}), "no_drift_cancellation",
+                       "com_not_rising"),
+    "slid": ({"name": "s", "initial": {"equilibrium": True}, "simulation": {"t_final": 1.5},
+              "controller": {"type": "regulator", "orbit": {"amplitude": 0.15}}}, "slid", "slid"),
+    "fell": ({"name": "f", "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02}, "controller": {"type": "zero"},
+              "simulation": {"t_final": 1.0}}, "fell", "fell"),
+    # the pinned robot cannot follow this orbit: it is not buildable without allow_under_ground
+    "build_error": (_hop(**{"controller.orbit.allow_under_ground": False}), "build_error",
+                    "controller.orbit.amplitude"),
+}
+
+
+@pytest.mark.parametrize("case", list(REASON_CASES))
+def test_specs_constructed_for_a_reason_end_in_it(case):
+    data, outcome, reason = REASON_CASES[case]
+    row = evaluate_point(validate_mapping(data).resolved_dict())
+    assert (row["outcome"], row["reason"]) == (outcome, reason), row["message"]
+    assert row["message"]
+    assert set(MAP_COLUMNS) <= set(row)
+
+
+def test_invalid_and_unbuildable_points_are_outcomes(tmp_path):
+    data = _map(HOP_BASE, {"controller.orbit.amplitude": [0.54, 3.5],
+                           "controller.orbit.allow_under_ground": [True, False]})
+    data["simulation"] = {"t_final": 0.05}
+    m = map_spec_from_mapping(data)
+    result = run_map(m, tmp_path / "out", quiet=True, use_cache=False)
+    got = [(r["controller.orbit.amplitude"], r["controller.orbit.allow_under_ground"], r["outcome"], r["reason"])
+           for r in result.rows]
+    assert got == [(0.54, True, "stood", "stood"), (0.54, False, "build_error", "controller.orbit.amplitude"),
+                   (3.5, True, "invalid", "controller.orbit.amplitude"),
+                   (3.5, False, "invalid", "controller.orbit.amplitude")]
+    assert "must be in [0, pi)" in result.rows[2]["message"]
+    assert result.summary["points"] == {"total": 4, "computed": 2, "cached": 0, "invalid": 2}
+
+
+# --------------------------------------------------------------------------- a map against single runs
+
+
+@pytest.fixture(scope="module")
+def hop_map(tmp_path_factory):
+    """A 2 x 2 hop map (two hops, two planning failures) run once, through the in-process path."""
+    tmp = tmp_path_factory.mktemp("hopmap")
+    data = _map(HOP_BASE, {"controller.orbit.amplitude": [0.54, 0.60], "controller.orbit.phase": [2.5, 2.7]},
+                expect=[{"metric": "hop_count", "min": 1}, {"metric": "outcome_counts.no_drift_cancellation", "min": 1}])
+    data["simulation"] = {"t_final": 2.0}
+    path = _write(tmp, data)
+    m = load_map_spec(str(path))
+    result = run_map(m, tmp / "out", quiet=True, cache_dir=tmp / "cache")
+    return m, result, tmp
+
+
+def test_each_point_equals_the_same_spec_run_alone(hop_map, tmp_path):
+    m, result, _ = hop_map
+    assert {r["outcome"] for r in result.rows} >= {"hopped", "no_drift_cancellation"}
+    for point, row in zip(expand_grid(m), result.rows):
+        spec = point.spec.model_copy(update={"outputs": point.spec.outputs.model_copy(update={"report": False})})
+        alone = run_experiment(spec, tmp_path / f"p{point.index}", quiet=True)
+        metrics = alone.summary["metrics"]
+        assert row["outcome"] == alone.outcome
+        assert row["reason"] == (metrics["reason"] or alone.outcome)
+        for name in MAP_COLUMNS:
+            if name != "peak_torque":
+                assert row[name] == metrics.get(name), name
+        u = pq.read_table(tmp_path / f"p{point.index}" / "trajectory.parquet").column("u").to_numpy()
+        assert row["peak_torque"] == float(np.nanmax(np.abs(u)))
+
+
+def test_parquet_and_figures_come_from_the_rows(hop_map):
+    m, result, tmp = hop_map
+    out = tmp / "out"
+    rows, axes = read_map_rows(out / "map.parquet")
+    assert rows == result.rows and axes == m.axes
+    table = pq.read_table(out / "map.parquet")
+    assert table.column_names[:6] == ["index", *m.keys, "outcome", "reason", "message"]
+    assert table.schema.field("advance").metadata[b"unit"] == b"m"
+    assert table.schema.field("controller.orbit.phase").metadata[b"unit"] == b"rad"
+    assert table.schema.metadata[b"twolink.code_version"].decode() == code_version()
+    for name in ("outcome_map.png", "metric_maps.png", "report.md", "summary.json", "spec.yaml"):
+        assert (out / name).is_file()
+    # the outcome map's cells are the rows' categories; the heat maps' cells the hops' metrics
+    units = {k: "rad" for k in m.keys}
+    fig = outcome_map_figure(rows, m.axes, units)
+    categories = sorted({category(r) for r in rows})
+    cells = np.asarray(fig.axes[0].collections[0].get_array()).reshape(2, 2)  # (phase, amplitude)
+    for r in rows:
+        i, j = m.axes[1][1].index(r["controller.orbit.phase"]), m.axes[0][1].index(r["controller.orbit.amplitude"])
+        assert cells[i, j] == categories.index(category(r))
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == [f"{c} ({sum(category(r) == c for r in rows)})" for c in categories]
+    fig = metric_maps_figure(rows, m.axes, units, [("advance", "m")])
+    cells = fig.axes[0].collections[0].get_array().reshape(2, 2)
+    for r in rows:
+        i, j = m.axes[1][1].index(r["controller.orbit.phase"]), m.axes[0][1].index(r["controller.orbit.amplitude"])
+        if r["outcome"] == "hopped":
+            assert cells[i, j] == r["advance"]
+        else:
+            assert np.ma.is_masked(cells[i, j])
+
+
+def test_summary_report_and_reproduce_commands(hop_map):
+    m, result, tmp = hop_map
+    s = json.loads((tmp / "out" / "summary.json").read_text())
+    assert s["expectations_passed"] and result.passed
+    metrics = s["metrics"]
+    hops = [r for r in result.rows if r["outcome"] == "hopped"]
+    assert metrics["hop_count"] == len(hops)
+    amp = metrics["hop_extent"][0]
+    assert (amp["min"], amp["max"]) == (min(r["controller.orbit.amplitude"] for r in hops),
+                                        max(r["controller.orbit.amplitude"] for r in hops))
+    best = metrics["best"]["largest_advance"]
+    assert best["value"] == max(r["advance"] for r in hops)
+    # the command reproduces the point's spec exactly
+    words = shlex.split(best["command"])
+    assert words[:3] == ["twolink", "run", m.file]
+    raw = yaml.safe_load(open(m.file))
+    overrides = words[3:]
+    assert overrides[:3] == ["kind=simulate", "grid=null", "expect=[]"]
+    # until kind: map is wired into the loader, apply the point's overrides to the base by hand
+    spec = validate_mapping({k: v for k, v in raw.items() if k not in ("grid", "expect")} | {"kind": "simulate"},
+                            m.file, [w for w in overrides if w.split("=")[0] not in ("kind", "grid", "expect")])
+    assert spec.name == f"{m.name}-point{best['index']}"
+    point = expand_grid(m)[best["index"]]
+    assert point_key(spec.resolved_dict()) == point_key(point.spec.resolved_dict())
+    # the paper-like hop: each statement with its measured value and verdict, in the report
+    pl = metrics["paper_like"]
+    report = (tmp / "out" / "report.md").read_text()
+    assert "## The hop most like the paper (Section 3.2)" in report
+    assert len(pl["statements"]) == pl["of"] >= 5
+    for st in pl["statements"]:
+        assert st["verdict"] in ("agrees", "differs", "n.a.")
+        assert f"| {st['statement']} |" in report and st["measured"].replace("|", "\\|") in report
+    assert pl["agrees"] == sum(st["verdict"] == "agrees" for st in pl["statements"])
+    assert pl["command"] in report and best["command"] in report
+
+
+@pytest.mark.parametrize("value", [0.1, 1e-05, 1.5e-07, 1e16, -2.5, 3, True, "pi - 0.5", [-5, -5, -5, -5]])
+def test_yaml_scalar_reads_back(value):
+    assert parse_override(f"k={yaml_scalar(value)}")[1] == value
+
+
+# --------------------------------------------------------------------------- cache and resume
+
+
+def _drop_map(values_m1=(1.0, 2.0, 3.0), values_m3=(5.0, 7.0)):
+    return map_spec_from_mapping(_map(DROP_BASE, {"robot.m1": list(values_m1), "robot.m3": list(values_m3)}))
+
+
+def test_interrupted_map_resumes_with_only_the_missing_points(tmp_path, monkeypatch):
+    m = _drop_map()
+    calls = []
+    real = map_run.evaluate_point
+
+    def flaky(spec):
+        if len(calls) == 2:
+            raise KeyboardInterrupt("SIGINT")
+        calls.append(spec["robot"])
+        return real(spec)
+
+    monkeypatch.setattr(map_run, "evaluate_point", flaky)
+    with pytest.raises(KeyboardInterrupt):
+        run_map(m, tmp_path / "out", quiet=True)
+    assert not (tmp_path / "out").exists()  # nothing half-written
+    monkeypatch.setattr(map_run, "evaluate_point", lambda spec: (calls.append(spec["robot"]), real(spec))[1])
+    resumed = run_map(m, tmp_path / "out", quiet=True)
+    assert (resumed.computed, resumed.cached) == (4, 2) and len(calls) == 6
+    assert len({json.dumps(c, sort_keys=True) for c in calls}) == 6  # no point computed twice
+    fresh = run_map(m, tmp_path / "fresh", quiet=True, use_cache=False)
+    assert fresh.rows == resumed.rows and fresh.computed == 6
+    # a finer grid computes only its new points; a re-run computes nothing
+    finer = run_map(_drop_map(values_m3=(5.0, 6.0, 7.0)), tmp_path / "finer", quiet=True)
+    assert (finer.computed, finer.cached) == (3, 6)
+    again = run_map(m, tmp_path / "out", quiet=True)
+    assert (again.computed, again.cached) == (0, 6) and again.rows == fresh.rows
+
+
+def test_cache_key_follows_the_spec_and_the_code(tmp_path):
+    m = _drop_map()
+    spec = expand_grid(m)[0].spec.resolved_dict()
+    renamed = dict(spec, name="other", description="x", outputs=dict(spec["outputs"], report=False))
+    assert point_key(renamed) == point_key(spec)  # name, description, outputs do not change a result
+    assert point_key(dict(spec, simulation=dict(spec["simulation"], t_final=0.2))) != point_key(spec)
+    assert point_key(spec, "0.1.0+0000") != point_key(spec)
+    cache = PointCache(tmp_path, code_version())
+    cache.put(point_key(spec), {"outcome": "fell"})
+    assert cache.get(point_key(spec)) == {"outcome": "fell"}
+    assert PointCache(tmp_path, "0.1.0+other").get(point_key(spec)) is None  # new code: a miss
+    cache._path(point_key(spec)).write_text("{not json")
+    assert cache.get(point_key(spec)) is None  # a damaged entry is a miss, not a crash
+
+
+# --------------------------------------------------------------------------- executors
+
+
+def test_process_pool_and_dask_give_the_same_rows(tmp_path):
+    distributed = pytest.importorskip("distributed")
+    m = _drop_map()
+    serial = run_map(m, tmp_path / "serial", quiet=True, use_cache=False)
+    pool = run_map(m, tmp_path / "pool", quiet=True, use_cache=False, jobs=2)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        dask = run_map(m, tmp_path / "dask", quiet=True, use_cache=False, scheduler=cluster.scheduler_address)
+    assert pool.rows == serial.rows
+    assert dask.rows == serial.rows
+    assert dask.summary["executor"].startswith("Dask scheduler")
+
+
+def test_unreachable_scheduler_is_one_clear_error(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(map_run, "DASK_CONNECT_TIMEOUT", "0.5s")
+    with pytest.raises(map_run.MapError, match="cannot connect to the Dask scheduler"):
+        run_map(_drop_map(), tmp_path / "x", quiet=True, use_cache=False, scheduler="tcp://127.0.0.1:9")
+
+
+def test_point_count_is_shown_first_and_progress_is_quiet_off_a_terminal(tmp_path, capsys):
+    run_map(_drop_map(), tmp_path / "out", use_cache=False)
+    out, err = capsys.readouterr()
+    assert out.splitlines()[0] == "dropmap: 3 x 2 = 6 points over robot.m1, robot.m3 on 1 local process (cache off)"
+    assert err == ""
