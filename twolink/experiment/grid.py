@@ -56,6 +56,7 @@ __all__ = [
     "expand_grid",
     "key_unit",
     "load_map_spec",
+    "map_spec_from_base",
     "map_spec_from_mapping",
     "reproduce_command",
     "yaml_scalar",
@@ -312,8 +313,8 @@ def map_spec_from_mapping(data: Mapping[str, Any], file: str = "<spec>", overrid
     base = validate_mapping(merged, file, base_overrides)
     if raw_grid is None:
         raise SpecError([Problem(file, "grid", "required for kind: map")])
-    axes, point_kind, max_points, problems = _parse_grid(raw_grid, base, file)
     expect: list[Expectation] = []
+    problems = []
     if not isinstance(raw_expect, list):
         problems.append(Problem(file, "expect", "must be a list"))
     else:
@@ -323,13 +324,28 @@ def map_spec_from_mapping(data: Mapping[str, Any], file: str = "<spec>", overrid
             except ValidationError as exc:
                 problems += [Problem(p.file, f"expect[{i}]" + p.key_path.removeprefix("expect"), p.message)
                              for p in _pydantic_problems(exc, file, "expect")]
+    return map_spec_from_base(base, raw_grid, expect, file, problems)
+
+
+def map_spec_from_base(
+    base: ExperimentSpec, raw_grid: Any, expect: Sequence[Expectation], file: str,
+    problems: Sequence[Problem] = (),
+) -> MapSpec:
+    """The map of ``raw_grid`` (the ``grid:`` mapping as written) over the point spec ``base``.
+
+    ``base`` is the map spec as a spec of the point's kind; its own expectations are dropped
+    (``expect`` are the map's). Raises `SpecError` with ``problems`` and the grid's problems.
+    """
+    base = base.model_copy(update={"expect": []})
+    axes, point_kind, max_points, grid_problems = _parse_grid(raw_grid, base, file)
+    problems = [*problems, *grid_problems]
     if problems:
         raise SpecError(problems)
     grid_out: dict[str, Any] = {k: {"values": v} for k, v in axes}
     grid_out.update(point_kind=point_kind, max_points=max_points)
     resolved = base.resolved_dict()
     resolved.update(kind="map", grid=grid_out, expect=[e.model_dump(mode="json", exclude_none=True) for e in expect])
-    return MapSpec(base.name, base.description, file, base, axes, point_kind, max_points, expect, resolved)
+    return MapSpec(base.name, base.description, file, base, axes, point_kind, max_points, list(expect), resolved)
 
 
 def load_map_spec(path: str, overrides: Sequence[str] = ()) -> MapSpec:
