@@ -286,13 +286,10 @@ def _figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> list[
     return figures
 
 
-def map_summary(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int, executor: str,
-                wall: float, started: datetime, spec_path: str | None, overrides: Sequence[str]) -> dict[str, Any]:
-    """The map's summary: metrics of `map_analysis.map_metrics` with reproduce commands, expectations."""
-    from types import SimpleNamespace
-
-    from .runner import _check_expectations, provenance
-
+def map_parts(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int,
+              executor: str) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The map's metrics (`map_analysis.map_metrics` with the reproduce commands) and the
+    further summary entries its report shows (grid, units, counts by category, code version)."""
     by_index = {r["index"]: r for r in rows}
     metrics = map_metrics(rows, m.keys, m.point_kind, m.base.controller.type)
 
@@ -307,19 +304,33 @@ def map_summary(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int,
     counts: dict[str, int] = {}
     for r in rows:
         counts[category(r)] = counts.get(category(r), 0) + 1
-    expectations = _check_expectations(SimpleNamespace(expect=m.expect), metrics, "completed")
-    return json.loads(json.dumps({
-        "name": m.name, "description": m.description, "kind": "map", "point_kind": m.point_kind,
-        "controller": m.base.controller.type, "outcome": "completed",
-        "message": f"{len(rows)} points, {metrics['hop_count']} hopped",
+    extra = {
+        "point_kind": m.point_kind,
         "grid": [{"key": k, "values": v} for k, v in m.axes],
         "units": {k: key_unit(k) for k in m.keys},
         "metric_units": {n: u for n, (u, _) in MAP_COLUMNS.items()},
-        "metrics": metrics,
         "category_counts": dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))),
         "points": {"total": len(rows), "computed": computed, "cached": cached,
                    "invalid": sum(1 for r in rows if r["outcome"] == "invalid")},
         "code_version": code_version(), "executor": executor,
+    }
+    return metrics, extra
+
+
+def map_summary(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int, executor: str,
+                wall: float, started: datetime, spec_path: str | None, overrides: Sequence[str]) -> dict[str, Any]:
+    """The map's ``summary.json``: `map_parts`, the expectations and the provenance."""
+    from types import SimpleNamespace
+
+    from .runner import _check_expectations, provenance
+
+    metrics, extra = map_parts(m, rows, computed=computed, cached=cached, executor=executor)
+    expectations = _check_expectations(SimpleNamespace(expect=m.expect), metrics, "completed")
+    return json.loads(json.dumps({
+        "name": m.name, "description": m.description, "kind": "map",
+        "controller": m.base.controller.type, "outcome": "completed",
+        "message": f"{len(rows)} points, {metrics['hop_count']} hopped",
+        "metrics": metrics, **extra,
         "spec_path": spec_path, "overrides": list(overrides),
         "expectations": expectations, "expectations_passed": all(e["passed"] for e in expectations),
         "provenance": provenance(wall, started),
