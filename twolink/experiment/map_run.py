@@ -23,13 +23,15 @@
 
 from __future__ import annotations
 
+import contextvars
 import json
 import multiprocessing
 import os
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
@@ -48,7 +50,8 @@ from .grid import GridPoint, MapSpec, expand_grid, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
 from .points import MAP_COLUMNS, _INT_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
 
-__all__ = ["MapError", "MapResult", "PointCache", "default_cache_dir", "run_map", "run_points", "HEAT_METRICS"]
+__all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
+           "map_figures", "run_grid", "run_map", "run_points", "HEAT_METRICS"]
 
 #: Metrics drawn as heat maps over the hopping points (name, unit).
 HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
@@ -61,6 +64,39 @@ DASK_CONNECT_TIMEOUT = "10s"
 
 class MapError(Exception):
     """The map cannot run (no Dask, no scheduler, a worker with other code); one line for the user."""
+
+
+# --------------------------------------------------------------------------- how points run
+
+
+@dataclass(frozen=True)
+class Execution:
+    """How a map's points run: ``jobs`` local processes or a Dask ``scheduler``; the cache;
+    whether the point count is printed before they start (``announce``)."""
+
+    jobs: int = 1
+    scheduler: str | None = None
+    use_cache: bool = True
+    cache_dir: str | None = None
+    announce: bool = False
+
+
+_EXECUTION: contextvars.ContextVar[Execution] = contextvars.ContextVar("twolink_map_execution", default=Execution())
+
+
+@contextmanager
+def execution(**options: Any) -> Iterator[Execution]:
+    """Run the maps inside the block with these `Execution` options (``twolink run --jobs ...``)."""
+    token = _EXECUTION.set(Execution(**options))
+    try:
+        yield _EXECUTION.get()
+    finally:
+        _EXECUTION.reset(token)
+
+
+def current_execution() -> Execution:
+    """The `Execution` options in effect (the defaults outside `execution`)."""
+    return _EXECUTION.get()
 
 
 # --------------------------------------------------------------------------- cache
@@ -270,7 +306,22 @@ def compute_rows(
     return out, len(todo), cached
 
 
-def _figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> list[tuple[str, str]]:
+def run_grid(m: MapSpec, points: Sequence[GridPoint], ex: Execution, *, progress: bool = False,
+             ) -> tuple[list[dict[str, Any]], int, int, str]:
+    """Rows of the points run as ``ex`` says; also the computed and cached counts and the executor's name."""
+    cache = PointCache(ex.cache_dir or default_cache_dir()) if ex.use_cache else None
+    executor = f"Dask scheduler {ex.scheduler}" if ex.scheduler else f"{ex.jobs} local process{'es' if ex.jobs > 1 else ''}"
+    if ex.announce:
+        sizes = " x ".join(str(len(v)) for _, v in m.axes)
+        click.echo(f"{m.name}: {sizes} = {len(points)} points over {', '.join(m.keys)} on {executor}"
+                   + ("" if ex.use_cache else " (cache off)"))
+    rows, computed, cached = compute_rows(m, points, jobs=ex.jobs, scheduler=ex.scheduler, cache=cache,
+                                          progress=progress)
+    return rows, computed, cached, executor
+
+
+def map_figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> list[tuple[str, str]]:
+    """Draw ``outcome_map.png`` and (when some point hopped) ``metric_maps.png`` into ``dest``."""
     units = {k: key_unit(k) for k in m.keys}
     figures = []
     fig = outcome_map_figure(rows, m.axes, units, title=f"{m.name}: outcome of each point")
@@ -361,14 +412,9 @@ def run_map(
     started = datetime.now(timezone.utc)
     t0 = time.perf_counter()
     points = expand_grid(m)
-    cache = PointCache(cache_dir or default_cache_dir()) if use_cache else None
-    executor = f"Dask scheduler {scheduler}" if scheduler else f"{jobs} local process{'es' if jobs > 1 else ''}"
-    if not quiet:
-        sizes = " x ".join(str(len(v)) for _, v in m.axes)
-        click.echo(f"{m.name}: {sizes} = {len(points)} points over {', '.join(m.keys)} on {executor}"
-                   + ("" if use_cache else " (cache off)"))
-    rows, computed, cached = compute_rows(m, points, jobs=jobs, scheduler=scheduler, cache=cache,
-                                          progress=not quiet and sys.stderr.isatty())
+    ex = Execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
+                   cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet)
+    rows, computed, cached, executor = run_grid(m, points, ex, progress=not quiet and sys.stderr.isatty())
     with _staging(out_dir) as tmp:
         (tmp / "spec.yaml").write_text("# resolved twolink map spec\n" + dump_yaml(m.mapping), encoding="utf-8")
         table = map_table(rows, m.axes, MAP_COLUMNS, {k: key_unit(k) for k in m.keys}, code_version(), _INT_COLUMNS)
@@ -379,7 +425,7 @@ def run_map(
                               spec_path=None if spec_path is None else str(spec_path), overrides=overrides)
         write_json(tmp / "summary.json", summary)
         if m.outputs.report:
-            figures = _figures(tmp, rows_saved, m)
+            figures = map_figures(tmp, rows_saved, m)
             (tmp / "report.md").write_text(render_map_report(summary, figures), encoding="utf-8")
     failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
     result = MapResult(out_dir, rows_saved, summary, failures, computed, cached)
