@@ -375,3 +375,24 @@ def test_point_count_is_shown_first_and_progress_is_quiet_off_a_terminal(tmp_pat
     out, err = capsys.readouterr()
     assert out.splitlines()[0] == "dropmap: 3 x 2 = 6 points over robot.m1, robot.m3 on 1 local process (cache off)"
     assert err == ""
+
+
+def test_orbit_forces_points_equal_the_single_analysis(tmp_path):
+    data = {"name": "cone", "kind": "map", "initial": {"equilibrium": True}, "controller": {"type": "regulator"},
+            "analysis": {"amplitudes": [0.15], "scan": {"min": 0.05, "max": 0.45, "steps": 9}},
+            "outputs": {"recording": False},
+            "grid": {"robot.mu_s": [0.4, 0.6], "robot.m3": [6.0, 7.0], "point_kind": "orbit_forces"}}
+    m = map_spec_from_mapping(data)
+    result = run_map(m, tmp_path / "map", quiet=True, use_cache=False)
+    assert (tmp_path / "map" / "metric_maps.png").is_file()
+    for point, row in zip(expand_grid(m), result.rows):
+        assert point.spec.kind == "orbit_forces"
+        quick = point.spec.model_copy(update={"outputs": point.spec.outputs.model_copy(update={"report": False})})
+        alone = run_experiment(quick, tmp_path / f"p{point.index}", quiet=True).summary["metrics"]
+        assert row["outcome"] == "completed"
+        for name in ("cone_exit_amplitude", "negative_fy_amplitude", "largest_valid_amplitude"):
+            assert row[name] == alone[name]
+    # friction matters for leaving the cone, not for Fy < 0
+    by = {(r["robot.mu_s"], r["robot.m3"]): r for r in result.rows}
+    assert by[(0.6, 7.0)]["cone_exit_amplitude"] > by[(0.4, 7.0)]["cone_exit_amplitude"]
+    assert by[(0.6, 7.0)]["negative_fy_amplitude"] == by[(0.4, 7.0)]["negative_fy_amplitude"]

@@ -56,6 +56,8 @@ __all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_executio
 #: Metrics drawn as heat maps over the hopping points (name, unit).
 HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
                 ("advance", "min_clearance_foot", "takeoff_tracking_error", "peak_torque")]
+#: Metrics drawn over the points of an orbit_forces map.
+FORCE_METRICS = [(n, MAP_COLUMNS[n][0]) for n in ("cone_exit_amplitude", "negative_fy_amplitude")]
 
 
 #: How long to wait for a Dask scheduler to answer.
@@ -334,6 +336,12 @@ def map_figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> li
         save_figure(fig, dest / "metric_maps.png")
         figures.append(("Advance, lowest foot height in flight, take-off tracking error and peak joint torque "
                         "of the hopping points", "metric_maps.png"))
+    elif m.point_kind == "orbit_forces":
+        fig = metric_maps_figure(rows, m.axes, units, FORCE_METRICS, hopped="completed",
+                                 title=f"{m.name}: amplitudes where the orbit force leaves the cone / needs Fy < 0")
+        save_figure(fig, dest / "metric_maps.png")
+        figures.append(("Smallest orbit amplitude whose ground force leaves the static friction cone, and whose "
+                        "force needs Fy < 0 (white: not reached in the scan)", "metric_maps.png"))
     return figures
 
 
