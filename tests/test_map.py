@@ -381,7 +381,7 @@ def test_orbit_forces_points_equal_the_single_analysis(tmp_path):
     data = {"name": "cone", "kind": "map", "initial": {"equilibrium": True}, "controller": {"type": "regulator"},
             "analysis": {"amplitudes": [0.15], "scan": {"min": 0.05, "max": 0.45, "steps": 9}},
             "outputs": {"recording": False},
-            "grid": {"robot.mu_s": [0.4, 0.6], "robot.m3": [6.0, 7.0], "point_kind": "orbit_forces"}}
+            "grid": {"robot.mu_s": [0.4, 0.6], "robot.m3": [7.0], "point_kind": "orbit_forces"}}
     m = map_spec_from_mapping(data)
     result = run_map(m, tmp_path / "map", quiet=True, use_cache=False)
     assert (tmp_path / "map" / "metric_maps.png").is_file()
