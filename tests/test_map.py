@@ -19,11 +19,11 @@ from twolink.experiment.grid import (
     axis_values,
     expand_grid,
     load_map_spec,
-    map_spec_from_mapping,
+    map_of,
     reproduce_command,
     yaml_scalar,
 )
-from twolink.experiment.loader import SpecError, parse_override, validate_mapping
+from twolink.experiment.loader import SpecError, load_spec, parse_override, validate_mapping
 from twolink.experiment.map_analysis import category
 from twolink.experiment.map_run import PointCache, run_map
 from twolink.experiment.points import MAP_COLUMNS, code_version, evaluate_point, point_key
@@ -87,7 +87,7 @@ def test_axis_forms_and_rounding():
 
 
 def test_cartesian_product_first_key_slowest():
-    m = map_spec_from_mapping(_map(DROP_BASE, {"robot.m1": [1.0, 2.0, 3.0], "robot.m3": {"start": 5, "stop": 7, "num": 2}}))
+    m = map_of(validate_mapping(_map(DROP_BASE, {"robot.m1": [1.0, 2.0, 3.0], "robot.m3": {"start": 5, "stop": 7, "num": 2}})))
     points = expand_grid(m)
     assert m.n_points == len(points) == 6
     assert [tuple(p.values.values()) for p in points] == [
@@ -181,8 +181,7 @@ def test_invalid_and_unbuildable_points_are_outcomes(tmp_path):
     data = _map(HOP_BASE, {"controller.orbit.amplitude": [0.54, 3.5],
                            "controller.orbit.allow_under_ground": [True, False]})
     data["simulation"] = {"t_final": 0.05}
-    m = map_spec_from_mapping(data)
-    result = run_map(m, tmp_path / "out", quiet=True, use_cache=False)
+    result = run_map(validate_mapping(data), tmp_path / "out", quiet=True, use_cache=False)
     got = [(r["controller.orbit.amplitude"], r["controller.orbit.allow_under_ground"], r["outcome"], r["reason"])
            for r in result.rows]
     assert got == [(0.54, True, "stood", "stood"), (0.54, False, "build_error", "controller.orbit.amplitude"),
@@ -204,7 +203,7 @@ def hop_map(tmp_path_factory):
     data["simulation"] = {"t_final": 2.0}
     path = _write(tmp, data)
     m = load_map_spec(str(path))
-    result = run_map(m, tmp / "out", quiet=True, cache_dir=tmp / "cache")
+    result = run_map(load_spec(path), tmp / "out", quiet=True, cache_dir=tmp / "cache", spec_path=str(path))
     return m, result, tmp
 
 
@@ -274,9 +273,8 @@ def test_summary_report_and_reproduce_commands(hop_map):
     raw = yaml.safe_load(open(m.file))
     overrides = words[3:]
     assert overrides[:3] == ["kind=simulate", "grid=null", "expect=[]"]
-    # until kind: map is wired into the loader, apply the point's overrides to the base by hand
-    spec = validate_mapping({k: v for k, v in raw.items() if k not in ("grid", "expect")} | {"kind": "simulate"},
-                            m.file, [w for w in overrides if w.split("=")[0] not in ("kind", "grid", "expect")])
+    spec = load_spec(m.file, overrides)  # what `twolink run` loads from the command
+    assert spec.kind == "simulate" and spec.grid is None and spec.expect == []
     assert spec.name == f"{m.name}-point{best['index']}"
     point = expand_grid(m)[best["index"]]
     assert point_key(spec.resolved_dict()) == point_key(point.spec.resolved_dict())
@@ -301,7 +299,7 @@ def test_yaml_scalar_reads_back(value):
 
 
 def _drop_map(values_m1=(1.0, 2.0, 3.0), values_m3=(5.0, 7.0)):
-    return map_spec_from_mapping(_map(DROP_BASE, {"robot.m1": list(values_m1), "robot.m3": list(values_m3)}))
+    return validate_mapping(_map(DROP_BASE, {"robot.m1": list(values_m1), "robot.m3": list(values_m3)}))
 
 
 def test_interrupted_map_resumes_with_only_the_missing_points(tmp_path, monkeypatch):
@@ -333,8 +331,7 @@ def test_interrupted_map_resumes_with_only_the_missing_points(tmp_path, monkeypa
 
 
 def test_cache_key_follows_the_spec_and_the_code(tmp_path):
-    m = _drop_map()
-    spec = expand_grid(m)[0].spec.resolved_dict()
+    spec = expand_grid(map_of(_drop_map()))[0].spec.resolved_dict()
     renamed = dict(spec, name="other", description="x", outputs=dict(spec["outputs"], report=False))
     assert point_key(renamed) == point_key(spec)  # name, description, outputs do not change a result
     assert point_key(dict(spec, simulation=dict(spec["simulation"], t_final=0.2))) != point_key(spec)
@@ -382,8 +379,9 @@ def test_orbit_forces_points_equal_the_single_analysis(tmp_path):
             "analysis": {"amplitudes": [0.15], "scan": {"min": 0.05, "max": 0.45, "steps": 9}},
             "outputs": {"recording": False},
             "grid": {"robot.mu_s": [0.4, 0.6], "robot.m3": [7.0], "point_kind": "orbit_forces"}}
-    m = map_spec_from_mapping(data)
-    result = run_map(m, tmp_path / "map", quiet=True, use_cache=False)
+    spec = validate_mapping(data)
+    m = map_of(spec)
+    result = run_map(spec, tmp_path / "map", quiet=True, use_cache=False)
     assert (tmp_path / "map" / "metric_maps.png").is_file()
     for point, row in zip(expand_grid(m), result.rows):
         assert point.spec.kind == "orbit_forces"

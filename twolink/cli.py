@@ -146,15 +146,25 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
     help="Output directory [default: reports/<name>/].",
 )
 @click.option("--spawn", is_flag=True, help="Stream the run to a live Rerun viewer (started for it) as it goes.")
+@click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
+              help="kind: map: points run in N local worker processes [default: 1, in this process].")
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="kind: map: run the points on this dask.distributed scheduler (pip install 'twolink[dask]').")
+@click.option("--no-cache", is_flag=True, help="kind: map: neither read nor write the point cache.")
+@click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
+              help="kind: map: the point cache [default: $TWOLINK_CACHE_DIR or ~/.cache/twolink/points].")
 @_quiet_option
 @_verbose_option
 @click.pass_context
 def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None, spawn: bool,
+        jobs: int | None, scheduler: str | None, no_cache: bool, cache_dir: Path | None,
         sub_quiet: bool, sub_verbose: bool) -> None:
     """Run an experiment and write its outputs.
 
     OVERRIDES are dotted.key=value with YAML values, e.g. controller.poles=[-4,-4,-4,-4].
     With --spawn the run is also streamed to a Rerun viewer (no viewer or port otherwise).
+    A map (kind: map, docs/map.md) runs its points with --jobs or on a Dask --scheduler,
+    cached unless --no-cache.
 
     Exits 0 on success, 1 if an expectation failed (or the run broke), 2 for a spec
     problem (invalid, or valid but impossible, e.g. an orbit under the ground).
@@ -164,13 +174,27 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     from .experiment.build import BuildError
     from .api import run_loaded
     from .experiment.rundir import OutputDirError
+    from .experiment.map_run import MapError, execution
 
+    map_options = [name for name, given in (("--jobs", jobs is not None), ("--scheduler", scheduler is not None),
+                                            ("--no-cache", no_cache), ("--cache-dir", cache_dir is not None)) if given]
+    if jobs is not None and scheduler is not None:
+        raise click.UsageError("use at most one of --jobs and --scheduler")
     try:
         loaded = _load_checked(spec, overrides)
+        if map_options and loaded.kind != "map":
+            raise click.UsageError(f"{', '.join(map_options)}: only for kind: map (this spec is kind: {loaded.kind})")
         target = out_dir if out_dir is not None else Path("reports") / loaded.name
         live = _spawned_recording() if spawn else None
-        result = run_loaded(loaded, target, spec_path=spec, overrides=tuple(overrides), recording=live,
-                            echo=not quiet, verbose=verbose)
+        with execution(jobs=jobs or 1, scheduler=scheduler, use_cache=not no_cache,
+                       cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
+            result = run_loaded(loaded, target, spec_path=spec, overrides=tuple(overrides), recording=live,
+                                echo=not quiet, verbose=verbose)
+    except click.UsageError:
+        raise
+    except MapError as error:
+        click.echo(f"twolink run: {error}", err=True)
+        ctx.exit(EXIT_INVALID)
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)

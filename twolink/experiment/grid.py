@@ -33,16 +33,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .loader import (
-    OVERRIDE_FILE,
-    OverrideError,
-    Problem,
-    SpecError,
-    apply_override,
-    parse_override,
-    read_spec_mapping,
-    validate_mapping,
-)
+from .loader import Problem, SpecError, apply_override, load_spec, validate_mapping
 from .spec import Expectation, ExperimentSpec, _field_walk, parse_angle
 
 __all__ = [
@@ -56,8 +47,8 @@ __all__ = [
     "expand_grid",
     "key_unit",
     "load_map_spec",
+    "map_of",
     "map_spec_from_base",
-    "map_spec_from_mapping",
     "reproduce_command",
     "yaml_scalar",
 ]
@@ -272,59 +263,18 @@ def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[s
     return [(k, axis_values(a)) for k, a in axes], point_kind, max_points, problems
 
 
-def map_spec_from_mapping(data: Mapping[str, Any], file: str = "<spec>", overrides: Sequence[str] = ()) -> MapSpec:
-    """Validate a raw map spec (``kind: map``) after applying ``overrides``.
+def map_of(spec: ExperimentSpec, file: str = "<spec>") -> MapSpec:
+    """The `MapSpec` of a validated ``kind: map`` spec (raises `SpecError` naming ``file`` and the key).
 
-    Overrides of base keys are validated like the file's own values; ``grid.<...>`` keys
-    cannot be overridden from the command line (their keys are dotted), edit the file.
-
-    Raises
-    ------
-    SpecError
-        With every problem found.
+    The base is the spec itself as a spec of the point's kind (``grid.point_kind``), without
+    the grid and without the map's expectations (which are checked against the map).
     """
-    merged: dict[str, Any] = dict(data)
-    base_overrides: list[str] = []
-    problems: list[Problem] = []
-    for text in overrides:
-        try:
-            key, value = parse_override(text)
-        except OverrideError as exc:
-            problems.append(Problem(OVERRIDE_FILE, "", str(exc)))
-            continue
-        root = key.split(".", 1)[0].strip()
-        if root == "grid":
-            problems.append(Problem(OVERRIDE_FILE, key, "grid keys cannot be overridden; edit the spec file"))
-        elif root == "expect":
-            try:
-                merged = apply_override(merged, key, value)
-            except OverrideError as exc:
-                problems.append(Problem(OVERRIDE_FILE, "", str(exc)))
-        else:
-            base_overrides.append(text)
-    if problems:
-        raise SpecError(problems)
-    if merged.get("kind") != "map":
-        raise SpecError([Problem(file, "kind", f"must be 'map' for a map spec (got {merged.get('kind')!r})")])
-    raw_grid = merged.pop("grid", None)
-    raw_expect = merged.pop("expect", None) or []
+    raw_grid = spec.grid
     point_kind = raw_grid.get("point_kind", "simulate") if isinstance(raw_grid, Mapping) else "simulate"
-    merged["kind"] = point_kind if point_kind in POINT_KINDS else "simulate"
-    base = validate_mapping(merged, file, base_overrides)
-    if raw_grid is None:
-        raise SpecError([Problem(file, "grid", "required for kind: map")])
-    expect: list[Expectation] = []
-    problems = []
-    if not isinstance(raw_expect, list):
-        problems.append(Problem(file, "expect", "must be a list"))
-    else:
-        for i, e in enumerate(raw_expect):
-            try:
-                expect.append(Expectation.model_validate(e))
-            except ValidationError as exc:
-                problems += [Problem(p.file, f"expect[{i}]" + p.key_path.removeprefix("expect"), p.message)
-                             for p in _pydantic_problems(exc, file, "expect")]
-    return map_spec_from_base(base, raw_grid, expect, file, problems)
+    data = spec.resolved_dict()
+    data.update(kind=point_kind if point_kind in POINT_KINDS else "simulate", grid=None, expect=[])
+    base = validate_mapping(data, file)
+    return map_spec_from_base(base, raw_grid, spec.expect, file)
 
 
 def map_spec_from_base(
@@ -349,8 +299,8 @@ def map_spec_from_base(
 
 
 def load_map_spec(path: str, overrides: Sequence[str] = ()) -> MapSpec:
-    """Read, override and validate a map spec file (raises `SpecError`)."""
-    return map_spec_from_mapping(read_spec_mapping(path), str(path), overrides)
+    """Load a map spec file (`load_spec`) and return its `MapSpec` (raises `SpecError`)."""
+    return map_of(load_spec(path, overrides), str(path))
 
 
 # --------------------------------------------------------------------------- points

@@ -29,26 +29,23 @@ import multiprocessing
 import os
 import sys
 import tempfile
-import time
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import click
 
-from ..outputs.dataset import read_json, write_json
-from ..outputs.map_figures import metric_maps_figure, outcome_map_figure
-from ..outputs.map_report import render_map_report
-from ..outputs.map_table import map_table, read_map_rows, write_map_table
+from ..outputs.dataset import read_json
 from ..outputs.figures import save_figure
-from ..outputs.yaml_text import dump_yaml
-from .grid import GridPoint, MapSpec, expand_grid, key_unit, reproduce_command
+from ..outputs.map_figures import metric_maps_figure, outcome_map_figure
+from ..outputs.map_table import read_map_rows
+from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
-from .points import MAP_COLUMNS, _INT_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
+from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
+from .spec import ExperimentSpec
 
 __all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
            "map_figures", "run_grid", "run_map", "run_points", "HEAT_METRICS"]
@@ -154,7 +151,7 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
         for index, spec in todo:
             on_result(index, evaluate_point(spec))
         return
-    from .runner import raise_if_interrupted, signals_as_interrupt
+    from .rundir import raise_if_interrupted, signals_as_interrupt
 
     context = multiprocessing.get_context("spawn")
     with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=context) as pool:
@@ -376,79 +373,24 @@ def map_parts(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, c
     return metrics, extra
 
 
-def map_summary(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int, executor: str,
-                wall: float, started: datetime, spec_path: str | None, overrides: Sequence[str]) -> dict[str, Any]:
-    """The map's ``summary.json``: `map_parts`, the expectations and the provenance."""
-    from types import SimpleNamespace
-
-    from .runner import _check_expectations, provenance
-
-    metrics, extra = map_parts(m, rows, computed=computed, cached=cached, executor=executor)
-    expectations = _check_expectations(SimpleNamespace(expect=m.expect), metrics, "completed")
-    return json.loads(json.dumps({
-        "name": m.name, "description": m.description, "kind": "map",
-        "controller": m.base.controller.type, "outcome": "completed",
-        "message": f"{len(rows)} points, {metrics['hop_count']} hopped",
-        "metrics": metrics, **extra,
-        "spec_path": spec_path, "overrides": list(overrides),
-        "expectations": expectations, "expectations_passed": all(e["passed"] for e in expectations),
-        "provenance": provenance(wall, started),
-    }, default=str))
-
-
 def run_map(
-    m: MapSpec, out_dir: str | os.PathLike[str], *, jobs: int = 1, scheduler: str | None = None,
+    spec: ExperimentSpec, out_dir: str | os.PathLike[str], *, jobs: int = 1, scheduler: str | None = None,
     cache_dir: str | os.PathLike[str] | None = None, use_cache: bool = True, quiet: bool = False,
     spec_path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = (),
 ) -> MapResult:
-    """Run every point of ``m`` and write the map's directory (replaced atomically when complete).
+    """Run the ``kind: map`` spec into ``out_dir`` (`run_experiment` with these `Execution` options).
 
-    Writes ``spec.yaml`` (the resolved map spec), ``map.parquet``, ``summary.json`` and, with
-    ``outputs.report``, ``report.md``, ``outcome_map.png`` and ``metric_maps.png``. The point
-    count is printed before the points start (unless ``quiet``); progress on a terminal.
-
-    Raises
-    ------
-    MapError
-        Dask is missing, the scheduler cannot be reached, or a worker runs other code.
-    OutputDirError
-        ``out_dir`` cannot be replaced.
+    Returns the rows as saved in ``map.parquet`` with the summary and the counts of computed
+    and cached points. Raises what `run_experiment` raises, and `MapError`.
     """
-    from .runner import _staging
+    from .runner import run_experiment
 
-    out_dir = Path(out_dir)
-    started = datetime.now(timezone.utc)
-    t0 = time.perf_counter()
-    points = expand_grid(m)
-    ex = Execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
-                   cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet)
-    rows, computed, cached, executor = run_grid(m, points, ex, progress=not quiet and sys.stderr.isatty())
-    with _staging(out_dir) as tmp:
-        (tmp / "spec.yaml").write_text("# resolved twolink map spec\n" + dump_yaml(m.mapping), encoding="utf-8")
-        table = map_table(rows, m.axes, MAP_COLUMNS, {k: key_unit(k) for k in m.keys}, code_version(), _INT_COLUMNS)
-        write_map_table(tmp / "map.parquet", table)
-        rows_saved, _ = read_map_rows(tmp / "map.parquet")  # everything below is drawn from the saved rows
-        summary = map_summary(m, rows_saved, computed=computed, cached=cached, executor=executor,
-                              wall=time.perf_counter() - t0, started=started,
-                              spec_path=None if spec_path is None else str(spec_path), overrides=overrides)
-        write_json(tmp / "summary.json", summary)
-        if m.outputs.report:
-            figures = map_figures(tmp, rows_saved, m)
-            (tmp / "report.md").write_text(render_map_report(summary, figures), encoding="utf-8")
-    failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
-    result = MapResult(out_dir, rows_saved, summary, failures, computed, cached)
-    if not quiet:
-        counts = ", ".join(f"{c} {n}" for c, n in summary["category_counts"].items())
-        click.echo(f"{m.name}: {summary['message']} ({computed} computed, {cached} cached) — {counts}")
-        if failures:
-            click.echo(f"  expectations: {len(summary['expectations']) - len(failures)}/"
-                       f"{len(summary['expectations'])} passed; FAILED:")
-            for f in failures:
-                click.echo(f"    {f}")
-        elif summary["expectations"]:
-            click.echo(f"  expectations: all {len(summary['expectations'])} passed")
-        click.echo(f"  output: {out_dir}")
-    return result
+    with execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
+                   cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
+        result = run_experiment(spec, out_dir, quiet=quiet, spec_path=spec_path, overrides=overrides)
+    rows, _ = read_map_rows(Path(out_dir) / "map.parquet")
+    points = result.summary["points"]
+    return MapResult(Path(out_dir), rows, result.summary, list(result.failures), points["computed"], points["cached"])
 
 
 def iter_reproduce(summary: Mapping[str, Any]) -> Iterable[str]:

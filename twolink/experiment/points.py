@@ -30,7 +30,8 @@ import numpy as np
 from .. import __version__
 from ..outputs.dataset import _jsonable
 from ..sim.hybrid import simulate
-from .build import BuildError, build, check_buildable
+from .build import BuildError, build
+from .checks import check_buildable
 from .metrics import simulate_metrics
 from .spec import ExperimentSpec
 
@@ -133,7 +134,7 @@ def evaluate_point(spec_dict: Mapping[str, Any]) -> dict[str, Any]:
     spec = ExperimentSpec.model_validate(dict(spec_dict))
     try:
         if spec.kind == "orbit_forces":
-            from .runner import _scan  # the amplitude scan exactly as a single run makes it
+            from .kinds.orbit_forces import _scan  # the amplitude scan exactly as a single run makes it
 
             check_buildable(spec, expectations=False)
             scan, _ = _scan(spec)

@@ -20,6 +20,7 @@ KINDS: dict[str, Any] = {
     "orbit_forces": "twolink.experiment.kinds.orbit_forces",
     "sweep": "twolink.experiment.kinds.sweep",
     "gait": "twolink.experiment.kinds.gait",
+    "map": "twolink.experiment.kinds.map",
 }
 _SHIPPED = frozenset(KINDS)
 

@@ -702,6 +702,7 @@ class ExperimentSpec(_Spec):
     sweep: SweepSpec | None = None
     return_map: ReturnMapSpec | None = None
     gait_search: GaitSearchSpec | None = None
+    grid: dict[str, Any] | None = None
     outputs: OutputsSpec = Field(default_factory=OutputsSpec)
     expect: list[Expectation] = Field(default_factory=list)
 
@@ -735,8 +736,8 @@ class ExperimentSpec(_Spec):
                     ("controller.type",
                      f"kind: orbit_forces needs a regulator or hop controller, not {ctype!r}")
                 )
-        elif self.analysis is not None:
-            problems.append(("analysis", "only used with kind: orbit_forces"))
+        elif self.analysis is not None and self.kind != "map":  # a map of orbit_forces points has one
+            problems.append(("analysis", "only used with kind: orbit_forces (or a map of its points)"))
         if self.kind == "sweep":
             if self.sweep is None:
                 problems.append(("sweep", "required for kind: sweep"))
@@ -760,6 +761,11 @@ class ExperimentSpec(_Spec):
         else:
             problems += [(key, "only used with kind: gait") for key in ("return_map", "gait_search")
                          if getattr(self, key) is not None]
+        if self.kind == "map":  # the grid itself is checked by the map kind (kinds/map.py)
+            if self.grid is None:
+                problems.append(("grid", "required for kind: map"))
+        elif self.grid is not None:
+            problems.append(("grid", "only used with kind: map"))
         if problems:
             raise FieldProblems(problems)
         return self

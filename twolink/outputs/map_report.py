@@ -1,9 +1,9 @@
-"""``report.md`` of a gait map, rendered from its summary (``summary.json``) and figure list.
+"""The sections a gait map adds to its ``report.md`` (the runner renders the rest).
 
-Sections: the grid; the outcomes and reasons with their counts; the figures; the hopping
-region (its extent along each key, and along the second key for each value of the first);
-the best points by the documented criteria, each with the ``twolink run`` command that
-reproduces it; the hop most like the paper, statement by statement; expectations; provenance.
+From the map's summary (``summary.json``): the grid; the outcomes and reasons with their
+counts; the hopping region (its extent along each key, and along the second key for each
+value of the first); the best points by the documented criteria, each with the ``twolink
+run`` command that reproduces it; the hop most like the paper, statement by statement.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 
 from .report import _table, format_value
 
-__all__ = ["map_sections", "render_map_report"]
+__all__ = ["map_sections"]
 
 
 def _with_unit(value: Any, unit: str) -> str:
@@ -88,37 +88,11 @@ def map_sections(summary: Mapping[str, Any]) -> list[tuple[str, list[str]]]:
             where = ", ".join(f"{k} = {format_value(v, 6)}" for k, v in pl["values"].items())
             lines = [f"Point {pl['index']} ({where}, outcome `{pl['outcome']}`) agrees with {pl['agrees']} of "
                      f"{pl['of']} statements, the most of the {pl['candidates']} points that took off "
-                     "(ties: the advance closest to 0.4 m). Criteria as in a single hop's report.", ""]
-            lines += _table(["statement (paper)", "criterion", "measured", "verdict"],
-                            [[s["statement"], s["criterion"] or "—", s["measured"], s["verdict"]]
-                             for s in pl["statements"]])
-            lines += ["", "```sh", pl["command"], "```"]
+                     "(ties: the advance closest to 0.4 m); the statements, criteria (those of a single hop's "
+                     "report), measured values and verdicts are under \"Compared with the paper\" above. "
+                     "To run it alone:", "", "```sh", pl["command"], "```"]
             missing = [s["statement"] for s in pl["statements"] if s["verdict"] != "agrees"]
             if missing:
                 lines += ["", "Statements this point does not meet: " + "; ".join(missing) + "."]
         sections.append(("The hop most like the paper (Section 3.2)", lines))
     return sections
-
-
-def render_map_report(summary: Mapping[str, Any], figures: Sequence[tuple[str, str]]) -> str:
-    """Markdown report of a map (see the module docstring)."""
-    lines = [f"# {summary['name']}", ""]
-    if summary.get("description"):
-        lines += [summary["description"].strip(), ""]
-    for caption, path in figures:
-        lines += [f"![{caption}]({path})", "", f"*{caption}*", ""]
-    for title, body in map_sections(summary):
-        lines += [f"## {title}", "", *body, ""]
-    exps = summary.get("expectations") or []
-    if exps:
-        lines += ["## Expectations", ""]
-        lines += _table(["metric", "condition", "value", "result"],
-                        [[e["metric"], e["condition"], format_value(e["value"]), "pass" if e["passed"] else
-                          f"FAIL: {e['message']}"] for e in exps])
-        lines += [""]
-    prov = summary.get("provenance") or {}
-    lines += ["## Provenance", "",
-              f"twolink {prov.get('twolink')}, git {prov.get('git_commit') or '—'}"
-              f"{' (dirty)' if prov.get('git_dirty') else ''}, Python {prov.get('python')}; "
-              f"{format_value(prov.get('wall_time_s'))} s wall time.", ""]
-    return "\n".join(lines)
