@@ -394,3 +394,65 @@ def test_orbit_forces_points_equal_the_single_analysis(tmp_path):
     by = {(r["robot.mu_s"], r["robot.m3"]): r for r in result.rows}
     assert by[(0.6, 7.0)]["cone_exit_amplitude"] > by[(0.4, 7.0)]["cone_exit_amplitude"]
     assert by[(0.6, 7.0)]["negative_fy_amplitude"] == by[(0.4, 7.0)]["negative_fy_amplitude"]
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from twolink.cli import main
+
+    return CliRunner().invoke(main, list(args))
+
+
+def test_cli_runs_a_map_and_rerenders_its_report(tmp_path):
+    path = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0, 2.0], "robot.m3": [5.0, 7.0]},
+                                 expect=[{"metric": "n_points", "equals": 4}]))
+    out = tmp_path / "out"
+    result = _cli("run", str(path), "--out", str(out), "--jobs", "1", "--cache-dir", str(tmp_path / "c"))
+    assert result.exit_code == 0, result.output
+    assert "dropmap: 2 x 2 = 4 points over robot.m1, robot.m3 on 1 local process" in result.output
+    assert "expectations: all 1 passed" in result.output
+    report = (out / "report.md").read_text()
+    assert "## Grid" in report and "## Outcomes" in report and "outcome_map.png" in report
+    rerun = _cli("report", str(out))
+    assert rerun.exit_code == 0, rerun.output
+    assert (out / "report.md").read_text() == report
+    again = _cli("run", str(path), "--out", str(out), "--cache-dir", str(tmp_path / "c"))
+    assert again.exit_code == 0 and json.loads((out / "summary.json").read_text())["points"]["cached"] == 4
+    # a map in a batch, next to a single run
+    batch = _cli("batch", str(path), "experiments/drop.yaml", "--out-root", str(tmp_path / "b"))
+    assert batch.exit_code == 0, batch.output
+    assert "n_points 4" in batch.output
+
+
+def test_cli_map_problems_are_one_line_each(tmp_path):
+    bad = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0], "robot.m4": [2.0]}), "bad.yaml")
+    result = _cli("validate", str(bad))
+    assert result.exit_code == 2
+    assert result.output.strip() == f"{bad}: grid.robot.m4: 'robot.m4' is not a spec key (valid here: " \
+        "m1, m2, m3, l1, l2, g, mu_s, mu_d)"
+    good = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0], "robot.m3": [2.0]}), "good.yaml")
+    for args, words in [
+        (("run", "experiments/drop.yaml", "--jobs", "2"), "--jobs: only for kind: map"),
+        (("run", str(good), "--jobs", "2", "--scheduler", "tcp://x:1"), "at most one of --jobs and --scheduler"),
+    ]:
+        result = _cli(*args)
+        assert result.exit_code == 2 and words in result.output, result.output
+    data = _map(DROP_BASE, {"robot.m1": [1.0], "robot.m3": [2.0]})
+    data["kind"] = "simulate"
+    result = _cli("validate", str(_write(tmp_path, data, "notmap.yaml")))
+    assert result.exit_code == 2 and "grid: only used with kind: map" in result.output
+
+
+def test_cli_unreachable_scheduler(tmp_path, monkeypatch):
+    pytest.importorskip("distributed")
+    monkeypatch.setattr(map_run, "DASK_CONNECT_TIMEOUT", "0.5s")
+    good = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0], "robot.m3": [2.0]}))
+    result = _cli("run", str(good), "--out", str(tmp_path / "o"), "--no-cache", "--scheduler", "tcp://127.0.0.1:9")
+    assert result.exit_code == 2
+    assert result.output.count("\n") == 2  # the point count, then one line on the scheduler
+    assert "twolink run: cannot connect to the Dask scheduler at tcp://127.0.0.1:9" in result.output
+    assert not (tmp_path / "o").exists()
