@@ -200,10 +200,11 @@ def hop_map(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("hopmap")
     data = _map(HOP_BASE, {"controller.orbit.amplitude": [0.54, 0.60], "controller.orbit.phase": [2.5, 2.7]},
                 expect=[{"metric": "hop_count", "min": 1}, {"metric": "outcome_counts.no_drift_cancellation", "min": 1}])
-    data["simulation"] = {"t_final": 2.0}
     path = _write(tmp, data)
-    m = load_map_spec(str(path))
-    result = run_map(load_spec(path), tmp / "out", quiet=True, cache_dir=tmp / "cache", spec_path=str(path))
+    overrides = ["simulation.t_final=2.0"]  # the file says 1.0 s; the reproduce commands must carry this
+    m = load_map_spec(str(path), overrides)
+    result = run_map(load_spec(path, overrides), tmp / "out", quiet=True, cache_dir=tmp / "cache",
+                     spec_path=str(path), overrides=overrides)
     return m, result, tmp
 
 
@@ -272,7 +273,7 @@ def test_summary_report_and_reproduce_commands(hop_map):
     assert words[:3] == ["twolink", "run", m.file]
     raw = yaml.safe_load(open(m.file))
     overrides = words[3:]
-    assert overrides[:3] == ["kind=simulate", "grid=null", "expect=[]"]
+    assert overrides[:4] == ["simulation.t_final=2.0", "kind=simulate", "grid=null", "expect=[]"]
     spec = load_spec(m.file, overrides)  # what `twolink run` loads from the command
     assert spec.kind == "simulate" and spec.grid is None and spec.expect == []
     assert spec.name == f"{m.name}-point{best['index']}"
@@ -456,3 +457,17 @@ def test_cli_unreachable_scheduler(tmp_path, monkeypatch):
     assert result.output.count("\n") == 2  # the point count, then one line on the scheduler
     assert "twolink run: cannot connect to the Dask scheduler at tcp://127.0.0.1:9" in result.output
     assert not (tmp_path / "o").exists()
+
+
+def test_grid_axes_can_be_overridden_on_the_command_line(tmp_path):
+    path = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0, 2.0], "robot.m3": {"start": 5, "stop": 7, "num": 2}}))
+    finer = load_map_spec(str(path), ["grid.robot.m3.num=3"])
+    assert finer.axes == [("robot.m1", [1.0, 2.0]), ("robot.m3", [5.0, 6.0, 7.0])]
+    stepped = load_map_spec(str(path), ["grid.robot.m3.num=null", "grid.robot.m3.step=0.5"])
+    assert stepped.axes[1] == ("robot.m3", [5.0, 5.5, 6.0, 6.5, 7.0])
+    more = load_map_spec(str(path), ["grid.robot.m2=[6, 8]"])
+    assert more.keys == ["robot.m1", "robot.m3", "robot.m2"] and more.n_points == 8
+    with pytest.raises(SpecError) as info:
+        load_map_spec(str(path), ["grid.robot.m3.step=0.5"])
+    assert [(p.key_path, p.message) for p in info.value.problems] == [
+        ("grid.robot.m3", "a range needs exactly one of num and step")]

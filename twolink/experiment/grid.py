@@ -208,6 +208,32 @@ def _pydantic_problems(exc: ValidationError, file: str, prefix: str) -> list[Pro
     return out
 
 
+_AXIS_FIELDS = frozenset(GridAxis.model_fields)
+
+
+def _flatten(raw: Mapping[str, Any]) -> dict[str, Any]:
+    """Grid entries by dotted key; nested mappings (what an override ``grid.robot.m3.num=5``
+    makes) are keys too, and an axis given both ways is merged field by field, the nested one
+    (the override, which comes later) winning."""
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, node: Mapping[str, Any]) -> None:
+        for k, v in node.items():
+            if not prefix and k in _RESERVED:
+                out[k] = v
+                continue
+            key = ".".join(p.strip() for p in f"{prefix}.{k}".split(".")) if prefix else str(k)
+            if isinstance(v, Mapping) and v and not set(v) & _AXIS_FIELDS:
+                walk(key, v)
+            elif key in out and isinstance(out[key], Mapping) and isinstance(v, Mapping):
+                out[key] = {**out[key], **v}
+            else:
+                out[key] = v
+
+    walk("", raw)
+    return out
+
+
 def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[str, list[Any]]], str, int, list[Problem]]:
     problems: list[Problem] = []
     if not isinstance(raw, Mapping):
@@ -222,7 +248,7 @@ def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[s
         max_points = MAX_POINTS
     axes: list[tuple[str, list[Any]]] = []
     counts: list[int] = []
-    for key, spec in raw.items():
+    for key, spec in _flatten(raw).items():
         if key in _RESERVED:
             continue
         where = f"grid.{key}"
@@ -365,14 +391,16 @@ def _quote(text: str) -> str:
     return text if safe else "'" + text.replace("'", "'\\''") + "'"
 
 
-def reproduce_command(m: MapSpec, point: GridPoint) -> str:
+def reproduce_command(m: MapSpec, point: GridPoint, overrides: Sequence[str] = ()) -> str:
     """The ``twolink run`` command that runs this point alone, with all its outputs.
 
-    It overrides the map spec back to the point's kind (``kind``, ``grid=null``, no map
-    expectations), names the run ``<map>-point<index>`` (so it does not replace the map's
-    own output directory) and sets each grid key.
+    After the map's own command-line ``overrides`` (those of the grid left out), it overrides
+    the map spec back to the point's kind (``kind``, ``grid=null``, no map expectations),
+    names the run ``<map>-point<index>`` (so it does not replace the map's own output
+    directory) and sets each grid key.
     """
-    parts = ["twolink", "run", m.file, f"kind={m.point_kind}", "grid=null", "expect=[]",
+    kept = [o for o in overrides if o.partition("=")[0].strip().split(".")[0] != "grid"]
+    parts = ["twolink", "run", m.file, *kept, f"kind={m.point_kind}", "grid=null", "expect=[]",
              f"name={m.name}-point{point.index}"]
     parts += [f"{k}={yaml_scalar(v)}" for k, v in point.values.items()]
     return " ".join(_quote(p) for p in parts)

@@ -343,7 +343,7 @@ def map_figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> li
 
 
 def map_parts(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, cached: int,
-              executor: str) -> tuple[dict[str, Any], dict[str, Any]]:
+              executor: str, overrides: Sequence[str] = ()) -> tuple[dict[str, Any], dict[str, Any]]:
     """The map's metrics (`map_analysis.map_metrics` with the reproduce commands) and the
     further summary entries its report shows (grid, units, counts by category, code version)."""
     by_index = {r["index"]: r for r in rows}
@@ -351,7 +351,7 @@ def map_parts(m: MapSpec, rows: Sequence[Mapping[str, Any]], *, computed: int, c
 
     def command(index: int) -> str:
         r = by_index[index]
-        return reproduce_command(m, GridPoint(index, {k: r[k] for k in m.keys}, None))
+        return reproduce_command(m, GridPoint(index, {k: r[k] for k in m.keys}, None), overrides)
 
     for b in metrics["best"].values():
         b["command"] = command(b["index"])

@@ -60,7 +60,8 @@ class MapKind(BaseKind):
         table = map_table(rows, m.axes, MAP_COLUMNS, {k: key_unit(k) for k in m.keys}, code_version(), _INT_COLUMNS)
         write_map_table(dest / "map.parquet", table)
         saved, _ = read_map_rows(dest / "map.parquet")  # metrics, figures and report from the rows as saved
-        metrics, extra = map_parts(m, saved, computed=computed, cached=cached, executor=executor)
+        metrics, extra = map_parts(m, saved, computed=computed, cached=cached, executor=executor,
+                                   overrides=ctx.overrides)
         return KindResult("completed", f"{len(saved)} points, {metrics['hop_count']} hopped", metrics,
                           spec.robot.to_parameters().as_dict(), data={"rows": saved, "map": m},
                           summary_extra=extra)
