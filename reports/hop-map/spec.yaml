@@ -1,0 +1,107 @@
+# resolved twolink spec; spec_hash: bb68e87289bd4ecfdfdd8172b655e147a02884897063fb1ae1f459d0d137ceb1
+name: hop-map
+description: 'Where the hop of hop.yaml hops, and why not elsewhere: the hop experiment
+  over orbit amplitude 0.48-0.62 rad x phase 2.3-3.3 rad, each point''s outcome and
+  reason, the hopping band, the best hops and the one most like the paper''s Section
+  3.2.
+
+  '
+kind: map
+robot:
+  m1: 2.0
+  m2: 7.0
+  m3: 7.0
+  l1: 0.5
+  l2: 0.75
+  g: 9.8
+  mu_s: 0.5
+  mu_d: 0.4
+initial:
+  equilibrium: true
+  on_orbit: false
+  x: 0.0
+  y: 0.0
+  theta1: null
+  theta2: null
+  dx: 0.0
+  dy: 0.0
+  dtheta1: 0.0
+  dtheta2: 0.0
+controller:
+  type: hop
+  phi: 2.641592653589793
+  orbit:
+    amplitude: 0.54
+    phase: 2.7
+    allow_under_ground: true
+  poles: [-5.0, -5.0, -5.0, -5.0]
+  torque_limit: null
+  singular_tol: 1.0e-06
+  flight:
+    n_max: 3
+    alpha1: 10.0
+    alpha2: 25.0
+    coefficients: 1
+    min_clearance: 0.01
+  recovery_time: 0.0
+simulation:
+  t_final: 3.0
+  rtol: 1.0e-09
+  atol: 1.0e-10
+  max_step: 0.01
+  sample_rate: 200.0
+  method: RK45
+analysis: null
+sweep: null
+grid:
+  controller.orbit.amplitude:
+    start: 0.48
+    stop: 0.62
+    step: 0.02
+  controller.orbit.phase:
+    start: 2.3
+    stop: 3.3
+    step: 0.2
+  max_points: 10000
+outputs:
+  recording: false
+  dataset: true
+  report: true
+  frame_spacing: 0.08
+expect:
+- metric: hop_count
+  equals: null
+  approx: null
+  tol: null
+  min: 8.0
+  max: null
+- metric: reason_counts.eq6_no_solution
+  equals: null
+  approx: null
+  tol: null
+  min: 1.0
+  max: null
+- metric: reason_counts.no_clear_leg_motion
+  equals: null
+  approx: null
+  tol: null
+  min: 1.0
+  max: null
+- metric: hop_band.1.min
+  equals: null
+  approx: null
+  tol: null
+  min: 2.9
+  max: null
+- metric: hop_band.5.max
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 2.7
+- metric: paper_like.agrees
+  equals: null
+  approx: null
+  tol: null
+  min: 7.0
+  max: null

@@ -1,0 +1,97 @@
+# resolved twolink spec; spec_hash: 3e7d4b160ae2a5474f68759c1b433b521c86ee438d064846e6f2c5c9d3190529
+name: hop-paper
+description: 'The hop most like the paper''s Section 3.2 (from the gait map): orbit
+  amplitude 0.58 rad at phase 2.55 rad; it advances about 0.40 m with the foot passing
+  about 2 cm above the ground.
+
+  '
+kind: simulate
+robot:
+  m1: 2.0
+  m2: 7.0
+  m3: 7.0
+  l1: 0.5
+  l2: 0.75
+  g: 9.8
+  mu_s: 0.5
+  mu_d: 0.4
+initial:
+  equilibrium: true
+  on_orbit: false
+  x: 0.0
+  y: 0.0
+  theta1: null
+  theta2: null
+  dx: 0.0
+  dy: 0.0
+  dtheta1: 0.0
+  dtheta2: 0.0
+controller:
+  type: hop
+  phi: 2.641592653589793
+  orbit:
+    amplitude: 0.58
+    phase: 2.55
+    allow_under_ground: true
+  poles: [-5.0, -5.0, -5.0, -5.0]
+  torque_limit: null
+  singular_tol: 1.0e-06
+  flight:
+    n_max: 3
+    alpha1: 10.0
+    alpha2: 25.0
+    coefficients: 1
+    min_clearance: 0.01
+  recovery_time: 0.0
+simulation:
+  t_final: 4.0
+  rtol: 1.0e-09
+  atol: 1.0e-10
+  max_step: 0.01
+  sample_rate: 200.0
+  method: RK45
+analysis: null
+sweep: null
+grid: null
+outputs:
+  recording: true
+  dataset: true
+  report: true
+  frame_spacing: 0.08
+expect:
+- metric: outcome
+  equals: hopped
+  approx: null
+  tol: null
+  min: null
+  max: null
+- metric: n
+  equals: 1
+  approx: null
+  tol: null
+  min: null
+  max: null
+- metric: advance
+  equals: null
+  approx: 0.4
+  tol: 0.05
+  min: null
+  max: null
+- metric: min_clearance_foot
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.05
+- metric: slides_before_takeoff
+  equals: null
+  approx: null
+  tol: null
+  min: 1.0
+  max: null
+- metric: final_distance_from_equilibrium
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.01
