@@ -29,7 +29,7 @@ import multiprocessing
 import os
 import sys
 import tempfile
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -39,9 +39,6 @@ from typing import Any
 import click
 
 from ..outputs.dataset import read_json
-from ..outputs.figures import save_figure
-from ..outputs.map_figures import metric_maps_figure, outcome_map_figure
-from ..outputs.map_table import read_map_rows
 from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
 from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
@@ -321,6 +318,9 @@ def run_grid(m: MapSpec, points: Sequence[GridPoint], ex: Execution, *, progress
 
 def map_figures(dest: Path, rows: Sequence[Mapping[str, Any]], m: MapSpec) -> list[tuple[str, str]]:
     """Draw ``outcome_map.png`` and (when some point hopped) ``metric_maps.png`` into ``dest``."""
+    from ..outputs.figures import save_figure
+    from ..outputs.map_figures import metric_maps_figure, outcome_map_figure
+
     units = {k: key_unit(k) for k in m.keys}
     figures = []
     fig = outcome_map_figure(rows, m.axes, units, title=f"{m.name}: outcome of each point")
@@ -383,6 +383,7 @@ def run_map(
     Returns the rows as saved in ``map.parquet`` with the summary and the counts of computed
     and cached points. Raises what `run_experiment` raises, and `MapError`.
     """
+    from ..outputs.map_table import read_map_rows
     from .runner import run_experiment
 
     with execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
@@ -391,12 +392,3 @@ def run_map(
     rows, _ = read_map_rows(Path(out_dir) / "map.parquet")
     points = result.summary["points"]
     return MapResult(Path(out_dir), rows, result.summary, list(result.failures), points["computed"], points["cached"])
-
-
-def iter_reproduce(summary: Mapping[str, Any]) -> Iterable[str]:
-    """Every reproduce command of a map summary (best points, then the paper-like hop)."""
-    m = summary["metrics"]
-    for b in (m.get("best") or {}).values():
-        yield b["command"]
-    if m.get("paper_like"):
-        yield m["paper_like"]["command"]
