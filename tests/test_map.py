@@ -155,9 +155,10 @@ REASON_CASES = {
     # the hop of hop.yaml with a limit below the torque its flight plans need (about 214 N m
     # unlimited); the limit also changes the take-off, so not every lower limit ends so
     "torque_limit": (_hop(**{"controller.torque_limit": 180.0}), "no_drift_cancellation", "torque_limit"),
-    # released 5 cm above the ground with no vertical speed: the "take-off" at t = 0 is not rising
-    "com_not_rising": (_hop(**{"initial.y": 0.05, "simulation.t_final": 0.2}), "no_drift_cancellation",
-                       "com_not_rising"),
+    # a start far off the reference: the regulator's first torque would need the ground to pull
+    # the foot down, so it leaves at once with the centre of mass not rising
+    "torque_lifts_foot_at_start": (_hop(**{"initial.dtheta1": -3.0, "simulation.t_final": 0.2}), "thrown_off",
+                                   "torque_lifts_foot_at_start"),
     "slid": ({"name": "s", "initial": {"equilibrium": True}, "simulation": {"t_final": 1.5},
               "controller": {"type": "regulator", "orbit": {"amplitude": 0.15}}}, "slid", "slid"),
     "fell": ({"name": "f", "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02}, "controller": {"type": "zero"},
@@ -471,3 +472,13 @@ def test_grid_axes_can_be_overridden_on_the_command_line(tmp_path):
         load_map_spec(str(path), ["grid.robot.m3.step=0.5"])
     assert [(p.key_path, p.message) for p in info.value.problems] == [
         ("grid.robot.m3", "a range needs exactly one of num and step")]
+
+
+def test_list_valued_axes(tmp_path):
+    data = _map(HOP_BASE, {"controller.poles": [[-5, -5, -5, -5], [-6, -6, -6, -6]], "initial.x": [0.0, 1.0]})
+    data["simulation"] = {"t_final": 0.05}
+    result = run_map(validate_mapping(data), tmp_path / "out", quiet=True, use_cache=False)
+    assert [(r["controller.poles"], r["initial.x"]) for r in result.rows] == [
+        ([-5, -5, -5, -5], 0.0), ([-5, -5, -5, -5], 1.0), ([-6, -6, -6, -6], 0.0), ([-6, -6, -6, -6], 1.0)]
+    assert [b["value"] for b in result.summary["metrics"]["hop_band"]] == [[-5, -5, -5, -5], [-6, -6, -6, -6]]
+    assert (tmp_path / "out" / "outcome_map.png").is_file()

@@ -77,7 +77,11 @@ def hop_band(rows: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> list[dic
         return []
     k0, k1 = keys[0], keys[1]
     out = []
-    for v0 in dict.fromkeys(r[k0] for r in rows):
+    firsts: list[Any] = []
+    for r in rows:  # the first key's values in grid order (values may be lists: no set)
+        if r[k0] not in firsts:
+            firsts.append(r[k0])
+    for v0 in firsts:
         here = [r for r in rows if r[k0] == v0]
         hops = [r[k1] for r in here if r["outcome"] == HOPPED]
         entry = {"value": v0, "hops": len(hops), "points": len(here), "min": None, "max": None}

@@ -11,7 +11,7 @@ Each row has an ``outcome`` (what happened: ``hopped``, ``slid``, ``no_drift_can
 
 * the cause a controller gave (`ControllerFailure.reason`): ``eq6_no_solution``,
   ``no_clear_leg_motion``, ``com_not_rising``, ``torque_limit``, ``early_touchdown``,
-  ``decoupling_near_zero``;
+  ``decoupling_near_zero``, ``torque_lifts_foot_at_start``;
 * for ``build_error`` and ``invalid``: the spec key at fault (``controller.orbit.amplitude``);
 * otherwise the outcome itself (``hopped``, ``slid``, ``fell``, ...).
 """

@@ -39,6 +39,7 @@ CATEGORY_COLOURS: dict[str, str] = {
     "decoupling_near_zero": "#c9184a", "chattering": "#ff8fab", "integration_failed": "#000000",
     "landed_off_configuration": "#577590", "landed_not_recovered": "#90be6d",
     "hopped_repeatedly": "#1d3557", "in_flight": "#48cae4",
+    "torque_lifts_foot_at_start": "#9a031e", "thrown_off": "#9a031e",
     "build_error": "#bdbdbd", "invalid": "#e0e0e0",
 }
 
