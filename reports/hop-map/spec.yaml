@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: bb68e87289bd4ecfdfdd8172b655e147a02884897063fb1ae1f459d0d137ceb1
+# resolved twolink spec; spec_hash: 5ac75e97bfcf17ce66d8e0013bd76c45c8e51c2a98bd1ca17d7563fd209dbcd8
 name: hop-map
 description: 'Where the hop of hop.yaml hops, and why not elsewhere: the hop experiment
   over orbit amplitude 0.48-0.62 rad x phase 2.3-3.3 rad, each point''s outcome and
@@ -51,6 +51,9 @@ simulation:
   max_step: 0.01
   sample_rate: 200.0
   method: RK45
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
 grid:

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 3e7d4b160ae2a5474f68759c1b433b521c86ee438d064846e6f2c5c9d3190529
+# resolved twolink spec; spec_hash: 9182e4228d9689f19e6a5e4fc06e84961a8d35bac29fcd8476122ee5a26ece4d
 name: hop-paper
 description: 'The hop most like the paper''s Section 3.2 (from the gait map): orbit
   amplitude 0.58 rad at phase 2.55 rad; it advances about 0.40 m with the foot passing
@@ -50,6 +50,9 @@ simulation:
   max_step: 0.01
   sample_rate: 200.0
   method: RK45
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
 grid: null
