@@ -1,14 +1,13 @@
-# The hop most like the paper's Section 3.2, found by the gait map (issue 11): of the hops of an
-# amplitude x phase map at the paper's other parameters (a wide 13 x 19 map, then a 13 x 17
-# refinement around the band, 0.53-0.59 rad x 2.5-2.9 rad), the one that agrees with the most of
-# the section's statements, ties broken by the advance closest to the paper's 0.4 m (the criteria
-# of a hop's report; see docs/map.md). It meets 7 of 9: it slides before take-off, turns the leg
-# once (n = 1, theta2 -2 pi, theta1 +2 pi), lands in its take-off configuration, the foot comes
-# within about 2 cm of the ground in flight, it advances about 0.40 m and returns to the
-# equilibrium. It misses two: its take-off state is about 0.44 rad from the desired one (no
-# hopping point of the map comes within the 0.1 rad criterion; the closest is 0.34 rad), and
-# the foot bounces off for about 16 ms after touchdown (the map's hops that do not bounce lie at
-# late phases and advance only about 0.22-0.25 m).
+# The hop most like the paper's Section 3.2, found by the gait map (issue 11): of the 547 hops of
+# experiments/hop-map.yaml (amplitude x phase at the paper's other parameters, 3645 points) the one
+# that agrees with the most of the section's statements, ties broken by the advance closest to the
+# paper's 0.4 m (the criteria of a hop's report; see docs/map.md). It meets 7 of 9: it slides
+# before take-off, turns the leg once (n = 1, theta2 -2 pi, theta1 +2 pi), lands in its take-off
+# configuration, the foot comes within about 2 cm of the ground in flight, it advances about
+# 0.40 m and returns to the equilibrium. It misses two: its take-off state is about 0.44 rad from
+# the desired one (no hop of the map comes within the 0.1 rad criterion; the closest is 0.33 rad),
+# and the foot bounces off for about 16 ms after touchdown (the map's hops that do not bounce
+# advance only 0.21-0.28 m).
 name: hop-paper
 description: >
   The hop most like the paper's Section 3.2 (from the gait map): orbit amplitude 0.58 rad at

@@ -1,7 +1,7 @@
-# resolved twolink spec; spec_hash: 5ac75e97bfcf17ce66d8e0013bd76c45c8e51c2a98bd1ca17d7563fd209dbcd8
+# resolved twolink spec; spec_hash: da3842377aeda594dd43c98d091e7275f87f3c217f8f3b178905e0cb551fa64f
 name: hop-map
 description: 'Where the hop of hop.yaml hops, and why not elsewhere: the hop experiment
-  over orbit amplitude 0.48-0.62 rad x phase 2.3-3.3 rad, each point''s outcome and
+  over orbit amplitude 0.44-0.66 rad x phase 1.9-3.9 rad, each point''s outcome and
   reason, the hopping band, the best hops and the one most like the paper''s Section
   3.2.
 
@@ -50,7 +50,7 @@ simulation:
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
   max_samples: 100000
   max_rhs_evals: 2000000
   max_wall_time: null
@@ -58,13 +58,13 @@ analysis: null
 sweep: null
 grid:
   controller.orbit.amplitude:
-    start: 0.48
-    stop: 0.62
-    step: 0.02
+    start: 0.44
+    stop: 0.66
+    step: 0.005
   controller.orbit.phase:
-    start: 2.3
-    stop: 3.3
-    step: 0.2
+    start: 1.9
+    stop: 3.9
+    step: 0.025
   max_points: 10000
 outputs:
   recording: false
@@ -76,7 +76,7 @@ expect:
   equals: null
   approx: null
   tol: null
-  min: 8.0
+  min: 400.0
   max: null
 - metric: reason_counts.eq6_no_solution
   equals: null
@@ -90,13 +90,25 @@ expect:
   tol: null
   min: 1.0
   max: null
-- metric: hop_band.1.min
+- metric: hop_extent.0.min
   equals: null
   approx: null
   tol: null
-  min: 2.9
+  min: 0.48
   max: null
-- metric: hop_band.5.max
+- metric: hop_extent.0.max
+  equals: null
+  approx: null
+  tol: null
+  min: null
+  max: 0.63
+- metric: hop_band.12.min
+  equals: null
+  approx: null
+  tol: null
+  min: 2.95
+  max: null
+- metric: hop_band.28.max
   equals: null
   approx: null
   tol: null

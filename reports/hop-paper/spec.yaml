@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 9182e4228d9689f19e6a5e4fc06e84961a8d35bac29fcd8476122ee5a26ece4d
+# resolved twolink spec; spec_hash: 4302baeb3115e7f71ee6940ba56e4555c1632f41379a8873c695cb779a94becc
 name: hop-paper
 description: 'The hop most like the paper''s Section 3.2 (from the gait map): orbit
   amplitude 0.58 rad at phase 2.55 rad; it advances about 0.40 m with the foot passing
@@ -49,7 +49,7 @@ simulation:
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
   max_samples: 100000
   max_rhs_evals: 2000000
   max_wall_time: null

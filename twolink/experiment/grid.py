@@ -54,7 +54,7 @@ __all__ = [
 ]
 
 #: Most points a map may have (the default and the ceiling of ``grid.max_points``). At about
-#: 0.6 s per hop this is a few hours on one core; a bigger study is several maps.
+#: 15 ms per hop (compiled simulator) this is 5 minutes on one core; a bigger study is several maps.
 MAX_POINTS = 20_000
 #: Significant digits of values generated from a range.
 RANGE_DIGITS = 12
