@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: da3842377aeda594dd43c98d091e7275f87f3c217f8f3b178905e0cb551fa64f
+# resolved twolink spec; spec_hash: e21632eeb1265c7713744bb414d4e44ab6eac19623b8c7f50b047c46aac2e66f
 name: hop-map
 description: 'Where the hop of hop.yaml hops, and why not elsewhere: the hop experiment
   over orbit amplitude 0.44-0.66 rad x phase 1.9-3.9 rad, each point''s outcome and
@@ -44,6 +44,7 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 3.0
   rtol: 1.0e-09
@@ -56,6 +57,8 @@ simulation:
   max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 grid:
   controller.orbit.amplitude:
     start: 0.44

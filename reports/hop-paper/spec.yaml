@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 4302baeb3115e7f71ee6940ba56e4555c1632f41379a8873c695cb779a94becc
+# resolved twolink spec; spec_hash: 0d60c8bf32792f50007c7ebe43a9829c3856f982d1d9580f551d7b01182ac7a7
 name: hop-paper
 description: 'The hop most like the paper''s Section 3.2 (from the gait map): orbit
   amplitude 0.58 rad at phase 2.55 rad; it advances about 0.40 m with the foot passing
@@ -43,6 +43,7 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
@@ -55,6 +56,8 @@ simulation:
   max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 grid: null
 outputs:
   recording: true
