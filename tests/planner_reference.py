@@ -2,7 +2,9 @@
 
 `tests/test_planner.py` checks that `twolink.control.flight.plan_flight` chooses the same plan
 as this implementation on the committed experiments' take-off states. Copied from
-twolink/control/flight.py at commit ec581f6, the tracker left out; not used by twolink.
+twolink/control/flight.py at commit ec581f6, the tracker left out; not used by twolink. The
+definitions that are still the planner's own (`time_of_flight`, `dynamic_phase_bounds`,
+`DriftCancellation`, `interior_minima`) are imported from it rather than copied.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from numpy.polynomial import Polynomial
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
+from twolink.control.flight import DriftCancellation, dynamic_phase_bounds, interior_minima, time_of_flight
 from twolink.model.contact import flight_joint_response
 from twolink.model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
 from twolink.model.kinematics import positions, velocities
@@ -26,34 +29,14 @@ TWO_PI = 2.0 * math.pi
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(160)
 
 
-def time_of_flight(p: RobotParameters, vy_com: float) -> float:
-    """T = 2 v_y / g [s]: the centre of mass back at its take-off height (Section 2.2)."""
-    return 2.0 * vy_com / p.g
-
-
-def dynamic_phase_bounds(p: RobotParameters, p_theta1: float, T: float) -> tuple[float, float]:
-    """(p_min, p_max): bounds of the dynamic phase, cos theta2 replaced by -1 and +1 in Eq. 5, times T."""
-    lo = p.c1 * p_theta1 * T / (p.c2 + p.c3 + 2.0 * p.c4)
-    hi = p.c1 * p_theta1 * T / (p.c2 + p.c3 - 2.0 * p.c4)
-    return (min(lo, hi), max(lo, hi))
-
-
-@dataclass(frozen=True)
-class DriftCancellation:
-    """A solution of Eq. 6: rotate theta2 by -2 pi n; the dynamic phase must equal ``target``."""
-
-    n: int
-    j: int  # theta1 changes by 2 pi j
-
-    def dynamic_phase(self, psi_g: float) -> float:
-        """D = n psi_g + 2 pi j, the dynamic phase that cancels the drift."""
-        return self.n * psi_g + TWO_PI * self.j
-
-
 def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> list[DriftCancellation]:
     """All (n, j) with |n| <= n_max and n psi_g + 2 pi j in the open set U (Eq. 6), smallest |n| first.
 
-    For each n the values j are ordered by distance of the target from the middle of U.
+    For each n the values j are ordered by distance of the target from the middle of U. The
+    planner's own list keeps the first `MAX_J_PER_N` of each n; this one keeps them all, so the
+    comparison in `tests/test_planner.py` also checks that the cap drops nothing at the committed
+    experiments' take-offs. It refuses a U wider than a test case needs (the planner's list
+    was unbounded there).
     """
     lo, hi = U
     mid = 0.5 * (lo + hi)
@@ -62,6 +45,7 @@ def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> lis
         base = n * psi_g
         j_lo = math.floor((lo - base) / TWO_PI) + 1
         j_hi = math.ceil((hi - base) / TWO_PI) - 1
+        assert j_hi - j_lo < 1000, f"U = {U} is too wide for the reference"
         js = [j for j in range(j_lo, j_hi + 1) if lo < base + TWO_PI * j < hi]
         js.sort(key=lambda j: abs(base + TWO_PI * j - mid))
         out.extend(DriftCancellation(n, j) for j in js)
@@ -239,12 +223,6 @@ _CLEARANCE_SAMPLES = 401
 #: Slack on the foot's predicted height near take-off and landing, where it is at the ground [m]
 #: (the prediction integrates Eq. 5 by cumulative Simpson, accurate to ~1e-10 m here).
 _FOOT_SLACK = 1e-8
-
-
-def interior_minima(h: np.ndarray) -> np.ndarray:
-    """Values of the interior local minima of a sampled curve (its end points excluded)."""
-    inner = (h[1:-1] <= h[:-2]) & (h[1:-1] < h[2:])
-    return h[1:-1][inner]
 
 
 def clearance_margins(

@@ -9,6 +9,7 @@ from scipy.integrate import solve_ivp
 from twolink.control.base import ControllerFailure
 from twolink.control.flight import (
     ComputedTorque,
+    MAX_J_PER_N,
     DriftCancellation,
     drift_cancellations,
     dynamic_phase_bounds,
@@ -84,6 +85,43 @@ def test_eq6_search_agrees_with_brute_force(seed):
     assert [abs(c.n) for c in got] == sorted(abs(c.n) for c in got)
     for c in got:
         assert U[0] < c.dynamic_phase(psi_g) < U[1]
+
+
+def _all_eq6_solutions(psi_g, U, n_max):
+    """Every (n, j) of Eq. 6, ordered as `drift_cancellations` orders them, by enumerating j over U."""
+    mid = 0.5 * (U[0] + U[1])
+    out = []
+    for n in sorted(range(-n_max, n_max + 1), key=lambda k: (abs(k), -k)):
+        js = [j for j in range(math.floor((U[0] - n * psi_g) / TWO_PI), math.ceil((U[1] - n * psi_g) / TWO_PI) + 1)
+              if U[0] < n * psi_g + TWO_PI * j < U[1]]
+        out.append(sorted(js, key=lambda j: abs(n * psi_g + TWO_PI * j - mid)))
+    return out
+
+
+@pytest.mark.parametrize("width", [0.5, 7.0, 30.0, 80.0, 1e5])
+def test_eq6_search_keeps_the_few_j_nearest_the_middle_of_a_wide_U(width):
+    """A violent take-off makes U wide (~0.2 p_theta1 T rad); the list keeps MAX_J_PER_N j per n, the
+    ones a full enumeration puts first, in its order (before: every j, ~1e8 per n at p_theta1 T ~ 1e9)."""
+    psi_g = geometric_phase(P)
+    U = (1.3, 1.3 + width)
+    got = drift_cancellations(psi_g, U, 3)
+    assert len(got) <= 7 * MAX_J_PER_N
+    expected = [DriftCancellation(n, j) for n, js in zip(sorted(range(-3, 4), key=lambda k: (abs(k), -k)),
+                                                          _all_eq6_solutions(psi_g, U, 3))
+                for j in js[:MAX_J_PER_N]]
+    assert got == expected
+
+
+@pytest.mark.timeout(10)
+def test_eq6_search_at_the_violent_take_off_of_amplitude_pi():
+    """hop.yaml at orbit amplitude 3.14159 takes off with U = (8.4e8, 1.39e9) rad."""
+    psi_g = geometric_phase(P)
+    U = (8.4e8, 1.39e9)
+    got = drift_cancellations(psi_g, U, 3)
+    assert len(got) == 7 * MAX_J_PER_N
+    mid = 0.5 * (U[0] + U[1])
+    for c in got:
+        assert abs(c.dynamic_phase(psi_g) - mid) < MAX_J_PER_N * TWO_PI
 
 
 def test_eq6_reports_none_when_none_exists():

@@ -91,6 +91,28 @@ def test_same_plan_as_the_polynomial_reference(takeoff):
         assert x == pytest.approx(y, rel=1e-12, abs=1e-12 * np.abs(y).max())
 
 
+def test_the_capped_eq6_list_is_the_whole_list_at_every_case(takeoff):
+    """`drift_cancellations` keeps a few j per n; at these take-offs it drops none of the reference's."""
+    from twolink.control.flight import drift_cancellations
+    from twolink.model.dynamics import angular_momentum_com
+    from twolink.model.kinematics import velocities
+
+    args, _ = takeoff
+    p, state, n_max = args[0], args[2], args[3]
+    T = ref.time_of_flight(p, float(velocities(p, state).com[1]))
+    U = ref.dynamic_phase_bounds(p, float(angular_momentum_com(p, state)), T)
+    psi_g = ref.geometric_phase(p)
+    assert drift_cancellations(psi_g, U, n_max) == ref.drift_cancellations(psi_g, U, n_max)
+
+
+def test_the_reference_shares_the_unchanged_definitions():
+    """The reference imports what the planner did not change, so the comparison cannot drift from it."""
+    import twolink.control.flight as flight
+
+    for name in ("time_of_flight", "dynamic_phase_bounds", "DriftCancellation", "interior_minima"):
+        assert getattr(ref, name) is getattr(flight, name), name
+
+
 def test_power_coefficients_are_theta2_d_and_meet_the_boundary_conditions():
     args, kwargs = first_takeoff("hop.yaml", None)
     plan = plan_flight(*args, **kwargs)

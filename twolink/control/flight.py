@@ -76,10 +76,20 @@ class DriftCancellation:
         return self.n * psi_g + TWO_PI * self.j
 
 
-def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> list[DriftCancellation]:
-    """All (n, j) with |n| <= n_max and n psi_g + 2 pi j in the open set U (Eq. 6), smallest |n| first.
+#: At most this many j per n in `drift_cancellations`: those whose target is nearest the middle of U.
+#: U's width is about 0.2 p_theta1 T rad at the paper's robot, so a take-off has one or two today; a
+#: violent one (p_theta1 T ~ 1e9) would otherwise list ~1e8 per n.
+MAX_J_PER_N = 4
 
-    For each n the values j are ordered by distance of the target from the middle of U.
+
+def drift_cancellations(
+    psi_g: float, U: tuple[float, float], n_max: int, max_j: int = MAX_J_PER_N,
+) -> list[DriftCancellation]:
+    """The (n, j) with |n| <= n_max and n psi_g + 2 pi j in the open set U (Eq. 6), smallest |n| first.
+
+    For each n the values j are ordered by distance of the target from the middle of U, and only
+    the first ``max_j`` are kept: the j are taken outward from the one nearest the middle, so the
+    work does not grow with U's width.
     """
     lo, hi = U
     mid = 0.5 * (lo + hi)
@@ -88,9 +98,13 @@ def drift_cancellations(psi_g: float, U: tuple[float, float], n_max: int) -> lis
         base = n * psi_g
         j_lo = math.floor((lo - base) / TWO_PI) + 1
         j_hi = math.ceil((hi - base) / TWO_PI) - 1
-        js = [j for j in range(j_lo, j_hi + 1) if lo < base + TWO_PI * j < hi]
+        # the max_j nearest the middle lie within max_j of the nearest one; a contiguous window of
+        # the j range, sorted stably as the whole range would be, gives the whole range's first max_j
+        j_mid = round((mid - base) / TWO_PI)
+        window = range(max(j_lo, j_mid - max_j), min(j_hi, j_mid + max_j) + 1)
+        js = [j for j in window if lo < base + TWO_PI * j < hi]
         js.sort(key=lambda j: abs(base + TWO_PI * j - mid))
-        out.extend(DriftCancellation(n, j) for j in js)
+        out.extend(DriftCancellation(n, j) for j in js[:max_j])
     return out
 
 
