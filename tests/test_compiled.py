@@ -193,3 +193,25 @@ def test_reference_driver_is_solve_ivp():
     flight_rows = [i for i, m in enumerate(traj.mode) if m is Mode.FLIGHT]
     np.testing.assert_allclose(traj.t[flight_rows][1:-1], sol.t, rtol=0, atol=0)
     np.testing.assert_allclose(traj.state[flight_rows][1:-1], sol.y.T, rtol=0, atol=1e-14)
+
+
+def test_guard_root_with_equal_signs_at_both_ends_stays_in_the_step():
+    """Where rounding leaves a guard with one sign at both ends of the step's dense output, scipy's
+    brentq raises; the compiled port returned its blank point 0.0, an absolute time (the event was
+    then put at t = 0). Both paths now give the step's end."""
+    from twolink.control.laws import constant_law
+    from twolink.model.state import MODE_CODE
+    from twolink.sim import compiled as c
+    from twolink.sim.events import GUARD_TOUCHDOWN
+    from twolink.sim.hybrid import _guard_root
+
+    kernel, lp = constant_law(0.0)
+    y_old = make_state(y=0.25, theta1=0.81, theta2=1.02)
+    Q = np.zeros((8, 4))  # the dense output is y_old over the whole step: the foot stays at 0.25 m
+    t_old, t = 2.0, 2.5
+    for xa, xb in ((t_old, t), (2.1, 2.4)):
+        root = c._brentq(kernel, P.array, lp, MODE_CODE[Mode.FLIGHT], 0, GUARD_TOUCHDOWN, t_old, t - t_old,
+                         y_old, Q, xa, xb, np.empty(8), np.empty(LAW_OUT_SIZE))
+        assert root == xb
+    assert _guard_root(lambda tt: 0.25, t_old, t) == t
+    assert _guard_root(lambda tt: tt - 2.2, t_old, t) == pytest.approx(2.2, abs=1e-14)

@@ -150,7 +150,11 @@ def _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, t, y
 
 @jit
 def _brentq(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xa, xb, yb, out):
-    """Root of one guard on the dense output in [xa, xb]: scipy's brentq (xtol = rtol = 4 eps, 100 iterations)."""
+    """Root of one guard on the dense output in [xa, xb]: scipy's brentq (xtol = rtol = 4 eps, 100 iterations).
+
+    Where the guard has the same sign at both ends on the dense output (scipy's brentq raises
+    there), xb, as `twolink.sim.hybrid._reference_phase` does.
+    """
     xtol = 4.0 * _EPS
     rtol = 4.0 * _EPS
     xpre, xcur = xa, xb
@@ -161,6 +165,10 @@ def _brentq(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xa, xb, yb, 
         return xpre
     if fcur == 0.0:
         return xcur
+    if np.signbit(fpre) == np.signbit(fcur):
+        # scipy raises "f(a) and f(b) must have different signs"; the guard changed sign between the
+        # step's end points but not on the dense output (rounding): the event is at the step's end
+        return xb
     for _ in range(100):
         if fpre != 0.0 and fcur != 0.0 and (np.signbit(fpre) != np.signbit(fcur)):
             xblk = xpre

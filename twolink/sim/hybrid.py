@@ -299,6 +299,20 @@ def _first_sample_index(t: float, dt: float) -> int:
     return k
 
 
+def _guard_root(g: Callable[[float], float], t_old: float, t: float) -> float:
+    """Root of a guard on a step's dense output in [t_old, t] by brentq (xtol = rtol = 4 eps) [s].
+
+    The guard changed sign between the step's end points; where, by rounding, it has the same sign
+    at both ends on the dense output (brentq refuses), the event is at the step's end, t.
+    """
+    try:
+        return brentq(g, t_old, t, xtol=4 * _EPS, rtol=4 * _EPS)
+    except ValueError:
+        if np.sign(g(t_old)) * np.sign(g(t)) <= 0:
+            raise
+        return t
+
+
 def _reference_phase(
     phase: _Phase, guards: list[Guard], t0: float, state: np.ndarray, options: SimulationOptions,
     budget: _Budget, rec: _Recorder, progress: Callable[[float], None] | None,
@@ -338,8 +352,7 @@ def _reference_phase(
         active = np.nonzero(up & (directions > 0) | down & (directions < 0) | (up | down) & (directions == 0))[0]
         if active.size:
             sol = solver.dense_output()
-            roots = [brentq(lambda tt, e=events[i]: e(tt, sol(tt)), t_old, t, xtol=4 * _EPS, rtol=4 * _EPS)
-                     for i in active]
+            roots = [_guard_root(lambda tt, e=events[i]: e(tt, sol(tt)), t_old, t) for i in active]
             first = int(np.argmin(roots))  # the first of equal roots: the lowest guard index
             index, t = int(active[first]), float(roots[first])
             y = sol(t)
