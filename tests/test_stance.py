@@ -236,3 +236,42 @@ def test_amplitude_scan_brackets_the_first_cone_exit_and_negative_fy():
         assert not leaves(below) and leaves(above), key
     assert result["cone_exit_amplitude"] < result["negative_fy_amplitude"]
     assert len(table["amplitude"]) == result["scan_valid"] < 12  # 0.5 rad puts the tip under the ground
+
+
+@pytest.mark.parametrize("method", ["RK45", "compiled"])
+def test_decoupling_term_falling_to_singular_tol_mid_run_is_a_located_event(method):
+    """On the 0.3 rad orbit |beta| rises from 0.03678 to 0.0372 and falls back through 0.0367 near
+    t = 0.128 s. The run ends there as a located controller_singular event, at the crossing of a
+    run without the guard sampled every 10 us (before, the torque was refused as soon as |beta| <
+    singular_tol, at a trial stage past the crossing: both integrators ended at t = 0.12889 s, no event)."""
+    tol = 0.0367
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.3, allow_under_ground=True)
+    opts = SimulationOptions(t_final=0.2, method=method)
+    tr = simulate(P, StanceRegulator(P, design, orbit, singular_tol=tol), eq.state(), opts)
+    assert tr.outcome == "controller_singular", tr.message
+    event = tr.events[-1]
+    assert event.kind == "controller_singular"
+    assert tr.t[-1] == event.t and 0.12 < event.t < 0.13
+
+    dense = simulate(P, StanceRegulator(P, design, orbit, singular_tol=1e-6), eq.state(),
+                     SimulationOptions(t_final=0.2, method=method, sample_rate=1e5))
+    g = np.array([abs(decoupling_and_alpha(P, s[[2, 3, 6, 7]])[0]) - tol for s in dense.state])
+    i = np.flatnonzero((g[:-1] > 0) & (g[1:] <= 0))[0]
+    crossing = dense.t[i] - g[i] * (dense.t[i + 1] - dense.t[i]) / (g[i + 1] - g[i])
+    assert event.t == pytest.approx(crossing, abs=1e-9)
+    assert abs(decoupling_and_alpha(P, event.state[[2, 3, 6, 7]])[0]) == pytest.approx(tol, abs=1e-12)
+
+
+@pytest.mark.parametrize("method", ["RK45", "compiled"])
+def test_decoupling_term_under_singular_tol_at_the_start_ends_the_run_there(method):
+    """|beta| = 0.03678 at the equilibrium: with singular_tol = 0.05 (above |beta|, but under the
+    torque's floor of 2 |beta|) the run ends at t = 0 as controller_singular, not silently on."""
+    eq = equilibrium(P, PHI)
+    design = design_regulator(P, eq, [-5.0] * 4)
+    tr = simulate(P, StanceRegulator(P, design, eq, singular_tol=0.05), eq.state(),
+                  SimulationOptions(t_final=1.0, method=method))
+    assert tr.outcome == "controller_singular"
+    assert tr.events[-1].kind == "controller_singular" and tr.events[-1].t == 0.0
+    assert tr.t.tolist() == [0.0]

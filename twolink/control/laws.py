@@ -34,6 +34,9 @@ from .zero_dynamics import Equilibrium, Orbit
 CONSTANT, REGULATOR, TRACKER = 0, 1, 2
 # Regulator targets (lp[1]).
 TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH = 0, 1, 2
+#: The stance regulator gives no torque where |beta| < SINGULAR_FLOOR singular_tol (both forms); its
+#: guard |beta| - singular_tol ends the run first, on an accepted step.
+SINGULAR_FLOOR = 0.5
 #: Start of the target parameters in a regulator's array.
 REGULATOR_TARGET = 9
 #: Start of the polynomial blocks in a tracker's array.
@@ -110,7 +113,7 @@ def _regulator(pa, lp, t, state, out):
     beta, a = decoupling_and_alpha_kernel(pa, state)
     out[4] = abs(beta) - lp[7]
     _regulator_reference(lp, t, out)
-    if abs(beta) < lp[7]:
+    if abs(beta) < SINGULAR_FLOOR * lp[7]:  # StanceRegulator.__call__ refuses here; the guard is at lp[7]
         out[5] = 1.0
         return np.nan
     e0 = _wrap(state[2] - out[0])

@@ -32,7 +32,7 @@ from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.events import GUARD_LAW, Guard
 from ..sim.controller import ControllerFailure
-from .laws import decoupling_and_alpha_kernel, regulator_law
+from .laws import SINGULAR_FLOOR, decoupling_and_alpha_kernel, regulator_law
 from .zero_dynamics import Equilibrium, Orbit
 
 
@@ -173,7 +173,10 @@ class StanceRegulator:
     torque_limit : float or None
         Saturation |u| <= torque_limit [N m].
     singular_tol : float
-        |beta(x)| below this ends the run with outcome ``controller_singular``.
+        |beta(x)| falling to this ends the run with outcome ``controller_singular``: a located
+        event (`guards`). The torque itself is refused only below `SINGULAR_FLOOR` times it, so
+        that the integrator's trial stages past the crossing still get one and the event is
+        located on an accepted step.
     t_ref0 : float
         Time [s] at which the reference's own clock is zero.
     """
@@ -203,7 +206,7 @@ class StanceRegulator:
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         x = pinned_state(state)
         beta, a = decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(state, dtype=float))
-        if abs(beta) < self.singular_tol:
+        if abs(beta) < SINGULAR_FLOOR * self.singular_tol:
             raise ControllerFailure(
                 "controller_singular",
                 f"decoupling term {{H1,{{H0,2theta1+theta2}}}} = {beta:.3g} at t = {t:.6g} s, "

@@ -34,7 +34,7 @@ from ..model.impact import impact_map
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import DX, DY, Y, Mode
-from .events import Guard, mode_guards
+from .events import GUARD_LAW, Guard, mode_guards
 from .trajectory import Event, Trajectory
 
 #: Height below which a foot counts as on the ground at the start of a run [m].
@@ -433,6 +433,18 @@ def _compiled_phase(
         return _PhaseEnd("budget", t, y)
 
 
+def _law_guard_below_zero(guards: list[Guard], t: float, state: np.ndarray) -> int | None:
+    """Index of the first controller guard (code GUARD_LAW, falling) already below zero at (t, state), else None.
+
+    Such a guard ends the run where it falls through zero; one that starts a phase below zero has
+    no crossing for the integrator to locate, so the phase ends at its start.
+    """
+    for i, g in enumerate(guards):
+        if g.code == GUARD_LAW and g.direction < 0 and g.fn(t, state) < 0.0:
+            return i
+    return None
+
+
 def _law_failure(controller: Controller, t: float, state: np.ndarray, mode: Mode) -> None:
     """Raise the controller's own `ControllerFailure` where its compiled law could not give a torque."""
     controller(t, state, mode)
@@ -519,7 +531,11 @@ def simulate(
         guards += list(getattr(controller, "guards", lambda m: [])(mode))
         try:
             law = _phase_law(controller, mode, guards, options)
-            if law is None:
+            below = _law_guard_below_zero(guards, t, state)
+            if below is not None:  # e.g. |beta| already under singular_tol: no crossing left to locate
+                rec.add(phase, np.array([t]), state[:, None])
+                end = _PhaseEnd("event", t, state.copy(), below)
+            elif law is None:
                 end = _reference_phase(phase, guards, t, state, options, budget, rec, progress)
             else:
                 end = _compiled_phase(law, p, controller, mode, direction, guards, t, state, options, budget,
