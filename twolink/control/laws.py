@@ -256,7 +256,8 @@ def warm_up() -> None:
     from ..model.parameters import RobotParameters
     from ..sim.hybrid import SimulationOptions, simulate
 
-    class ZeroTorque:  # twolink.control.base.ZeroTorque, without importing it back
+    class ZeroTorque:  # as twolink.control.base.ZeroTorque: base imports laws, so importing it back would
+        # close an import circle (even inside a function; tests/test_layering.py forbids it)
         def __call__(self, t, state, mode):
             return 0.0
 
