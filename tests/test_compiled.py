@@ -215,3 +215,39 @@ def test_guard_root_with_equal_signs_at_both_ends_stays_in_the_step():
         assert root == xb
     assert _guard_root(lambda tt: 0.25, t_old, t) == t
     assert _guard_root(lambda tt: tt - 2.2, t_old, t) == pytest.approx(2.2, abs=1e-14)
+
+
+def test_a_law_failure_mid_phase_leaves_the_work_done_in_the_workspace():
+    """phase_advance returning LAW_FAILED stores its step and evaluation counts (the budget reads them).
+
+    The regulator on the 0.3 rad orbit with singular_tol = 0.0734 refuses a torque where |beta|
+    falls under 0.0367 (t ~ 0.128 s); run without guards, the phase fails there. Its counts must
+    be those of the same phase advanced one step per call up to its last accepted step, plus the
+    evaluations of the failing trial step (at most one step's six)."""
+    from twolink.model.state import MODE_CODE
+    from twolink.sim import compiled as c
+
+    eq = equilibrium(P, PHI)
+    reg = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), make_orbit(P, PHI, 0.3, allow_under_ground=True),
+                          singular_tol=0.0734)
+    kernel, lp = reg.compiled_law(Mode.STANCE)
+    codes, dirs = np.zeros(0, dtype=np.int64), np.zeros(0)
+
+    def advance(ws, chunk, start):
+        return c.phase_advance(kernel, P.array, lp, MODE_CODE[Mode.STANCE], 0, codes, dirs, ws, 1.0, 1.0,
+                               1e-9, 1e-9, 0.01, 0.005, chunk, 1e12, 2**62, start)[0]
+
+    def workspace():
+        ws = np.zeros(c.WORKSPACE_BASE)
+        ws[c._Y:c._Y + 8] = eq.state()
+        return ws
+
+    ws = workspace()
+    assert advance(ws, 10**6, True) == c.LAW_FAILED
+    steps, evals = ws[c._NSTEP], ws[c._NFEV]
+    ws, start, last = workspace(), True, None
+    while (status := advance(ws, 1, start)) == c.RUNNING:
+        start, last = False, (ws[c._NSTEP], ws[c._NFEV])
+    assert status == c.LAW_FAILED and last[0] > 10
+    assert steps == last[0]
+    assert last[1] < evals <= last[1] + 6

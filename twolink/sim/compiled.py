@@ -397,6 +397,8 @@ def phase_advance(
                 if out[5] != 0.0:
                     ws[_T] = t + _C[s] * h
                     _store(ws, _Y, ys)
+                    ws[_NFEV] = nfev + s  # stages 1..s of this trial were evaluated
+                    ws[_NSTEP] = nstep
                     return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
                 for i in range(n):
                     K[s, i] = ks[i]
@@ -409,6 +411,8 @@ def phase_advance(
             if out[5] != 0.0:
                 ws[_T] = t + h
                 _store(ws, _Y, y_new)
+                ws[_NFEV] = nfev + _N_STAGES
+                ws[_NSTEP] = nstep
                 return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
             for i in range(n):
                 K[_N_STAGES, i] = f_new[i]
@@ -448,6 +452,8 @@ def phase_advance(
         if not ok:
             ws[_T] = t
             _store(ws, _Y, y)
+            ws[_NFEV] = nfev
+            ws[_NSTEP] = nstep
             return LAW_FAILED, -1, rows_t[:nrow], rows_y[:nrow], rows_u[:nrow], rows_f[:nrow], rows_r[:nrow]
         t_end = t
         y_end = y
