@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 import resource
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -217,12 +216,20 @@ def test_t_final_1e9_is_refused_by_validate_saying_the_limit_and_the_remedy(tmp_
     ["simulation.t_final=1e7"],
     ["simulation.sample_rate=1e6", "simulation.t_final=100"],
 ])
-def test_run_refuses_an_output_grid_beyond_the_bound_at_once(tmp_path: Path, overrides: list[str]) -> None:
+@pytest.mark.timeout(20)  # a hang guard: 1e7 s used to be simulated (24 GB)
+def test_run_refuses_an_output_grid_beyond_the_bound_at_once(tmp_path: Path, overrides: list[str],
+                                                             monkeypatch: pytest.MonkeyPatch) -> None:
+    import twolink.sim.hybrid as hybrid
+
+    phases = []
+    for name in ("_reference_phase", "_compiled_phase"):
+        real = getattr(hybrid, name)
+        monkeypatch.setattr(hybrid, name, lambda *a, _real=real, **k: phases.append(1) or _real(*a, **k))
     spec = write(tmp_path / "drop.yaml", DROP)
-    before, start = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, time.perf_counter()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     result = invoke("run", spec, *overrides, "--out", tmp_path / "out")
     grown_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
-    assert time.perf_counter() - start < 20.0  # refused before anything is simulated (1e7 s took 24 GB)
+    assert phases == []  # refused before anything is simulated
     one_line(result, f"{spec}: simulation: t_final × sample_rate = ")
     assert "raise simulation.max_samples" in result.stderr and "(from override" in result.stderr
     assert grown_kib < 200_000  # nothing was allocated for the grid (1e9 s at 200 Hz: 1.6 TB)

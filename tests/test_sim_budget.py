@@ -9,8 +9,6 @@
 
 from __future__ import annotations
 
-import resource
-import time
 import tracemalloc
 
 import numpy as np
@@ -40,11 +38,6 @@ def test_output_memory_grows_with_time_reached(method):
     assert peak < 20e6  # bytes; the up-front grid of t_final * sample_rate samples was 16e9
 
 
-def _cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
-
-
 @pytest.mark.parametrize("method", ["compiled", "RK45"])
 def test_rhs_budget_ends_the_run(method):
     ctrl, s0 = RUNAWAY
@@ -65,26 +58,25 @@ def test_budget_stops_both_integrators_at_the_same_point():
     np.testing.assert_allclose(ends[0].state, ends[1].state, rtol=1e-7, atol=1e-7)
 
 
+@pytest.mark.timeout(60)  # a hang guard (the issue's case ran past 120 s)
 def test_default_budget_bounds_the_runaway_run():
-    """The issue's case ran past 120 s; with the default budget the compiled run ends in seconds."""
+    """The issue's case ran past 120 s; the default budget of evaluations ends the compiled run."""
     ctrl, s0 = RUNAWAY
     opts = SimulationOptions(t_final=2.0)
     assert opts.max_rhs_evals == 2_000_000
-    before = _cpu()
     traj = simulate(P, ctrl, s0, opts)
     assert traj.outcome == "budget_exceeded" and traj.t[-1] < 2.0
-    assert _cpu() - before < 60.0  # generous: about 2 s on a 2-core machine
+    assert "max_rhs_evals = 2000000" in traj.message  # the evaluation count ended it (about 2 s here)
 
 
+@pytest.mark.timeout(30)  # a hang guard: a wall budget that does not stop the run would hang here
 @pytest.mark.parametrize("method", ["compiled", "RK45"])
 def test_step_and_wall_budgets(method):
     ctrl, s0 = RUNAWAY
     by_steps = simulate(P, ctrl, s0, SimulationOptions(t_final=2.0, method=method, max_steps=50))
     assert by_steps.outcome == "budget_exceeded" and "max_steps = 50" in by_steps.message
-    start = time.perf_counter()
     by_wall = simulate(P, ctrl, s0, SimulationOptions(t_final=2.0, method=method, max_wall_time=0.2))
     assert by_wall.outcome == "budget_exceeded" and "max_wall_time = 0.2 s" in by_wall.message
-    assert time.perf_counter() - start < 30.0
 
 
 def test_a_run_within_budget_is_unaffected():

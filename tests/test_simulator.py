@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -275,12 +274,10 @@ def test_chatter_guard_ends_run() -> None:
         _, (_, fy_slide) = slide_dynamics(P, s0, u_hold - 100.0, d)
         assert fy_slide <= 0
 
-    t0 = time.perf_counter()
     opts = SimulationOptions(t_final=0.5)
     traj = simulate(P, ctrl, s0, opts)
-    elapsed = time.perf_counter() - t0
     assert traj.outcome == "chattering", traj.message
-    assert elapsed < 10.0
+    assert ctrl.calls < 1000  # work, not wall time: 91 torque evaluations when the guard works
     switches = traj.events[1:]
     assert len(switches) == opts.chatter_count + 1
     assert switches[-1].t - switches[0].t <= opts.chatter_window
