@@ -298,3 +298,28 @@ def test_the_drift_windows_are_where_eq6_has_its_solutions():
         listed = {(w["n"], w["j"]) for w in windows if w["pT_min"] < pT < w["pT_max"]}
         found = {(c.n, c.j) for c in drift_cancellations(psi, dynamic_phase_bounds(P, pT, 1.0), 3)}
         assert listed == found, pT
+
+
+def test_landing_sections_hold_the_angles_wherever_the_foot_starts(tmp_path, saved):
+    """initial.x = 3.7 m: the landings' section coordinates are the landing angles (first one wrapped to
+    [-pi, pi), the rest within pi of it), the same as from x = 0 (the dynamics do not depend on x), not
+    wrapped around the foot's x."""
+    data = {**SPEC, "name": "gait-shifted", "initial": {"equilibrium": True, "x": 3.7},
+            "outputs": {"recording": False, "report": False}, "expect": []}
+    data.pop("return_map")
+    spec = tmp_path / "x.yaml"
+    spec.write_text(yaml.safe_dump(data))
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "run")])
+    assert result.exit_code == 0, result.output
+    gait = read_json(tmp_path / "run" / "gait.json")
+    table = pq.read_table(tmp_path / "run" / "trajectory.parquet").to_pydict()
+    cols = {k: np.asarray(v) for k, v in table.items() if k != "mode"}
+    L = np.asarray(gait["landings"])
+    assert L.shape == (2, 6) and cols["x"][0] == 3.7
+    for s, t in zip(L, gait["landing_times"]):
+        i = _row(cols, t, after=False)
+        assert cols["x"][i] > 3.9  # the foot is far from the angles' range
+        for k, name in enumerate(("theta1", "theta2")):
+            assert -math.pi <= s[k] < math.pi
+            assert abs(wrap_angle(s[k] - cols[name][i])) < 1e-12
+    assert np.allclose(L, saved[3]["landings"], atol=1e-6)  # as from x = 0

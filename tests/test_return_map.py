@@ -127,6 +127,8 @@ def test_section_coordinates_wrap_the_angles_near_a_reference():
     assert state[0] == 2.0 and state[1] == 0.0 and np.array_equal(state[2:], s)
     assert np.allclose(section_coordinates(state, near=S_STAR), S_STAR)
     assert len(SECTION_COORDINATES) == 6
+    with pytest.raises(ValueError, match="section coordinates"):  # an 8-state's x, y are no angles
+        section_coordinates(state, near=state)
 
 
 # ------------------------------------------------------------------ the simulated rest gait

@@ -63,9 +63,13 @@ Map = Callable[[np.ndarray], np.ndarray]
 def section_coordinates(state: np.ndarray, near: np.ndarray | None = None) -> np.ndarray:
     """s of an 8-state at the section; angles shifted by multiples of 2 pi to lie within pi of ``near``.
 
-    Without ``near`` the angles are wrapped to [-pi, pi).
+    ``near`` is a point of the section (6 coordinates; its theta1, theta2 [rad] are the
+    reference), not an 8-state, whose first entries are the foot's position. Without
+    ``near`` the angles are wrapped to [-pi, pi).
     """
     s = np.asarray(state, dtype=float)[_STATE_INDEX].copy()
+    if near is not None and np.size(near) != len(SECTION_COORDINATES):
+        raise ValueError(f"near must be section coordinates (6 entries), got {np.size(near)} entries")
     ref = np.zeros(2) if near is None else np.asarray(near, dtype=float)[0:2]
     s[0:2] = ref + (s[0:2] - ref + math.pi) % TWO_PI - math.pi
     return s

@@ -323,8 +323,10 @@ class GaitKind(BaseKind):
         gm = gait_metrics(traj, p, hops, breaks)
         traj = label_hops(traj, [h.t_landing for h in hops], K)
         landing_rows = [int(np.nonzero(traj.t == land.t)[0][0]) for _, land in hop_events(traj)][:len(hops)]
-        landings = np.array([section_coordinates(traj.state[i], near=traj.state[landing_rows[0]])
-                             for i in landing_rows]) if landing_rows else np.zeros((0, 6))
+        landings = np.zeros((0, 6))
+        if landing_rows:  # the first landing's angles wrapped to [-pi, pi), the others within pi of them
+            first = section_coordinates(traj.state[landing_rows[0]])
+            landings = np.array([section_coordinates(traj.state[i], near=first) for i in landing_rows])
         takeoffs = takeoff_records(traj, p, ctrl.plans)
 
         outcome = traj.outcome
