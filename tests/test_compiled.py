@@ -3,8 +3,18 @@
 * Jacobi elliptic functions against scipy;
 * each compiled torque law against its Python controller (torque and reference);
 * the compiled simulation against the scipy reference (RK45) on every committed experiment:
-  same outcome and events, event times to 1e-8 s, event and sample states to 1e-7;
+  same outcome and events, event times to 1e-8 s, event and sample states to 1e-7 (a gait: to
+  a tolerance per hop, see `gait_state_tolerance`);
 * the reference driver against a direct `solve_ivp` call.
+
+The two paths take the same RK45 steps but do not agree to rounding error: the compiled torque
+laws are evaluated in another form (to ~1e-10 relative, `test_tracker_law_matches_python`), and
+a located event or a step-size decision moved by that much changes what follows by the
+integration error itself. Measured (max |state| difference of the samples): hop.yaml 4e-9
+between the paths, while the reference against itself with only its step sequence changed
+(the start's x moved by 1 m, which changes the error weights and nothing in the dynamics)
+differs by 1.2e-7 within that one hop: the paths agree far better than the integration is
+accurate.
 """
 
 from __future__ import annotations
@@ -35,6 +45,8 @@ PHI = math.pi - 0.5
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 EVENT_TIME_TOL = 1e-8  # [s]
 STATE_TOL = 1e-7  # [m, rad, m/s, rad/s]
+#: State tolerance of a gait's first cycle and the factor per further hop [m, rad, m/s, rad/s].
+GAIT_STATE_TOL = {"rest": (2e-6, 1.0), "continuous": (2e-6, 2.0)}
 
 
 def test_ellipj_matches_scipy():
@@ -127,25 +139,46 @@ def test_tracker_law_matches_python(hop_runs):
         hop._plan = None
 
 
-def _assert_same_run(ref, fast):
+def gait_state_tolerance(mode: str, landings, t: np.ndarray) -> np.ndarray:
+    """The state tolerance at times t [s] of a gait: GAIT_STATE_TOL's first value in the first cycle, times
+    its factor for every landing before t.
+
+    Per hop the paths move apart by the integration error, magnified by the flight planner: the plan's
+    bump coefficient moves ~130 times as much as the take-off's p_theta1 (gait.yaml: take-offs 7e-9 apart
+    give plans 1.4e-6 apart and flights 7e-7 apart, while the take-off and landing states agree to 3e-8).
+    The reference against itself with its step sequence changed (x0 + 1 m) differs as much, up to 4.3e-7
+    per cycle: integration error, not a discrepancy of the paths (the rests, on the reference integrator in
+    both, and the rejoined orbit, compiled, included). The rest gait does not accumulate deviations (its
+    return map contracts, spectral radius 0.1), so 2e-6 in every cycle; the continuous gait's map
+    expands them (an eigenvalue near 2 where its Newton search stops; the reference against itself: 1.2e-7,
+    1.2e-6, 3.1e-6 in cycles 1-3), so the tolerance doubles at every landing. A real discrepancy (a law
+    switched at another time, a wrong rejoin phase) moves the state by 1e-3 or more.
+    """
+    first, factor = GAIT_STATE_TOL[mode]
+    return first * factor ** np.searchsorted(np.asarray(landings, dtype=float), t, side="left")
+
+
+def _assert_same_run(ref, fast, state_tol=lambda t: np.full(np.shape(t), STATE_TOL)):
+    """``state_tol(t)``: the state tolerance at times t [s] (default STATE_TOL everywhere)."""
     assert fast.outcome == ref.outcome
     assert [e.kind for e in fast.events] == [e.kind for e in ref.events]
     for a, b in zip(ref.events, fast.events):
         assert (b.mode_before, b.mode_after) == (a.mode_before, a.mode_after)
         assert abs(b.t - a.t) <= EVENT_TIME_TOL, (a.kind, a.t, b.t)
-        np.testing.assert_allclose(b.state, a.state, rtol=0, atol=STATE_TOL)
+        np.testing.assert_allclose(b.state, a.state, rtol=0, atol=float(state_tol(np.array([a.t]))[0]))
     assert len(fast) == len(ref)
     np.testing.assert_allclose(fast.t, ref.t, rtol=0, atol=EVENT_TIME_TOL)
-    np.testing.assert_allclose(fast.state, ref.state, rtol=0, atol=STATE_TOL)
+    worst = np.max(np.abs(fast.state - ref.state), axis=1) / state_tol(ref.t)
+    assert np.all(worst <= 1.0), (float(ref.t[np.argmax(worst)]), float(worst.max()))
     assert fast.mode == ref.mode
 
 
 def _committed_runs():
-    """(id, spec) of every simulation the committed experiments make (sweeps: every point)."""
+    """(id, spec) of every simulation the committed experiments make (sweeps: every point; gaits: the gait run)."""
     out = []
     for path in sorted(EXPERIMENTS.glob("*.yaml")):
         spec = load_spec(path)
-        if spec.kind == "simulate":
+        if spec.kind in ("simulate", "gait"):
             out.append((path.stem, spec))
         elif spec.kind == "sweep":
             out += [(f"{path.stem}[{i}]", pt) for i, pt in enumerate(sweep_points(spec, str(path)))]
@@ -157,21 +190,29 @@ COMMITTED = _committed_runs()
 
 def test_every_committed_simulation_is_compared():
     names = {n.split("[")[0] for n, _ in COMMITTED}
-    simulating = {p.stem for p in EXPERIMENTS.glob("*.yaml") if load_spec(p).kind in ("simulate", "sweep")}
-    assert names == simulating and {"drop", "slide", "hop", "hop-soft-landing", "hop-amplitudes"} <= names
+    simulating = {p.stem for p in EXPERIMENTS.glob("*.yaml") if load_spec(p).kind in ("simulate", "sweep", "gait")}
+    assert names == simulating
+    assert {"drop", "slide", "hop", "hop-soft-landing", "hop-amplitudes", "gait", "gait-continuous"} <= names
 
 
 @pytest.mark.parametrize("name,spec", COMMITTED, ids=[n for n, _ in COMMITTED])
 def test_compiled_reproduces_reference(name, spec, hop_runs):
     if name == "hop":
         (_, ref), (_, fast) = hop_runs["RK45"], hop_runs["compiled"]
+        setup = None
     else:
         runs = []
         for method in ("RK45", "compiled"):
-            s = build(spec)
-            runs.append(simulate(s.params, s.controller, s.initial_state, replace(s.options, method=method)))
+            setup = build(spec)
+            runs.append(simulate(setup.params, setup.controller, setup.initial_state,
+                                 replace(setup.options, method=method)))
         ref, fast = runs
-    _assert_same_run(ref, fast)
+    if spec.kind == "gait":
+        landings = list(setup.controller.landings)  # the compiled run's, equal to the reference's to 1e-8 s
+        assert len(landings) == spec.controller.gait.hops or ref.outcome != "completed"
+        _assert_same_run(ref, fast, lambda t: gait_state_tolerance(spec.controller.gait.mode, landings, t))
+    else:
+        _assert_same_run(ref, fast)
 
 
 def test_reference_driver_is_solve_ivp():
