@@ -55,8 +55,6 @@ expect:
     min: 8
   - metric: max_landing_error  # each hop lands in its take-off configuration (mod 2 pi)
     max: 1.0e-6
-  - metric: max_advance_error  # the per-hop advances add up to the foot's displacement
-    max: 1.0e-9
   - metric: min_clearance_joint
     min: 0.0
   - metric: fixed_point_converged

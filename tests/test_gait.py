@@ -2,16 +2,18 @@
 hop controller started in the air (issue 8, item 6)."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from twolink.control.flight import ComputedTorque
-from twolink.control.gait import gait_metrics, hop_table, segment_integral
+from twolink.control.gait import gait_metrics, hop_table
 from twolink.control.hop import HopController, nearest_orbit_phase
 from twolink.control.stance import StanceRegulator, design_regulator, pinned_state, wrap_angle
 from twolink.control.zero_dynamics import equilibrium, make_orbit
 from twolink.model.dynamics import energy
+from twolink.model.kinematics import velocities
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode
 from twolink.sim.hybrid import SimulationOptions, simulate
@@ -64,31 +66,66 @@ def test_rest_gait_hops_three_times_each_landing_in_its_takeoff_configuration(re
     assert ctrl.law_changes == [t for t, _ in ctrl.excitations[1:]]  # where the torque jumps mid-phase
 
 
-def test_advances_add_up_to_the_distance_travelled(rest_gait):
+def test_each_advance_is_the_ground_slide_plus_the_ballistic_flight(rest_gait):
+    """A hop's advance = the foot's motion since the last landing until take-off (slides, a rebound; read from
+    the events) + v_x T in flight: the centre of mass flies at its take-off v_x for the flight time T,
+    and the robot lands in its take-off configuration, so the foot moves as far as the centre of mass."""
     tr, ctrl = rest_gait
     hops = hop_table(tr, P)
-    i_land = _rows_at(tr, ctrl.landings)
-    assert sum(h.advance for h in hops) == pytest.approx(tr.state[i_land[-1], 0] - tr.state[0, 0], abs=1e-12)
-    assert gait_metrics(tr, P, hops).total_advance == pytest.approx(tr.state[i_land[-1], 0] - tr.state[0, 0], abs=1e-12)
-    assert all(0.25 < h.advance < 0.45 for h in hops)  # each hop moves the foot forward, as the single hop
+    takeoffs = [e for e in tr.events if e.mode_after is Mode.FLIGHT and e.mode_before in (Mode.STANCE, Mode.SLIDE)]
+    landings = [e for e in tr.events if e.kind == "touchdown"]
+    x_prev = tr.events[0].state[0]
+    assert len(takeoffs) == len(hops) == 3
+    for h, to in zip(hops, takeoffs):
+        land = next(e for e in landings if e.t > to.t)
+        vx = float(velocities(P, to.state).com[0])
+        ground = to.state[0] - x_prev
+        assert h.advance == pytest.approx(ground + vx * (land.t - to.t), abs=1e-8)
+        assert 0.0 < ground < 0.1 and 0.25 < vx * (land.t - to.t) < 0.3  # slides forward, then flies forward
+        x_prev = float(land.state[0])  # the impact keeps the foot where it landed
+    assert gait_metrics(tr, P, hops).total_advance == pytest.approx(x_prev - tr.state[0, 0], abs=1e-12)
 
 
 def test_speed_and_cost_of_transport_equal_a_direct_computation(rest_gait):
+    """The speed from the rows; W+ and |W| by the trapezoidal rule on the samples split at the events and the
+    rests' ends (kinks of max(P, 0) and |P| cost O(dt^2)); W+ - W- = W from the energy balance."""
     tr, ctrl = rest_gait
     m = gait_metrics(tr, P, breaks=ctrl.law_changes)
     i1, iK = _rows_at(tr, [ctrl.landings[0], ctrl.landings[-1]])
     distance = tr.state[iK, 0] - tr.state[i1, 0]
     speed = distance / (tr.t[iK] - tr.t[i1])
-    power = tr.u[i1:iK + 1] * tr.state[i1:iK + 1, 7]
-    w_pos = segment_integral(tr.t[i1:iK + 1], np.clip(power, 0.0, None), ctrl.law_changes)
-    w_abs = segment_integral(tr.t[i1:iK + 1], np.abs(power), ctrl.law_changes)
+    t, power = tr.t[i1:iK + 1], np.nan_to_num(tr.u * tr.state[:, 7])[i1:iK + 1]
+    cuts = sorted({0, t.size, *(np.nonzero(np.diff(t) <= 0)[0] + 1),
+                   *(int(np.searchsorted(t, tb)) for tb in ctrl.law_changes if t[0] < tb < t[-1])})
+    w_pos = sum(np.trapezoid(np.maximum(power[a:b], 0.0), t[a:b]) for a, b in zip(cuts[:-1], cuts[1:]))
+    w_abs = sum(np.trapezoid(np.abs(power[a:b]), t[a:b]) for a, b in zip(cuts[:-1], cuts[1:]))
     weight = P.total_mass * P.g
     assert m.hops_completed == 3
     assert m.average_speed == pytest.approx(speed, rel=1e-12)
-    assert m.cost_of_transport == pytest.approx(w_pos / (weight * distance), rel=1e-12)
-    assert m.cost_of_transport_absolute == pytest.approx(w_abs / (weight * distance), rel=1e-12)
+    assert m.cost_of_transport == pytest.approx(w_pos / (weight * distance), rel=1e-3)
+    assert m.cost_of_transport_absolute == pytest.approx(w_abs / (weight * distance), rel=5e-3)
+    # net work W = 2 W+ - |W| against the energy balance: energy change - friction work - impact losses
+    E = np.array([energy(P, s) for s in tr.state])
+    sl = slice(i1, iK + 1)
+    impacts = sum(E[k + 1] - E[k] for k in np.nonzero(np.diff(tr.t[sl]) == 0.0)[0] + i1)
+    friction = np.trapezoid(np.where([md is Mode.SLIDE for md in tr.mode], tr.force[:, 0] * tr.state[:, 4], 0.0)[sl],
+                            tr.t[sl])
+    w_net = (2 * m.cost_of_transport - m.cost_of_transport_absolute) * weight * distance
+    assert w_net == pytest.approx(E[iK] - E[i1] - friction - impacts, abs=0.1)  # of ~1300 J moved
     assert m.stride_period == pytest.approx((tr.t[iK] - tr.t[i1]) / 2, rel=1e-12)
     assert 0.0 < m.cost_of_transport < m.cost_of_transport_absolute
+
+
+def test_a_gait_moving_backward_has_the_same_positive_cost_of_transport(rest_gait):
+    """The mirror image of the gait (x -> -x; the work is a scalar): distance and speed change sign, the cost
+    of transport, work per weight and distance travelled, does not."""
+    tr, ctrl = rest_gait
+    hops = hop_table(tr, P, ctrl.law_changes)
+    mirrored = [replace(h, x_takeoff=-h.x_takeoff, x_landing=-h.x_landing, advance=-h.advance) for h in hops]
+    ahead, back = gait_metrics(tr, P, hops), gait_metrics(tr, P, mirrored)
+    assert back.distance == -ahead.distance < 0.0 and back.average_speed == -ahead.average_speed
+    assert back.cost_of_transport == ahead.cost_of_transport > 0.0
+    assert back.cost_of_transport_absolute == ahead.cost_of_transport_absolute > 0.0
 
 
 def test_joint_work_balances_energy_friction_and_impact_losses(rest_gait):

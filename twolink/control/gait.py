@@ -10,7 +10,8 @@ part of the cycle that follows, not hops.
 Units: s, m, rad, N m, J. The joint work is W = int u dtheta2/dt dt (u is the generalized
 force on theta2, so u dtheta2/dt is the joint's mechanical power); W+ integrates its positive
 part only (work the actuator does on the robot), |W| its absolute value. The cost of
-transport is W+ / (m g d) (and |W| / (m g d)) with m the total mass and d the foot's advance.
+transport is W+ / (m g |d|) (and |W| / (m g |d|)) with m the total mass and d the foot's
+advance (signed: a gait may move backward, and its cost is as positive as forward).
 """
 
 from __future__ import annotations
@@ -86,8 +87,8 @@ class GaitMetrics:
     advance_range: float | None
     work_positive: float | None  #: W+ over the steady cycles [J]
     work_absolute: float | None  #: |W| over the steady cycles [J]
-    cost_of_transport: float | None  #: W+ / (m g distance)
-    cost_of_transport_absolute: float | None  #: |W| / (m g distance)
+    cost_of_transport: float | None  #: W+ / (m g |distance|)
+    cost_of_transport_absolute: float | None  #: |W| / (m g |distance|)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -283,7 +284,7 @@ def gait_metrics(
     duration = float(hops[-1].t_landing - hops[0].t_landing)
     w_pos = float(sum(h.work_positive for h in steady))
     w_abs = float(sum(h.work_absolute for h in steady))
-    weight_distance = p.total_mass * p.g * distance
+    weight_distance = p.total_mass * p.g * abs(distance)
     period = _stats([h.cycle_time for h in steady])
     adv = _stats([h.advance for h in steady])
     return GaitMetrics(

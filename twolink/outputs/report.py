@@ -76,7 +76,7 @@ METRIC_UNITS: dict[str, str] = {
     "min_Fy": "N", "max_Fy": "N", "min_Fx": "N", "max_Fx": "N",
     "total_advance": "m", "distance": "m", "duration": "s", "stride_period": "s", "stride_period_std": "s",
     "stride_period_range": "s", "advance_mean": "m", "advance_std": "m", "advance_range": "m",
-    "work_positive": "J", "work_absolute": "J", "max_landing_error": "rad", "max_advance_error": "m",
+    "work_positive": "J", "work_absolute": "J", "max_landing_error": "rad",
     "max_peak_torque": "N m",
 }
 

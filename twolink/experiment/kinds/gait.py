@@ -67,7 +67,7 @@ GAIT_METRICS = frozenset({
     "hops_requested", "hops_completed", "total_advance", "distance", "duration", "average_speed",
     "stride_period", "stride_period_std", "stride_period_range", "advance_mean", "advance_std",
     "advance_range", "work_positive", "work_absolute", "cost_of_transport", "cost_of_transport_absolute",
-    "max_landing_error", "max_advance_error", "min_clearance_foot", "min_clearance_joint",
+    "max_landing_error", "min_clearance_foot", "min_clearance_joint",
     "min_clearance_tip", "max_peak_torque",
     "fixed_point_converged", "fixed_point_residual", "spectral_radius", "eigenvalue_difference",
     "return_map_stable", "hop_table", "return_map", "search_runs", "search_max_hops", "search_endings",
@@ -342,9 +342,6 @@ class GaitKind(BaseKind):
         metrics.update(hops_requested=K, **g)
         metrics["max_landing_error"] = _max_or_none(
             [max(h.landing_error_theta1, h.landing_error_theta2) for h in hops])
-        x0 = float(traj.state[0, 0])
-        metrics["max_advance_error"] = (abs(sum(h.advance for h in hops) - (hops[-1].x_landing - x0))
-                                        if hops else None)
         for part in ("foot", "joint", "tip"):  # lowest over the flights of the gait
             metrics[f"min_clearance_{part}"] = _min_or_none([getattr(h, f"min_clearance_{part}") for h in hops])
         metrics["max_peak_torque"] = _max_or_none([h.peak_torque for h in hops])
@@ -506,8 +503,8 @@ def _gait_section(m: Mapping[str, Any]) -> list[str]:
             ("advance per hop mean (hops 2..K)", f"{_fv(m.get('advance_mean'), 6)} m"),
             ("advance std / range", f"{_fv(m.get('advance_std'), 3)} m / {_fv(m.get('advance_range'), 3)} m"),
             ("joint work W+ / |W| (hops 2..K)", f"{_fv(m.get('work_positive'), 6)} J / {_fv(m.get('work_absolute'), 6)} J"),
-            ("cost of transport W+ / (m g d)", _fv(m.get("cost_of_transport"), 6)),
-            ("cost of transport, absolute work |W| / (m g d)", _fv(m.get("cost_of_transport_absolute"), 6))]
+            ("cost of transport W+ / (m g |d|)", _fv(m.get("cost_of_transport"), 6)),
+            ("cost of transport, absolute work |W| / (m g |d|)", _fv(m.get("cost_of_transport_absolute"), 6))]
     return ["Averages run over the steady cycles, from the first landing to the last (the first cycle starts "
             "from the initial state and is left out); d is the foot's advance over that window, m g the weight.",
             "", *_table(["", ""], rows)]
