@@ -294,10 +294,11 @@ def test_the_drift_windows_are_where_eq6_has_its_solutions():
 
     windows = drift_windows(P, 3)
     psi = geometric_phase(P)
-    for pT in np.linspace(0.5, 9.9, 300):
+    for pT in np.r_[np.linspace(-9.9, -0.05, 300), np.linspace(0.05, 9.9, 300)]:  # both signs, as the planner
         listed = {(w["n"], w["j"]) for w in windows if w["pT_min"] < pT < w["pT_max"]}
         found = {(c.n, c.j) for c in drift_cancellations(psi, dynamic_phase_bounds(P, pT, 1.0), 3)}
         assert listed == found, pT
+    assert (-1, -1) in {(w["n"], w["j"]) for w in windows if w["pT_min"] < -3.0 < w["pT_max"]}
 
 
 def test_landing_sections_hold_the_angles_wherever_the_foot_starts(tmp_path, saved):

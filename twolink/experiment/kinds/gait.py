@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ...control.flight import dynamic_phase_bounds, geometric_phase, time_of_flight
+from ...control.flight import drift_cancellations, dynamic_phase_bounds, geometric_phase, time_of_flight
 from ...control.gait import gait_metrics, hop_events, hop_table
 from ...control.return_map import (
     SECTION_COORDINATES,
@@ -102,23 +102,25 @@ def label_hops(traj: Trajectory, landings: Sequence[float], hops_requested: int)
     return replace(traj, events=events)
 
 
-def drift_windows(p: RobotParameters, n_max: int) -> list[dict[str, Any]]:
-    """For each 0 < |n| <= n_max and each j, the interval of p_theta1 T [kg m^2] where Eq. 6 has the solution (n, j).
+def drift_windows(p: RobotParameters, n_max: int, pT_max: float = 10.0) -> list[dict[str, Any]]:
+    """Every (n, j) of Eq. 6 with |n| <= n_max and the interval of p_theta1 T [kg m^2] where it is a solution.
 
-    Eq. 6 needs D = n psi_g + 2 pi j inside U = (a, b) p_theta1 T (`dynamic_phase_bounds`), so
-    p_theta1 T must lie in (D / b, D / a) (for p_theta1 T > 0, hence D > 0). The windows that
-    start below 10 kg m^2 are listed, lowest first.
+    Eq. 6 needs D = n psi_g + 2 pi j inside U = (a, b) p_theta1 T (`dynamic_phase_bounds`, a < b;
+    reversed for p_theta1 T < 0), so p_theta1 T must lie in (D / b, D / a) for D > 0 and in
+    (D / a, D / b) for D < 0. The pairs are those `drift_cancellations` (the planner's search)
+    returns for U = (-b, b) pT_max: the windows that reach within ``pT_max`` of 0 on either side,
+    listed by their distance from 0 (the edge nearest 0), smaller |n| first.
     """
     psi = geometric_phase(p)
     a, b = dynamic_phase_bounds(p, 1.0, 1.0)
     out = []
-    for n in [k for k in range(-n_max, n_max + 1) if k != 0]:
-        j0 = math.floor(-n * psi / (2.0 * math.pi)) + 1  # the smallest j with D > 0
-        for j in range(j0, j0 + 12):
-            D = n * psi + 2.0 * math.pi * j
-            if D / b < 10.0:
-                out.append({"n": n, "j": j, "dynamic_phase": D, "pT_min": D / b, "pT_max": D / a})
-    return sorted(out, key=lambda w: (w["pT_min"], abs(w["n"])))
+    for c in drift_cancellations(psi, (-b * pT_max, b * pT_max), n_max):
+        D = c.dynamic_phase(psi)
+        if D == 0.0:  # n = j = 0: never inside the open U
+            continue
+        lo, hi = (D / b, D / a) if D > 0.0 else (D / a, D / b)
+        out.append({"n": c.n, "j": c.j, "dynamic_phase": D, "pT_min": lo, "pT_max": hi})
+    return sorted(out, key=lambda w: (min(abs(w["pT_min"]), abs(w["pT_max"])), abs(w["n"]), -w["n"]))
 
 
 def takeoff_records(traj: Trajectory, p: RobotParameters, plans: Sequence[Any]) -> list[dict[str, Any]]:
@@ -517,7 +519,13 @@ def _takeoff_section(g: Mapping[str, Any]) -> list[str]:
     rows = [[t.get("hop") or "—", _fv(t["t"], 6), t["from"], _fv(t["p_theta1"]), _fv(t["time_of_flight"]),
              _fv(t["p_theta1_T"]), t["n"] if t["n"] is not None else "none (failed)"] for t in tos]
     windows = g.get("drift_windows") or []
-    wrows = [[w["n"], w["j"], _fv(w["dynamic_phase"]), f"{_fv(w['pT_min'])} … {_fv(w['pT_max'])}"] for w in windows[:8]]
+    signs = {math.copysign(1.0, t["p_theta1_T"]) for t in tos if t["p_theta1_T"]}
+    side = signs.pop() if len(signs) == 1 else None  # the take-offs' side of p_theta1 T = 0, if one
+    shown = [w for w in windows if side is None or math.copysign(1.0, w["dynamic_phase"]) == side][:8]
+    wrows = [[w["n"], w["j"], _fv(w["dynamic_phase"]), f"{_fv(w['pT_min'])} … {_fv(w['pT_max'])}"] for w in shown]
+    where_shown = ("nearest p_θ1 T = 0" if side is None else
+                   f"nearest p_θ1 T = 0 on the take-offs' side, p_θ1 T {'>' if side > 0 else '<'} 0; the mirror "
+                   "windows of the other side are in `gait.json`")
     why: list[str] = []
     failed = tos[-1]
     if not failed["planned"] and failed["p_theta1_T"] is not None:
@@ -533,7 +541,7 @@ def _takeoff_section(g: Mapping[str, Any]) -> list[str]:
             "U = (a, b) p_θ1 T, i.e. for p_θ1 T in a window of each (n, j). A take-off outside every window with "
             "|n| ≤ n_max (or inside but without a leg motion clear of the ground) has no flight plan and ends the gait.",
             "", *_table(["hop", "t [s]", "from", "p_θ1 [kg m²/s]", "T [s]", "p_θ1 T [kg m²]", "n"], rows), *why,
-            "", "Windows of p_θ1 T in which Eq. 6 has the solution (n, j) (the lowest ones):", "",
+            "", f"Windows of p_θ1 T in which Eq. 6 has the solution (n, j) (the ones {where_shown}):", "",
             *_table(["n", "j", "n ψ_g + 2π j [rad]", "p_θ1 T window [kg m²]"], wrows)]
 
 
