@@ -156,6 +156,23 @@ def rest_map():
     return Pm, np.array(landings), fp, P_star, st
 
 
+def test_a_cycle_longer_than_the_time_bound_says_it_did_not_land_in_time(rest_map):
+    from test_gait import P, gait_controller
+
+    from twolink.sim.hybrid import SimulationOptions
+
+    Pm, landings, *_ = rest_map
+    short = LandingReturnMap(P, gait_controller(hops=8, gait="rest", rest_time=1.0),
+                             SimulationOptions(t_final=0.05, max_step=0.01))
+    with pytest.raises(CycleFailure) as err:
+        short(landings[-1])
+    assert err.value.outcome == "cycle_time_exceeded"
+    assert "did not land within 0.05 s" in str(err.value) and "return_map.cycle_time" in str(err.value)
+    fp = find_fixed_point(short, landings[-1])
+    assert not fp.converged and "P is undefined at the start: cycle_time_exceeded" in fp.message
+    assert "reached t_final" not in fp.message
+
+
 def test_rest_gait_fixed_point_satisfies_P_of_s_equals_s(rest_map):
     Pm, landings, fp, P_star, _ = rest_map
     assert fp.converged, fp.message

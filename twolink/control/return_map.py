@@ -56,6 +56,8 @@ TWO_PI = 2.0 * math.pi
 SECTION_COORDINATES = ("theta1", "theta2", "dx", "dy", "dtheta1", "dtheta2")
 SECTION_UNITS = ("rad", "rad", "m/s", "m/s", "rad/s", "rad/s")
 _STATE_INDEX = [2, 3, 4, 5, 6, 7]
+#: `CycleFailure.outcome` of a cycle that did not land within ``options.t_final``.
+CYCLE_TIME_EXCEEDED = "cycle_time_exceeded"
 
 Map = Callable[[np.ndarray], np.ndarray]
 
@@ -123,7 +125,8 @@ class LandingReturnMap:
         self._controller = one_cycle_controller(self.gait)
 
     def cycle(self, s: np.ndarray) -> tuple[np.ndarray, Trajectory, HopController]:
-        """(P(s), the cycle's trajectory, its controller); raises `CycleFailure` when it does not land."""
+        """(P(s), the cycle's trajectory, its controller); raises `CycleFailure` when it does not land
+        (outcome `CYCLE_TIME_EXCEEDED` when it is still on its way at ``options.t_final``)."""
         s = np.asarray(s, dtype=float)
         if not s[3] < 0.0:
             raise CycleFailure("not_a_landing", f"dy = {s[3]:.4g} m/s: the foot must be moving down", s)
@@ -131,6 +134,9 @@ class LandingReturnMap:
         ctrl.reset()
         traj = simulate(self.p, ctrl, section_state(s), self.options)
         self.evaluations += 1
+        if traj.outcome == "completed":  # t_final reached: still on its way to the next landing
+            raise CycleFailure(CYCLE_TIME_EXCEEDED, f"the cycle did not land within {self.options.t_final:g} s, "
+                               "the bound on one cycle's duration (return_map.cycle_time)", s)
         if traj.outcome != HOPS_COMPLETED:
             raise CycleFailure(traj.outcome, traj.message, s)
         return section_coordinates(traj.state[-1], near=s), traj, ctrl
