@@ -161,6 +161,10 @@ def test_the_report_shows_the_summarys_values(run_dir, saved):
     st = gait["return_map"]["stability"]
     assert format_value(m["spectral_radius"], 6) in rm and m["spectral_radius"] == st["spectral_radius"]
     assert "**Spectral radius" in rm and ": stable**" in rm
+    small = sorted((m for m in st["moduli"][1] if m < 0.01), reverse=True)  # the eigenvalues near 0, counted
+    assert small and ", ".join(format_value(m, 3) for m in small) in rm
+    assert (f"{len(small)} of the 6 eigenvalues have |λ| below 0.01" if len(small) > 1 else
+            "One eigenvalue has |λ| below 0.01") in rm
     assert "trivially contracting" in rm
     assert format_value(gait["return_map"]["fixed_point"]["residual"], 3) in rm
     assert "dominant eigenvector" in rm
@@ -324,3 +328,17 @@ def test_landing_sections_hold_the_angles_wherever_the_foot_starts(tmp_path, sav
             assert -math.pi <= s[k] < math.pi
             assert abs(wrap_angle(s[k] - cols[name][i])) < 1e-12
     assert np.allclose(L, saved[3]["landings"], atol=1e-6)  # as from x = 0
+
+
+def test_the_main_component_weighs_the_eigenvector_by_each_coordinates_size():
+    """The dominant eigenvector (0.5, 0, 0, 0.9, 0, 0) at a landing with dy = -3.6 m/s: relative to their sizes
+    theta1 moves 0.5 per unit, dy 0.9 / 3.6 = 0.25, so theta1 is the component shown."""
+    from twolink.experiment.kinds.gait import _main_component
+
+    s = np.array([0.5, 1.8, 0.01, -3.6, -4.0, 7.8])
+    V = np.eye(6)
+    V[:, 0] = [0.5, 0.0, 0.0, 0.9, 0.0, 0.0]
+    w = np.array([0.9, 0.1, 0.1, 0.05, 0.01, 0.0])
+    assert _main_component(V, w, s[None, :]) == 0  # sizes from the last landing
+    V[:, 0] = [0.2, 0.0, 0.0, 0.9, 0.0, 0.0]  # dy now 0.25 against theta1's 0.2
+    assert _main_component(V, w, s[None, :], s) == 3  # sizes from the fixed point

@@ -144,11 +144,18 @@ def _jsonable_eigs(lam: np.ndarray) -> list[list[float]]:
     return [[float(z.real), float(z.imag)] for z in lam]
 
 
-def _main_component(V: np.ndarray | None, w: np.ndarray | None, landings: np.ndarray) -> int:
-    """The section coordinate shown in the return-map figure: the dominant eigenvector's largest
-    entry (scaled by the coordinate's size), else the coordinate that varies most over the gait."""
+def _main_component(V: np.ndarray | None, w: np.ndarray | None, landings: np.ndarray,
+                    s: np.ndarray | None = None) -> int:
+    """The section coordinate shown in the return-map figure.
+
+    With eigenvectors: the largest entry of the dominant eigenvector (of the largest |w|), each entry
+    divided by its coordinate's typical size max(1, |s_i|) (the finite differences' scale, `step_sizes`;
+    s the fixed point, else the last landing), so that rad, m/s and rad/s compare. Otherwise the
+    coordinate that varies most over the gait's landings, by the same scale.
+    """
     if V is not None and w is not None:
-        v = np.abs(V[:, int(np.argmax(np.abs(w)))])
+        ref = landings[-1] if s is None else s
+        v = np.abs(V[:, int(np.argmax(np.abs(w)))]) / np.maximum(1.0, np.abs(ref))
         return int(np.argmax(v))
     if len(landings) >= 2:
         return int(np.argmax(np.ptp(landings, axis=0) / np.maximum(1.0, np.abs(landings).max(axis=0))))
@@ -215,7 +222,7 @@ def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray, 
             "stable": st.stable, "verdict": st.verdict,
         }
     raise_if_interrupted()
-    comp = _main_component(V, w, landings)
+    comp = _main_component(V, w, landings, fp.s)
     out["main_component"] = comp
     starts = []
     if fp.converged and V is not None and rm.perturbed_starts > 0:
@@ -550,6 +557,35 @@ def _eig_text(z: Sequence[float]) -> str:
     return _fv(re_, 6) if abs(im) < 1e-12 else f"{_fv(re_, 6)} {'+' if im >= 0 else '−'} {_fv(abs(im), 6)}i"
 
 
+#: |lambda| below which an eigenvalue of DP is reported as near 0.
+_NEAR_ZERO = 0.01
+
+
+def _near_zero_text(moduli: Sequence[float], difference: float) -> str:
+    """What the report says about the eigenvalues near 0 (|lambda| < `_NEAR_ZERO`), from their moduli."""
+    small = sorted((m for m in moduli if m < _NEAR_ZERO), reverse=True)
+    why = ("the flight returns the take-off rates with the centre of mass at its take-off height, so the "
+           "landing's vertical foot velocity is fixed by the rest of the state (the image of P is 5-dimensional)")
+    if not small:
+        return (f"No eigenvalue is near 0 (the smallest |λ| is {_fv(min(moduli), 3)}), although one should be: "
+                f"{why}.")
+    listed = ", ".join(_fv(m, 3) for m in small)
+    if len(small) == 1:
+        text = f"One eigenvalue has |λ| below {_fv(_NEAR_ZERO)} ({listed}): the zero expected because {why}."
+    else:
+        other = "the other says that P nearly collapses that direction" if len(small) == 2 else \
+            f"the other {len(small) - 1} say that P nearly collapses those directions"
+        text = (f"{len(small)} of the {len(moduli)} eigenvalues have |λ| below {_fv(_NEAR_ZERO)} ({listed}). One "
+                f"zero is expected: {why}; {other} too.")
+    unresolved = [m for m in small if m < difference]
+    if unresolved:
+        who = ("It is" if len(small) == 1 else
+               f"{'All' if len(unresolved) == len(small) else len(unresolved)} of them "
+               f"{'is' if len(unresolved) == 1 else 'are'}")
+        text += f" {who} below the two steps' disagreement ({_fv(difference, 3)}): 0 to the finite differences' resolution."
+    return text
+
+
 def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, Any]) -> list[str]:
     if not rm:
         return ["Not analysed (no `return_map` section, or `return_map.enabled: false`)."]
@@ -584,9 +620,7 @@ def _return_map_section(rm: Mapping[str, Any] | None, spec_dict: Mapping[str, An
                  f"**Spectral radius {_fv(st['spectral_radius'], 6)} at that point.** No fixed point was found, so "
                  f"there is no gait to call stable or unstable; an eigenvalue {'above' if not st['stable'] else 'below'}"
                  f" 1 says that P {'expands' if not st['stable'] else 'contracts'} deviations there. ")
-                + "One eigenvalue is about 0: the flight returns the "
-                "take-off rates with the centre of mass at its take-off height, so the landing's vertical foot "
-                "velocity is fixed by the rest of the state (the image of P is 5-dimensional).", ""]
+                + _near_zero_text(st["moduli"][1], st["eigenvalue_difference"]), ""]
     if rm.get("mode") == "rest":
         poles = rm.get("poles") or []
         lam = max(poles) if poles else None
