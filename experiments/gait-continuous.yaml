@@ -1,13 +1,16 @@
 # The continuous hopping gait (issue 12): the hop of experiments/hop.yaml repeated without a rest:
-# at each landing the regulator goes straight back onto the exciting orbit. At the paper's
-# parameters no such gait of eight hops exists; this experiment shows why, computed:
+# at each landing the regulator goes straight back onto the exciting orbit. Within what was searched
+# no such gait of eight hops was found at the paper's parameters; this experiment shows how far it
+# gets and why it stops, computed:
 # - the gait at the rejoin phase 4.2 rad (where the longest continuous runs were found) completes
 #   three hops and fails at the fourth take-off: p_theta1 T drifts out of the window in which
 #   Eq. 6 has a solution (see the take-off table);
-# - Newton's method on the return map stops on the edge of the map's domain, where the Jacobian
-#   has a real eigenvalue near 2 (unstable);
-# - the search over orbit amplitudes and rejoin phases (gait_search) finds no run of more than a
-#   few hops.
+# - Newton's method on the return map finds no fixed point: it stops on the edge of the map's
+#   domain (residual 0.21), where the Jacobian has a real eigenvalue near 1.9. That is not a fixed
+#   point, so it says nothing about the stability of a gait;
+# - the search (gait_search) runs the gait at 11 orbit amplitudes x 49 rejoin phases (the nearest
+#   phase and 48 fixed ones), with the poles, phi and the orbit phase fixed as below; no run
+#   completes more than 3 hops. Other poles, phi, orbit phases or flight settings were not searched.
 name: gait-continuous
 description: >
   Continuous hopping gait at the paper's parameters (no rest between hops; the regulator rejoins
@@ -66,7 +69,7 @@ expect:
     max: 7
   - metric: fixed_point_converged
     equals: false
-  - metric: spectral_radius     # where Newton stops, the map expands (eigenvalue near 2)
+  - metric: spectral_radius     # where Newton stops (no fixed point) the Jacobian has an eigenvalue above 1
     min: 1.0
   - metric: max_landing_error   # the hops it does complete land as planned
     max: 1.0e-6

@@ -2,8 +2,8 @@
 # way (Section 3.2: "this can be repeated as needed for a hopping gait"): after each landing the
 # regulator recovers toward the equilibrium for rest_time, then excites the robot on the orbit
 # again. The per-hop table, the gait metrics (speed, stride, cost of transport) and the Poincaré
-# return map at the landing section. A continuous gait (no rest) does not exist at these
-# parameters: see experiments/gait-continuous.yaml.
+# return map at the landing section. Without the rest (the continuous gait), none of the amplitudes
+# and rejoin phases searched in experiments/gait-continuous.yaml gets past 3 hops.
 name: gait
 description: >
   Hopping gait of eight hops (paper Section 3.2, repeated): excite from the equilibrium on the
