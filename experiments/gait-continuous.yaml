@@ -46,7 +46,7 @@ simulation:
   max_step: 0.01
 
 return_map:
-  tol: 1.0e-7
+  tol: 1.0e-6                 # P itself is computed to ~1e-7
   initial_jacobian: finite_difference  # no contraction to lean on: a Newton step from the start
   newton_step: 1.0e-3
   fd_steps: [1.0e-4, 3.0e-5]

@@ -39,7 +39,7 @@ simulation:
   max_step: 0.01
 
 return_map:
-  tol: 1.0e-7                 # max |P(s) - s| [rad, m/s, rad/s]
+  tol: 1.0e-6                 # max |P(s) - s| [rad, m/s, rad/s]; P itself is computed to ~1e-7
   initial_jacobian: zero      # a contracting map: start Newton as a fixed-point iteration
   fd_steps: [1.0e-4, 3.0e-5]  # relative steps; forward differences
   central: false

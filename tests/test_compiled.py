@@ -151,8 +151,9 @@ def gait_state_tolerance(mode: str, landings, t: np.ndarray) -> np.ndarray:
     both, and the rejoined orbit, compiled, included). The rest gait does not accumulate deviations (its
     return map contracts, spectral radius 0.1), so 2e-6 in every cycle; along the continuous gait they grow
     from hop to hop (the reference against itself: 1.2e-7, 1.2e-6, 3.1e-6 in cycles 1-3; where its Newton
-    search stops the Jacobian has an eigenvalue 1.9), so the tolerance doubles at every landing. A real discrepancy (a law
-    switched at another time, a wrong rejoin phase) moves the state by 1e-3 or more.
+    search stops the Jacobian has an eigenvalue 1.9), so the tolerance doubles at every landing. A real
+    discrepancy (a law switched at another time, a wrong rejoin phase) moves the state by 1e-3 or more; the
+    compiled orbit clock shifted by 1e-5 s fails both gaits.
     """
     first, factor = GAIT_STATE_TOL[mode]
     return first * factor ** np.searchsorted(np.asarray(landings, dtype=float), t, side="left")

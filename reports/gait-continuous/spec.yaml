@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 6ce4d903a0b90ef2bba4e3ddd456e32b4414ff4a2ec435eb3d3d3d64d0d222b3
+# resolved twolink spec; spec_hash: dd696029eb451d4b3287fa3e25f4b065cb09482196e28901a2af809ead8d7864
 name: gait-continuous
 description: 'Continuous hopping gait at the paper''s parameters (no rest between
   hops; the regulator rejoins the orbit at phase 4.2 rad at each landing): how far
@@ -80,6 +80,7 @@ gait_search:
     2.4871, 2.618, 2.7489, 2.8798, 3.0107, 3.1416, 3.2725, 3.4034, 3.5343, 3.6652,
     3.7961, 3.927, 4.0579, 4.1888, 4.3197, 4.4506, 4.5815, 4.7124, 4.8433, 4.9742,
     5.1051, 5.236, 5.3669, 5.4978, 5.6287, 5.7596, 5.8905, 6.0214, 6.1523]
+grid: null
 outputs:
   recording: true
   dataset: true

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: fc67b7554708b9414af148cf4ff2370d8e7d98c3824f007ecee52f62f897e3cc
+# resolved twolink spec; spec_hash: b445f77ccf97ae976366de32ceec2b71135bd213f8221ede22ae60b316e17918
 name: gait
 description: 'Hopping gait of eight hops (paper Section 3.2, repeated): excite from
   the equilibrium on the orbit of amplitude 0.54 rad, hop with one leg turn (n = 1),
@@ -75,6 +75,7 @@ return_map:
   perturbed_hops: 2
   cycle_time: 3.5
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true
@@ -99,12 +100,6 @@ expect:
   tol: null
   min: null
   max: 1.0e-06
-- metric: max_advance_error
-  equals: null
-  approx: null
-  tol: null
-  min: null
-  max: 1.0e-09
 - metric: min_clearance_joint
   equals: null
   approx: null

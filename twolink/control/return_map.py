@@ -206,7 +206,9 @@ def find_fixed_point(
     starting Jacobian; it has no notion of the domain, so a failing trial point ends it.
 
     Converged when max |P(s) - s| <= ``tol`` (rad, m/s, rad/s). P itself is computed to
-    about 1e-8 (the integration tolerance), so ``tol`` and ``h`` must stay well above that.
+    about 1e-7 at rtol 1e-9 (one cycle of the paper's gaits moves by up to 1e-7 when only the
+    integrator's step sequence changes, e.g. with the foot's x), so ``tol`` and ``h`` must stay
+    well above that.
     """
     s0 = np.asarray(s0, dtype=float)
     n = s0.size

@@ -499,7 +499,7 @@ class ReturnMapSpec(_Spec):
     """
 
     enabled: Flag = True
-    tol: Annotated[Positive, Field(ge=1e-12, le=1.0)] = 1.0e-7
+    tol: Annotated[Positive, Field(ge=1e-12, le=1.0)] = 1.0e-6  # [rad, m/s, rad/s]: P itself is computed to ~1e-7
     initial_jacobian: Literal["zero", "finite_difference"] = "zero"
     newton_step: Annotated[Positive, Field(le=0.1)] = 1.0e-3
     max_iterations: Annotated[Count, Field(le=200)] = 30

@@ -582,7 +582,8 @@ def _near_zero_text(moduli: Sequence[float], difference: float) -> str:
         who = ("It is" if len(small) == 1 else
                f"{'All' if len(unresolved) == len(small) else len(unresolved)} of them "
                f"{'is' if len(unresolved) == 1 else 'are'}")
-        text += f" {who} below the two steps' disagreement ({_fv(difference, 3)}): 0 to the finite differences' resolution."
+        text += (f" {who} below the two steps' disagreement ({_fv(difference, 3)}): 0 to the finite "
+                 "differences' resolution.")
     return text
 
 
