@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: dd696029eb451d4b3287fa3e25f4b065cb09482196e28901a2af809ead8d7864
+# resolved twolink spec; spec_hash: 0f361f69f71472faccd57275903155ba45676234310547a33bc9a1f813456d50
 name: gait-continuous
 description: 'Continuous hopping gait at the paper''s parameters (no rest between
   hops; the regulator rejoins the orbit at phase 4.2 rad at each landing): how far
@@ -63,7 +63,7 @@ analysis: null
 sweep: null
 return_map:
   enabled: true
-  tol: 1.0e-07
+  tol: 1.0e-06
   initial_jacobian: finite_difference
   newton_step: 0.001
   max_iterations: 30

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: b445f77ccf97ae976366de32ceec2b71135bd213f8221ede22ae60b316e17918
+# resolved twolink spec; spec_hash: 5f7931560f5025f0169c4cc15c18b78895c2c26a4710fcdec21018c9ba80e880
 name: gait
 description: 'Hopping gait of eight hops (paper Section 3.2, repeated): excite from
   the equilibrium on the orbit of amplitude 0.54 rad, hop with one leg turn (n = 1),
@@ -64,7 +64,7 @@ analysis: null
 sweep: null
 return_map:
   enabled: true
-  tol: 1.0e-07
+  tol: 1.0e-06
   initial_jacobian: zero
   newton_step: 0.001
   max_iterations: 30
