@@ -5,8 +5,10 @@ This is scipy's ``RK45`` (the reference method of `twolink.sim.hybrid`) and the 
 selection (Hairer, Norsett & Wanner, Sec. II.4), the same error norm and step-size
 controller, the same 4th-order dense output (scipy's own coefficient arrays), guards
 located by the same Brent method (scipy's ``brentq``, xtol = rtol = 4 eps) on the dense
-interpolant between two accepted steps, directional and terminal. It therefore reproduces
-the reference to rounding error and returns to Python only at a located event, at the end
+interpolant between two accepted steps, directional and terminal. It follows the reference
+step for step (the compiled torque laws match the Python controllers to ~1e-10, so states
+agree to ~1e-8 on one hop; `tests/test_compiled.py` states the tolerances) and returns to
+Python only at a located event, at the end
 of the phase, at the work budget, or after ``chunk_steps`` steps (for progress reports).
 
 The right-hand side is the model's compiled mode dynamics

@@ -64,7 +64,8 @@ class SimulationOptions:
         Output samples per second [Hz] (plus one sample each side of every event).
     method : str
         ``compiled`` (numba RK45, the default) or a reference scipy method (``RK45``,
-        ``DOP853``, ``RK23``). ``compiled`` reproduces ``RK45`` to rounding error; a phase
+        ``DOP853``, ``RK23``). ``compiled`` follows ``RK45`` step for step (events to 1e-8 s,
+        states to 1e-7 on the committed experiments; `tests/test_compiled.py`); a phase
         whose controller has no compiled law (``compiled_law``) runs on ``RK45``.
     chatter_window, chatter_count : float, int
         More than ``chatter_count`` mode changes within ``chatter_window`` seconds end the
