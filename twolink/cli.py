@@ -6,6 +6,7 @@ User mistakes are reported as one line per problem, never as a traceback.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +19,22 @@ from .experiment.spec import ExperimentSpec
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
+
+
+class _EchoHandler(logging.Handler):
+    """Messages of the ``twolink`` logger (e.g. stale staging directories removed) as stderr lines."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        click.echo(f"twolink: {record.getMessage()}", err=True)
+
+
+def _configure_logging(quiet: bool, verbose: bool) -> None:
+    """``-v``: INFO and up; default: WARNING and up; ``-q``: errors only."""
+    logger = logging.getLogger("twolink")
+    if not any(isinstance(h, _EchoHandler) for h in logger.handlers):
+        logger.addHandler(_EchoHandler())
+    logger.propagate = False
+    logger.setLevel(logging.ERROR if quiet else logging.INFO if verbose else logging.WARNING)
 
 
 def _report(error: SpecError) -> None:
@@ -46,6 +63,7 @@ def main(ctx: click.Context, quiet: bool, verbose: bool) -> None:
     ctx.ensure_object(dict)
     ctx.obj["quiet"] = quiet
     ctx.obj["verbose"] = verbose
+    _configure_logging(quiet, verbose)
 
 
 def _load_checked(spec: str, overrides: tuple[str, ...] = ()) -> ExperimentSpec:
@@ -113,6 +131,7 @@ def _flags(ctx: click.Context, quiet: bool, verbose: bool) -> tuple[bool, bool]:
     verbose = verbose or ctx.obj.get("verbose", False)
     if quiet and verbose:
         raise click.UsageError("use at most one of --quiet and --verbose")
+    _configure_logging(quiet, verbose)
     return quiet, verbose
 
 

@@ -9,8 +9,10 @@ invalid, cannot be built, raises, or fails an expectation is recorded and the ba
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
+import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -54,14 +56,18 @@ class BatchRow:
         return self.status == PASSED
 
 
-def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = None) -> BatchRow:
+def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = None,
+             log_level: int | None = None) -> BatchRow:
     """Worker: load ``spec_path`` and run it quietly into ``out_dir``.
 
     ``kinds``: kinds registered at run time in the parent process (`registry.registered`),
-    registered here too when this is a fresh worker process.
+    registered here too when this is a fresh worker process; ``log_level``: the parent's level
+    of the ``twolink`` logger, given to a worker process's own stderr handler.
     """
     from .runner import key_metrics, run_experiment
 
+    if log_level is not None and multiprocessing.parent_process() is not None:
+        _worker_logging(log_level)
     for name, kind in (kinds or {}).items():
         if name not in registry.KINDS:
             registry.register(name, kind)
@@ -95,6 +101,16 @@ def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = Non
         row.status = PASSED if result.passed else FAILED
     row.wall_time = time.perf_counter() - start
     return row
+
+
+def _worker_logging(level: int) -> None:
+    logger = logging.getLogger("twolink")
+    if not logger.handlers:
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(logging.Formatter("twolink: %(message)s"))
+        logger.addHandler(handler)
+        logger.propagate = False
+    logger.setLevel(level)
 
 
 def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str]], list[BatchRow]]:
@@ -147,7 +163,8 @@ def run_batch(
         context = multiprocessing.get_context("spawn")
         with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
-                pool.submit(_run_one, spec_path, out_dir, registry.registered()): spec_path
+                pool.submit(_run_one, spec_path, out_dir, registry.registered(),
+                            logging.getLogger("twolink").getEffectiveLevel()): spec_path
                 for spec_path, out_dir in targets
             }
             try:

@@ -7,6 +7,15 @@ error, KeyboardInterrupt or SIGINT/SIGTERM/SIGHUP (see `signals_as_interrupt`) t
 directory is removed and a previous ``<out>`` is left as it was. An existing ``<out>`` is
 replaced only when it is empty or a previous run (it holds ``summary.json`` or ``spec.yaml``).
 
+A process killed with SIGKILL (or by the out-of-memory killer) cannot clean up, so each
+staging directory, and each replaced directory while it is being deleted, holds an owner
+record (``.twolink-owner.json``: pid, process start time, boot id, host). Before staging,
+`clean_stale` removes the siblings of ``<out>`` whose owner is provably dead (same host, and
+another boot, or no such process, or a process started at another time); one that replaced
+``<out>`` and never finished is put back when ``<out>`` is missing. What it removes is
+logged at INFO on the ``twolink`` logger (shown with ``-v``); what it cannot remove or
+cannot identify, and a replaced directory that cannot be deleted, at WARNING.
+
 `read_run_file` reads one file of a saved run and turns any damage into a `RunDirError`
 naming the file; `provenance` is what ``summary.json`` records about the code that ran.
 Nothing else in twolink decides where a run's directory goes or how it is swapped in.
@@ -14,8 +23,12 @@ Nothing else in twolink decides where a run's directory goes or how it is swappe
 
 from __future__ import annotations
 
+import contextlib
+import json
+import logging
 import os
 import platform
+import socket
 import shutil
 import signal
 import subprocess
@@ -41,6 +54,8 @@ __all__ = [
     "PROVENANCE_PACKAGES",
     "is_replaceable",
     "leftovers",
+    "clean_stale",
+    "OWNER_FILE",
     "signals_as_interrupt",
     "raise_if_interrupted",
     "staging",
@@ -56,6 +71,10 @@ SPEC_FILE, SUMMARY_FILE, REPORT_FILE = "spec.yaml", "summary.json", "report.md"
 RUN_MARKERS = (SUMMARY_FILE, SPEC_FILE)
 #: Infixes of the temporary siblings `staging` creates next to ``<out>``.
 _STAGING_INFIX, _OLD_INFIX = ".tmp-", ".old-"
+#: The owner record inside a staging (or a replaced) directory: what proves it twolink's.
+OWNER_FILE = ".twolink-owner.json"
+
+log = logging.getLogger("twolink")
 
 
 class RunDirError(ValueError):
@@ -78,7 +97,8 @@ def is_replaceable(path: Path) -> bool:
 def leftovers(out_dir: str | os.PathLike[str]) -> list[Path]:
     """Staging (``<out>.tmp-*``) and replaced (``<out>.old-*``) siblings of ``out_dir`` left on disk.
 
-    Only a process killed with SIGKILL (or a power cut) leaves them; `staging` removes its own.
+    Only a process killed with SIGKILL (or a power cut) leaves them; `staging` removes its own,
+    and `clean_stale` those of a dead run.
     """
     out = Path(os.path.abspath(out_dir))
     try:
@@ -87,6 +107,116 @@ def leftovers(out_dir: str | os.PathLike[str]) -> list[Path]:
         return []
     return [p for p in siblings
             if p.name.startswith(out.name + _STAGING_INFIX) or p.name.startswith(out.name + _OLD_INFIX)]
+
+
+def _boot_id() -> str | None:
+    try:
+        return Path("/proc/sys/kernel/random/boot_id").read_text().strip() or None
+    except OSError:
+        return None
+
+
+def _start_ticks(pid: int) -> int | None:
+    """Start time of process ``pid`` in clock ticks since boot (Linux), None if unknown."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return int(stat[stat.rindex(")") + 2:].split()[19])  # field 22: starttime
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _owner_record() -> dict[str, Any]:
+    pid = os.getpid()
+    return {"program": "twolink", "pid": pid, "start": _start_ticks(pid), "boot_id": _boot_id(),
+            "host": socket.gethostname()}
+
+
+def _write_owner(directory: Path) -> None:
+    (directory / OWNER_FILE).write_text(json.dumps(_owner_record()), encoding="utf-8")
+
+
+def _remove_owner(directory: Path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.remove(directory / OWNER_FILE)
+
+
+def _pid_running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    except OSError:
+        return True  # cannot tell: treat as running
+    return True
+
+
+def _owner_state(directory: Path) -> tuple[str, str]:
+    """("dead" | "alive" | "unknown", why) for a staging or replaced directory."""
+    try:
+        rec = json.loads((directory / OWNER_FILE).read_text(encoding="utf-8"))
+        pid, host = int(rec["pid"]), rec["host"]
+        if rec.get("program") != "twolink":
+            raise ValueError("not twolink's")
+    except FileNotFoundError:
+        return "unknown", f"it has no {OWNER_FILE}"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "unknown", f"its {OWNER_FILE} cannot be read"
+    if host != socket.gethostname():
+        return "unknown", f"it was written on host {host}"
+    boot = _boot_id()
+    if rec.get("boot_id") and boot and rec["boot_id"] != boot:
+        return "dead", f"pid {pid} ran before the last reboot"
+    if not _pid_running(pid):
+        return "dead", f"pid {pid} is no longer running"
+    start = _start_ticks(pid)
+    if rec.get("start") is not None and start is not None and start != rec["start"]:
+        return "dead", f"pid {pid} has since been reused by another process"
+    return "alive", f"pid {pid} is still running"
+
+
+def clean_stale(out_dir: str | os.PathLike[str]) -> list[str]:
+    """Remove the staging and replaced siblings of ``out_dir`` left by twolink runs that died.
+
+    Only directories with an owner record whose process is provably gone are touched. When
+    ``out_dir`` is missing and a dead run's replaced directory (``<out>.old-*``, a previous
+    run) is there, it is renamed back to ``out_dir``. Returns one line per sibling that is
+    left on disk (it cannot be identified, belongs to another host, or cannot be removed);
+    those lines are also logged as warnings, removals at INFO.
+    """
+    out = Path(os.path.abspath(out_dir))
+    problems: list[str] = []
+    if (out / OWNER_FILE).is_file() and _owner_state(out)[0] == "dead":
+        _remove_owner(out)  # a run killed while swapping its result in
+    for path in leftovers(out):
+        if not path.is_dir() or path.is_symlink():
+            continue
+        state, why = _owner_state(path)
+        if state == "alive":
+            log.debug("%s: in use (%s)", path, why)
+            continue
+        if state == "unknown":
+            problems.append(f"{path}: left on disk, not removed because it cannot be shown to be a dead "
+                            f"twolink run's ({why}); remove it by hand if no run is writing it")
+            continue
+        if path.name.startswith(out.name + _OLD_INFIX) and not os.path.lexists(out) and is_replaceable(path):
+            try:
+                os.rename(path, out)
+                _remove_owner(out)
+            except OSError as err:
+                problems.append(f"{path}: cannot be put back as {out} ({err.strerror or err})")
+            else:
+                log.warning("%s: put back from %s (the run replacing it was killed: %s)", out, path.name, why)
+            continue
+        shutil.rmtree(path, ignore_errors=True)
+        if os.path.lexists(path):
+            problems.append(f"{path}: stale directory of a killed run ({why}) cannot be removed; remove it by hand")
+        else:
+            log.info("removed %s, left by a killed run (%s)", path, why)
+    for line in problems:
+        log.warning("%s", line)
+    return problems
 
 
 def _umask() -> int:
@@ -169,28 +299,37 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     # The handlers are in place before the staging directory exists, so that no signal can
     # leave it behind; the result is swapped in under them too.
     with signals_as_interrupt() as interrupted:
+        clean_stale(out)
         try:
             out.parent.mkdir(parents=True, exist_ok=True)
             tmp = Path(tempfile.mkdtemp(prefix=f"{out.name}{_STAGING_INFIX}", dir=out.parent))
         except OSError as err:
             raise OutputDirError(f"{out_dir}: cannot create the output directory: {err.strerror or err}") from None
         try:
+            _write_owner(tmp)  # first: a SIGKILL from here on leaves a directory a later run can remove
             os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes it 0700; a run dir gets the usual mode
             yield tmp
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
+            # Each directory holds an owner record at every moment a SIGKILL could strike, so a
+            # later run can tell what is left of this one (see `clean_stale`).
             old = None
             if out.exists():
                 old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
+                _write_owner(out)
                 os.rename(out, old)
             try:
                 os.rename(tmp, out)
             except BaseException:
                 if old is not None:
                     os.rename(old, out)
+                    _remove_owner(out)
                 raise
+            _remove_owner(out)
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
+                if os.path.lexists(old):
+                    log.warning("%s: the replaced run directory cannot be removed; remove it by hand", old)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
