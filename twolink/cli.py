@@ -185,7 +185,8 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     A map (kind: map, docs/map.md) runs its points with --jobs or on a Dask --scheduler,
     cached unless --no-cache.
 
-    Exits 0 on success, 1 if an expectation failed (or the run broke), 2 for a spec
+    Exits 0 on success, 1 if an expectation failed or the run broke (outcome
+    integration_failed, budget_exceeded or chattering, unless `expect` names it), 2 for a spec
     problem (invalid, or valid but impossible, e.g. an orbit under the ground).
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
@@ -232,7 +233,8 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
         ctx.exit(EXIT_FAILED)
     if quiet:
         for message in result.failures:
-            click.echo(f"{spec}: expectation failed: {message}", err=True)
+            what = "run failed" if message == result.summary.get("outcome_failure") else "expectation failed"
+            click.echo(f"{spec}: {what}: {message}", err=True)
     ctx.exit(EXIT_FAILED if result.failures else EXIT_OK)
 
 

@@ -321,9 +321,16 @@ SWEEP_METRICS = frozenset({"parameter", "n_points", "point_columns", "outcome_co
 #: Outcomes a run of each kind can end with (the summary's top-level ``outcome``).
 SIMULATION_OUTCOMES = frozenset({
     "completed", "fell", "chattering", "controller_singular", "no_drift_cancellation",
-    "integration_failed", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
+    "integration_failed", "budget_exceeded", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
     "landed_off_configuration", "landed_not_recovered", "thrown_off", "hops_completed",
 })
+#: Outcomes of a run that broke rather than a physical result: the run fails (exit 1, a failed
+#: row in ``batch``) unless the spec's ``expect`` names the outcome; what each one means.
+FAILED_OUTCOMES: dict[str, str] = {
+    "integration_failed": "the integrator could not continue",
+    "budget_exceeded": "the work budget ran out before t_final",
+    "chattering": "contact events came too fast to resolve",
+}
 
 
 #: Keys below the top level of the metrics that hold a mapping (for ``expect: metric: a.b``).

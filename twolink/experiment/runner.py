@@ -45,6 +45,7 @@ from ..outputs.dataset import read_json, write_json
 from ..outputs.report import METRIC_UNITS, format_value, render_report
 from .kinds.base import Kind, KindResult, Progress, RunContext, normalize
 from .loader import dump_resolved_yaml
+from .metrics import FAILED_OUTCOMES
 from .registry import get_kind
 from .rundir import (
     PROVENANCE_PACKAGES,
@@ -74,6 +75,7 @@ __all__ = [
     "rerender_report",
     "key_metrics",
     "metric_value",
+    "outcome_failure",
     "provenance",
     "PROVENANCE_PACKAGES",
 ]
@@ -95,7 +97,8 @@ class RunResult:
     summary : dict
         The contents of ``summary.json``.
     failures : list of str
-        One message per failed expectation (empty when all passed).
+        Why the run failed: a broken outcome (`outcome_failure`) first, then one message per
+        failed expectation (empty when the run passed).
     events : list of dict
         The run's event records (empty for kinds without events).
     data : object
@@ -111,7 +114,7 @@ class RunResult:
 
     @property
     def passed(self) -> bool:
-        """True when every expectation held."""
+        """True when the outcome is not a broken one (or was expected) and every expectation held."""
         return not self.failures
 
 
@@ -157,6 +160,24 @@ def _check_expectations(spec: ExperimentSpec, metrics: Mapping[str, Any], outcom
     return results
 
 
+def outcome_failure(spec: ExperimentSpec, outcome: str, metrics: Mapping[str, Any]) -> str | None:
+    """Why a run that ended with a broken outcome (`FAILED_OUTCOMES`) failed; None otherwise.
+
+    A spec whose ``expect`` names the outcome (``{metric: outcome, equals: <outcome>}``)
+    asked for it, and the run does not fail on it.
+    """
+    if outcome not in FAILED_OUTCOMES:
+        return None
+    if any(e.metric == "outcome" and e.equals == outcome for e in spec.expect):
+        return None
+    text = f"outcome {outcome}: {FAILED_OUTCOMES[outcome]}"
+    t_end = metrics.get("t_end")
+    if outcome == "budget_exceeded" and isinstance(t_end, (int, float)):
+        text += (f"; the partial trajectory (to t = {format_value(t_end, 6)} s of t_final = "
+                 f"{format_value(spec.simulation.t_final)} s) was written")
+    return text + f" (the run fails unless the spec expects it: {{metric: outcome, equals: {outcome}}})"
+
+
 def key_metrics(summary: Mapping[str, Any]) -> dict[str, Any]:
     """The few metrics worth a one-line summary, as the run's kind chooses them."""
     m = summary.get("metrics") or {}
@@ -191,6 +212,7 @@ def _summary(
         "expectations": expectations,
         "expectations_passed": all(e["passed"] for e in expectations),
         "warnings": caught_warnings(),
+        "outcome_failure": outcome_failure(spec, outcome, metrics),
         "provenance": provenance(wall, started),
     })
 
@@ -266,11 +288,14 @@ def _echo_summary(result: RunResult, verbose: bool) -> None:
     if km:
         click.echo("  " + ", ".join(f"{k} {format_value(v, 4)}{' ' + METRIC_UNITS[k] if METRIC_UNITS.get(k) and v is not None else ''}"
                                     for k, v in km.items()))
+    if s.get("outcome_failure"):
+        click.echo(f"  FAILED: {s['outcome_failure']}")
     exps = s.get("expectations") or []
+    failed = [e["message"] for e in exps if not e["passed"]]
     if exps:
-        if result.failures:
-            click.echo(f"  expectations: {len(exps) - len(result.failures)}/{len(exps)} passed; FAILED:")
-            for f in result.failures:
+        if failed:
+            click.echo(f"  expectations: {len(exps) - len(failed)}/{len(exps)} passed; FAILED:")
+            for f in failed:
                 click.echo(f"    {f}")
         else:
             click.echo(f"  expectations: all {len(exps)} passed")
@@ -346,6 +371,8 @@ def run_experiment(
             for line in caught.lines():  # recorded in summary.json; here one line each, not a library's trace
                 click.echo(f"{spec.name}: warning: {line}", err=True)
     failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
+    if summary.get("outcome_failure"):
+        failures.insert(0, summary["outcome_failure"])
     result = RunResult(out_dir, summary["outcome"], summary, failures, list(kind_result.events), kind_result.data)
     if not quiet:
         _echo_summary(result, verbose)

@@ -533,6 +533,8 @@ def render_report(
     if message:
         line += f" — {message}"
     out += [line, ""]
+    if summary.get("outcome_failure"):
+        out += [f"**This run failed**: {summary['outcome_failure']}.", ""]
     expectations = summary.get("expectations") or []
     failed = [e for e in expectations if not e.get("passed")]
     if expectations:

@@ -1,0 +1,72 @@
+"""A broken run is not a success (issue 8, items 2-3): integration_failed, budget_exceeded and
+chattering exit 1 and fail in ``batch`` unless the spec's ``expect`` names the outcome."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from twolink.cli import main
+from twolink.experiment.kinds import simulate as simulate_kind
+from twolink.sim.hybrid import simulate as real_simulate
+
+DROP = """\
+name: drop
+initial: {y: 0.3, theta1: 0.81, theta2: 1.02}
+controller: {type: zero}
+simulation: {t_final: 0.3}
+outputs: {recording: false}
+"""
+
+
+def _broken(outcome: str):
+    """The real simulator, with the trajectory's outcome replaced (as if the integrator had broken)."""
+
+    def fake(*args, **kwargs):
+        traj = real_simulate(*args, **kwargs)
+        return dataclasses.replace(traj, outcome=outcome, message=f"{outcome} at t = {traj.t[-1]:g} s")
+
+    return fake
+
+
+@pytest.mark.parametrize("outcome", ["integration_failed", "budget_exceeded", "chattering"])
+def test_a_broken_outcome_exits_1_and_says_why(tmp_path: Path, monkeypatch, outcome: str) -> None:
+    monkeypatch.setattr(simulate_kind, "simulate", _broken(outcome))
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(DROP)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert f"FAILED: outcome {outcome}: " in result.output and "Traceback" not in result.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == outcome and summary["outcome_failure"].startswith(f"outcome {outcome}")
+    assert "**This run failed**" in (out / "report.md").read_text()
+    if outcome == "budget_exceeded":
+        assert "partial trajectory (to t = 0.3 s of t_final = 0.3 s) was written" in summary["outcome_failure"]
+        assert (out / "trajectory.parquet").is_file()
+
+    quiet = CliRunner().invoke(main, ["-q", "run", str(spec), "--out", str(out)])
+    assert quiet.exit_code == 1 and quiet.output.strip().startswith(f"{spec}: run failed: outcome {outcome}")
+
+
+def test_an_expected_broken_outcome_passes(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(simulate_kind, "simulate", _broken("integration_failed"))
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(DROP + "expect:\n  - {metric: outcome, equals: integration_failed}\n")
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    assert "FAILED" not in result.output
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["outcome_failure"] is None
+
+
+def test_batch_marks_a_broken_run_failed(tmp_path: Path, monkeypatch) -> None:
+    monkeypatch.setattr(simulate_kind, "simulate", _broken("integration_failed"))
+    (tmp_path / "specs").mkdir()
+    (tmp_path / "specs" / "drop.yaml").write_text(DROP)
+    result = CliRunner().invoke(main, ["batch", str(tmp_path / "specs"), "--out-root", str(tmp_path / "out")])
+    assert result.exit_code == 1, result.output
+    assert "failed" in result.output and "outcome integration_failed: the integrator could not continue" in result.output
