@@ -258,7 +258,9 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
     """Re-render RUN_DIR's report.md and figures from its saved files, without simulating.
 
     Uses summary.json, spec.yaml and (by kind) trajectory.parquet + events.json,
-    forces.parquet or sweep.json. The report is byte-identical to the run's.
+    forces.parquet or sweep.json. The report is byte-identical to the run's. spec.yaml is
+    validated like a spec file, and a run directory whose files disagree with each other
+    (robot, spec_hash, outcome, expectations ...) is refused: exit 2.
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     if not run_dir.is_dir():

@@ -28,6 +28,7 @@ to the run's.
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
@@ -44,7 +45,7 @@ from ..model.parameters import RobotParameters
 from ..outputs.dataset import read_json, write_json
 from ..outputs.report import METRIC_UNITS, format_value, render_report
 from .kinds.base import Kind, KindResult, Progress, RunContext, normalize
-from .loader import dump_resolved_yaml
+from .loader import SpecError, dump_resolved_yaml, load_spec
 from .metrics import FAILED_OUTCOMES
 from .registry import get_kind
 from .rundir import (
@@ -382,6 +383,65 @@ def run_experiment(
 # --------------------------------------------------------------------------- re-render
 
 
+def _saved_spec(run_dir: Path) -> ExperimentSpec:
+    """The run's ``spec.yaml`` validated by the same loader as a spec file (`RunDirError` if invalid)."""
+    path = run_dir / SPEC_FILE
+    if not path.is_file():
+        raise RunDirError(f"{path}: missing (not a twolink run directory)")
+    try:
+        return load_spec(path)
+    except SpecError as err:
+        raise RunDirError("\n".join(str(p) for p in err.problems)) from None
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)) and not isinstance(a, bool):
+        return math.isclose(float(a), float(b), rel_tol=1e-12, abs_tol=0.0)
+    return a == b
+
+
+def _check_agreement(run_dir: Path, spec: ExperimentSpec, summary: Mapping[str, Any], kind: Kind) -> None:
+    """Refuse a run directory whose ``summary.json`` disagrees with its ``spec.yaml``.
+
+    Checks the name, kind, controller, robot, spec_hash, that the outcome is one the kind
+    can end with, and the expectations recomputed from the saved metrics.
+    """
+    where = f"{run_dir / SUMMARY_FILE}"
+
+    def disagree(key: str, saved: Any, expected: Any) -> RunDirError:
+        return RunDirError(f"{where}: {key} is {format_value(saved)!s} but {SPEC_FILE} gives "
+                           f"{format_value(expected)!s}; the run directory's files disagree (re-run the spec)")
+
+    if not isinstance(summary, Mapping):
+        raise RunDirError(f"{where}: not a JSON object")
+    robot = summary.get("robot")
+    if not isinstance(robot, Mapping):
+        raise RunDirError(f"{where}: robot: missing")
+    for key, expected in (("name", spec.name), ("kind", spec.kind), ("controller", spec.controller.type)):
+        if summary.get(key) != expected:
+            raise disagree(key, summary.get(key), expected)
+    for key, expected in spec.robot.to_parameters().as_dict().items():
+        if not _same(robot.get(key), expected):
+            raise disagree(f"robot.{key}", robot.get(key), expected)
+    if summary.get("spec_hash") != spec.spec_hash():
+        raise disagree("spec_hash", summary.get("spec_hash"), spec.spec_hash())
+    outcome = summary.get("outcome")
+    if not isinstance(outcome, str) or outcome not in kind.outcomes:
+        raise RunDirError(f"{where}: outcome {outcome!r} is not an outcome of a {spec.kind} run")
+    metrics = summary.get("metrics")
+    if not isinstance(metrics, Mapping):
+        raise RunDirError(f"{where}: metrics: missing")
+    saved = summary.get("expectations") or []
+    recomputed = _check_expectations(spec, normalize(metrics), outcome)
+    if len(saved) != len(recomputed) or any(
+            not isinstance(s, Mapping) or s.get("metric") != r["metric"] or s.get("passed") != r["passed"]
+            for s, r in zip(saved, recomputed)):
+        raise RunDirError(f"{where}: expectations do not follow from {SPEC_FILE}'s expect and the saved "
+                          "metrics; the run directory's files disagree (re-run the spec)")
+    if summary.get("outcome_failure") != outcome_failure(spec, outcome, normalize(metrics)):
+        raise RunDirError(f"{where}: outcome_failure does not follow from the outcome and {SPEC_FILE}")
+
+
 def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     """Redraw the figures and ``report.md`` of a saved run from its files, without simulating.
 
@@ -389,24 +449,22 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     ``trajectory.parquet`` and ``events.json``, ``forces.parquet``, ``sweep.json``); child
     runs (a sweep's points) are re-rendered too.
 
+    Trusts nothing it reads: ``spec.yaml`` is validated by the spec loader, and a
+    ``summary.json`` that disagrees with it (name, kind, controller, robot, spec_hash,
+    outcome, expectations) is refused.
+
     Raises
     ------
     RunDirError
-        A needed file is missing or damaged (the message names it).
+        A needed file is missing, damaged, invalid, or disagrees with another (the message names it).
     """
     run_dir = Path(run_dir)
     summary = read_run_file(run_dir, SUMMARY_FILE, read_json, "not a twolink run directory")
+    spec = _saved_spec(run_dir)
     spec_dict = read_run_file(run_dir, SPEC_FILE, lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
                               "not a twolink run directory")
-    try:
-        RobotParameters(**summary["robot"])
-        kind_name = summary.get("kind", spec_dict.get("kind"))
-    except (KeyError, TypeError, AttributeError) as err:
-        raise RunDirError(f"{run_dir}: summary.json or spec.yaml is incomplete ({err})") from None
-    try:
-        kind = get_kind(kind_name)
-    except (KeyError, TypeError):
-        raise RunDirError(f"{run_dir}: unknown kind {kind_name!r} in summary.json") from None
+    kind = get_kind(spec.kind)
+    _check_agreement(run_dir, spec, summary, kind)
     try:
         data = kind.load(run_dir, spec_dict, summary)
         for child in kind.child_runs(run_dir, data):
