@@ -40,8 +40,9 @@ def test_batch_reports_passing_and_failing_specs(tmp_path: Path) -> None:
     result = invoke("batch", specs, "--out-root", tmp_path / "reports")
     assert result.exit_code == 1, result.output
     lines = result.output.splitlines()
-    assert lines[0].split() == ["spec", "status", "outcome", "key", "metrics", "expect", "wall"]
+    assert lines[0].split() == ["spec", "status", "outcome", "key", "metrics", "expect", "output", "wall"]
     row = {line.split()[0]: line for line in lines[2:4]}
+    assert f" {tmp_path / 'reports' / 'passing'} " in row[str(specs / "a_pass.yaml")]  # where each run went
     assert " passed " in row[str(specs / "a_pass.yaml")] and "1/1 pass" in row[str(specs / "a_pass.yaml")]
     assert " failed " in row[str(specs / "b_fail.yaml")] and "0/1 pass" in row[str(specs / "b_fail.yaml")]
     assert "2 spec(s): 1 passed, 1 failed:" in result.output
@@ -84,3 +85,45 @@ def test_expand_specs(tmp_path: Path) -> None:
     specs = write_specs(tmp_path)
     expanded = expand_specs([specs, specs / "b_fail.yaml", tmp_path / "missing.yaml"])
     assert [p.name for p in expanded] == ["a_pass.yaml", "b_fail.yaml", "missing.yaml"]
+
+
+def test_batch_reports_a_name_used_twice(tmp_path: Path) -> None:
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    for i in (1, 2):
+        (specs / f"s{i}.yaml").write_text(SPEC.format(name="same", metric="t_end", bound=1.0))
+    result = invoke("batch", specs, "--out-root", tmp_path / "out")
+    assert result.exit_code == 0, result.output
+    assert (f"{specs / 's2.yaml'}: name 'same' is also the name of {specs / 's1.yaml'}; "
+            f"written to {tmp_path / 'out' / 'same-2'} instead") in result.output
+
+
+def test_batch_compare_with_reference_runs(tmp_path: Path) -> None:
+    """--compare: outcome and metrics against <DIR>/<name>/summary.json within rtol 1e-6, atol 1e-9."""
+    import json
+
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    (specs / "a.yaml").write_text(SPEC.format(name="passing", metric="t_end", bound=1.0))
+    assert invoke("batch", specs, "--out-root", tmp_path / "ref").exit_code == 0
+    same = invoke("batch", specs, "--out-root", tmp_path / "fresh", "--compare", tmp_path / "ref")
+    assert same.exit_code == 0 and "1/1 pass, ref ok" in same.output, same.output
+
+    ref_file = tmp_path / "ref" / "passing" / "summary.json"
+    ref = json.loads(ref_file.read_text())
+    x = ref["metrics"]["x_final"]
+    ref["metrics"]["x_final"] = x + 1e-9 + 1e-6 * abs(x) * 0.5  # inside the tolerance
+    ref_file.write_text(json.dumps(ref))
+    assert invoke("batch", specs, "--out-root", tmp_path / "fresh", "--compare", tmp_path / "ref").exit_code == 0
+    ref["metrics"]["x_final"] = x + 1e-9 + 3e-6 * abs(x) + 1e-12  # outside
+    ref["metrics"]["max_foot_height"] = None
+    ref_file.write_text(json.dumps(ref))
+    differs = invoke("batch", specs, "--out-root", tmp_path / "fresh", "--compare", tmp_path / "ref")
+    assert differs.exit_code == 1 and "ref differs" in differs.output
+    assert f"{specs / 'a.yaml'}: compare with {ref_file}: metrics.x_final: " in differs.output
+    assert "rtol 1e-06, atol 1e-09" in differs.output and "metrics.max_foot_height: " in differs.output
+
+    missing = invoke("batch", specs, "--out-root", tmp_path / "fresh", "--compare", tmp_path / "specs")
+    assert missing.exit_code == 1 and "compare: no reference" in missing.output
+    itself = invoke("batch", specs, "--out-root", tmp_path / "ref", "--compare", tmp_path / "ref")
+    assert itself.exit_code == 2 and "is the --out-root" in itself.output

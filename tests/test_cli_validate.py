@@ -329,7 +329,11 @@ def test_run_calls_runner(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> No
     assert overrides == ("robot.m1=3",)
     calls.clear()
     assert invoke("run", path).exit_code == 0
-    assert calls[0][1] == Path("reports") / "hop"
+    assert calls[0][1] == Path("runs") / "hop"
+    calls.clear()
+    assert invoke("run", path, "robot.m1=3").exit_code == 0  # overrides: a directory of their own
+    assert calls[0][1].parent == Path("runs") and calls[0][1].name.startswith("hop+")
+    assert len(calls[0][1].name) == len("hop+") + 8
     quiet = invoke("-q", "run", path, "robot.m1=4")  # a failed expectation is printed even with -q
     assert quiet.exit_code == 1 and "expectation failed: advance" in quiet.stderr
 

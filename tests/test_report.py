@@ -95,7 +95,7 @@ def test_report_sections_come_from_the_summary(slide_dir: Path) -> None:
     text = (slide_dir / "report.md").read_text()
     summary = read_json(slide_dir / "summary.json")
     for heading in ("# slide", "## What was run", "## Outcome", "## Compared with the paper", "## Events",
-                    "## Metrics", "## Figures", "## Expectations", "## Resolved spec", "## Provenance"):
+                    "## Metrics", "## Figures", "## Expectations", "## Resolved spec", "## Versions"):
         assert heading in text
     assert "sliding gait, short" in text
     assert f"**{summary['outcome']}**" in text
@@ -104,6 +104,9 @@ def test_report_sections_come_from_the_summary(slide_dir: Path) -> None:
     assert f"| max_tracking_error_theta1 | {format_value(m['max_tracking_error_theta1'])} | rad |" in text
     assert "**FAIL**: slide_count" in text and "1 of 2 passed" in text
     assert summary["provenance"]["timestamp_utc"] not in text
+    # Nothing that changes without the results changing: no git commit or dirty flag.
+    if summary["provenance"]["git_commit"]:
+        assert summary["provenance"]["git_commit"] not in text and "(uncommitted changes)" not in text
     spec_block = text.split("```yaml\n", 1)[1].split("```", 1)[0]
     assert yaml.safe_load(spec_block) == yaml.safe_load((slide_dir / "spec.yaml").read_text())
     events = read_json(slide_dir / "events.json")

@@ -357,12 +357,17 @@ class Result:
 
     @property
     def failures(self) -> list[str]:
-        """One message per failed ``expect`` check (empty when all held)."""
-        return [e["message"] for e in self.summary.get("expectations") or [] if not e["passed"]]
+        """Why the run failed (empty when it passed): a broken outcome first (``integration_failed``,
+        ``budget_exceeded``, ``chattering`` that ``expect`` does not name), then one message per
+        failed ``expect`` check; a run with overrides does not fail on the spec's checks."""
+        s = self.summary
+        enforced = s.get("expectations_enforced", True)
+        failed = [e["message"] for e in s.get("expectations") or [] if not e["passed"] and enforced]
+        return ([s["outcome_failure"]] if s.get("outcome_failure") else []) + failed
 
     @property
     def passed(self) -> bool:
-        """True when every ``expect`` check held."""
+        """True when the run did not break and every enforced ``expect`` check held."""
         return not self.failures
 
     @property

@@ -162,7 +162,7 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
 @click.argument("overrides", nargs=-1, metavar="[OVERRIDES]...")
 @click.option(
     "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
-    help="Output directory [default: reports/<name>/].",
+    help="Output directory [default: runs/<name>/; with overrides runs/<name>+<hash of the overrides>/].",
 )
 @click.option("--spawn", is_flag=True, help="Stream the run to a live Rerun viewer (started for it) as it goes.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
@@ -184,6 +184,8 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     With --spawn the run is also streamed to a Rerun viewer (no viewer or port otherwise).
     A map (kind: map, docs/map.md) runs its points with --jobs or on a Dask --scheduler,
     cached unless --no-cache.
+    A run with overrides goes to its own directory and reports the spec's expectations
+    without failing on them (they are for the spec as written).
 
     Exits 0 on success, 1 if an expectation failed or the run broke (outcome
     integration_failed, budget_exceeded or chattering, unless `expect` names it), 2 for a spec
@@ -193,8 +195,8 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     target = out_dir
     from .experiment.build import BuildError
     from .api import run_loaded
-    from .experiment.rundir import OutputDirError
     from .experiment.map_run import MapError, execution
+    from .experiment.rundir import OutputDirError, default_out_dir
 
     map_options = [name for name, given in (("--jobs", jobs is not None), ("--scheduler", scheduler is not None),
                                             ("--no-cache", no_cache), ("--cache-dir", cache_dir is not None)) if given]
@@ -204,7 +206,7 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
         loaded = _load_checked(spec, overrides)
         if map_options and loaded.kind != "map":
             raise click.UsageError(f"{', '.join(map_options)}: only for kind: map (this spec is kind: {loaded.kind})")
-        target = out_dir if out_dir is not None else Path("reports") / loaded.name
+        target = out_dir if out_dir is not None else default_out_dir(loaded.name, overrides)
         live = _spawned_recording() if spawn else None
         with execution(jobs=jobs or 1, scheduler=scheduler, use_cache=not no_cache,
                        cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
@@ -288,12 +290,16 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
 @click.argument("specs", nargs=-1, required=True, metavar="SPEC_OR_DIR...")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=1, show_default=True,
               help="Specs run in parallel (worker processes); 1 runs them in this process.")
-@click.option("--out-root", type=click.Path(file_okay=False, path_type=Path), default=Path("reports"),
-              show_default=True, help="Each spec writes <out-root>/<name>/.")
+@click.option("--out-root", type=click.Path(file_okay=False, path_type=Path), default=Path("runs"),
+              show_default=True, help="Each spec writes <out-root>/<name>/ (the committed reference "
+              "runs: --out-root reports).")
+@click.option("--compare", "compare_root", type=click.Path(file_okay=False, path_type=Path), default=None,
+              metavar="DIR", help="Then compare each run's outcome and metrics with DIR/<name>/summary.json "
+              "(numbers within rtol 1e-6, atol 1e-9); a difference or a missing reference fails the spec.")
 @_quiet_option
 @_verbose_option
 @click.pass_context
-def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
+def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path, compare_root: Path | None,
           sub_quiet: bool, sub_verbose: bool) -> None:
     """Run many specs (directories expand to their *.yaml) and print a results table.
 
@@ -302,7 +308,7 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     directory cannot be used), else 1 if any run failed, else 0.
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
-    from .experiment.batch import detail_lines, exit_code, format_table, run_batch
+    from .experiment.batch import compare_with, detail_lines, exit_code, format_table, run_batch
 
     def on_result(row: Any) -> None:
         if verbose:
@@ -311,11 +317,21 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     if not expand_specs(specs):
         click.echo(f"twolink batch: no *.yaml specs in {' '.join(specs)}", err=True)
         ctx.exit(EXIT_INVALID)
+    if compare_root is not None:
+        if not compare_root.is_dir():
+            click.echo(f"twolink batch: --compare {compare_root}: no such directory", err=True)
+            ctx.exit(EXIT_INVALID)
+        if compare_root.resolve() == out_root.resolve():
+            click.echo(f"twolink batch: --compare {compare_root} is the --out-root: the runs would replace "
+                       "the references they are compared with", err=True)
+            ctx.exit(EXIT_INVALID)
     try:
         rows = run_batch(specs, out_root, jobs=jobs, on_result=on_result)
     except KeyboardInterrupt as exc:
         click.echo("\ntwolink batch: interrupted", err=True)
         ctx.exit(_interrupt_exit_code(exc))
+    if compare_root is not None:
+        compare_with(rows, compare_root)
     code = exit_code(rows)
     if not quiet:
         click.echo(format_table(rows))

@@ -28,12 +28,17 @@ from .checks import check_buildable
 from .loader import SpecError, expand_specs, load_spec
 from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
 
-__all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code"]
+__all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code",
+           "compare_summaries", "compare_with", "COMPARE_RTOL", "COMPARE_ATOL"]
 
 #: status values: the run passed its expectations / failed one / the spec is invalid or
 #: cannot be built or its output directory cannot be used / the run raised.
 PASSED, FAILED, INVALID, ERROR = "passed", "failed", "invalid", "error"
 _METRICS_WIDTH = 72
+#: ``--compare``: a fresh metric matches the reference when |fresh - ref| <= atol + rtol |ref|.
+COMPARE_RTOL, COMPARE_ATOL = 1e-6, 1e-9
+#: Mismatches listed per spec before "... and N more".
+_COMPARE_SHOWN = 5
 
 
 @dataclass
@@ -47,9 +52,12 @@ class BatchRow:
     outcome: str | None = None
     key_metrics: dict[str, Any] = field(default_factory=dict)
     expectations: int = 0
+    expectations_failed: int = 0
     failures: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
     wall_time: float = 0.0
+    compared: bool | None = None
 
     @property
     def ok(self) -> bool:
@@ -97,6 +105,7 @@ def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = Non
         row.outcome = result.outcome
         row.key_metrics = key_metrics(result.summary)
         row.expectations = len(result.summary.get("expectations") or [])
+        row.expectations_failed = sum(not e["passed"] for e in result.summary.get("expectations") or [])
         row.failures = list(result.failures)
         row.status = PASSED if result.passed else FAILED
     row.wall_time = time.perf_counter() - start
@@ -113,11 +122,14 @@ def _worker_logging(level: int) -> None:
     logger.setLevel(level)
 
 
-def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str]], list[BatchRow]]:
-    """(spec path, output dir) of each valid spec, and rows for the invalid ones."""
+def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str]], list[BatchRow], dict[str, str]]:
+    """(spec path, output dir) of each valid spec, rows for the invalid ones, and a note for
+    each spec whose name an earlier spec of the batch already uses (it gets ``<name>-2`` ...)."""
     jobs: list[tuple[str, str]] = []
     invalid: list[BatchRow] = []
-    used: dict[str, int] = {}
+    notes: dict[str, str] = {}
+    first: dict[str, str] = {}
+    taken: set[str] = set()
     for path in specs:
         try:
             spec = load_spec(path)
@@ -127,16 +139,22 @@ def _targets(specs: Sequence[Path], out_root: Path) -> tuple[list[tuple[str, str
         except Exception as err:  # noqa: BLE001 - a bug must not stop the batch
             invalid.append(BatchRow(spec=str(path), status=ERROR, errors=[f"{type(err).__name__}: {err}"]))
             continue
-        count = used.get(spec.name, 0) + 1
-        used[spec.name] = count
-        name = spec.name if count == 1 else f"{spec.name}-{count}"
+        name, count = spec.name, 1
+        while name in taken:
+            count += 1
+            name = f"{spec.name}-{count}"
+        taken.add(name)
+        if count > 1:
+            notes[str(path)] = (f"name {spec.name!r} is also the name of {first[spec.name]}; "
+                                f"written to {out_root / name} instead")
+        first.setdefault(spec.name, str(path))
         jobs.append((str(path), str(out_root / name)))
-    return jobs, invalid
+    return jobs, invalid, notes
 
 
 def run_batch(
     paths: Iterable[str | os.PathLike[str]],
-    out_root: str | os.PathLike[str] = "reports",
+    out_root: str | os.PathLike[str] = "runs",
     *,
     jobs: int = 1,
     on_result: Callable[[BatchRow], None] | None = None,
@@ -147,7 +165,7 @@ def run_batch(
     """
     specs = expand_specs(paths)
     out_root = Path(out_root)
-    targets, invalid = _targets(specs, out_root)
+    targets, invalid, notes = _targets(specs, out_root)
     results: dict[str, BatchRow] = {}
     for row in invalid:
         results[row.spec] = row
@@ -188,7 +206,11 @@ def run_batch(
                     process.terminate()
                 pool.shutdown(wait=True, cancel_futures=True)
                 raise
-    return [results[str(p)] for p in specs if str(p) in results]
+    rows = [results[str(p)] for p in specs if str(p) in results]
+    for row in rows:
+        if row.spec in notes:
+            row.notes.append(notes[row.spec])
+    return rows
 
 
 def _metrics_text(metrics: dict[str, Any]) -> str:
@@ -196,23 +218,28 @@ def _metrics_text(metrics: dict[str, Any]) -> str:
 
 
 def detail_lines(row: BatchRow) -> list[str]:
-    """``spec: message`` for each failed expectation and error of ``row``."""
-    return [m if m.startswith(f"{row.spec}:") else f"{row.spec}: {m}" for m in [*row.failures, *row.errors]]
+    """``spec: message`` for each failure, error and note of ``row``."""
+    return [m if m.startswith(f"{row.spec}:") else f"{row.spec}: {m}"
+            for m in [*row.failures, *row.errors, *row.notes]]
 
 
 def format_table(rows: Sequence[BatchRow]) -> str:
-    """Plain-text table: spec, outcome, key metrics, expectations, wall time; then failure details."""
-    header = ("spec", "status", "outcome", "key metrics", "expect", "wall")
+    """Plain-text table: spec, outcome, key metrics, expectations, output directory, wall time;
+    then failure details and notes (e.g. a name used twice)."""
+    header = ("spec", "status", "outcome", "key metrics", "expect", "output", "wall")
     lines_data = []
     for r in rows:
         if r.status in (PASSED, FAILED):
-            expect = (f"{r.expectations - len(r.failures)}/{r.expectations} pass" if r.expectations else "none")
+            expect = (f"{r.expectations - r.expectations_failed}/{r.expectations} pass" if r.expectations else "none")
+            if r.compared is not None:
+                expect += ", ref ok" if r.compared else ", ref differs"
         else:
             expect = "—"
         metrics = _metrics_text(r.key_metrics)
         if len(metrics) > _METRICS_WIDTH:
             metrics = metrics[: _METRICS_WIDTH - 1] + "…"
-        lines_data.append((r.spec, r.status, r.outcome or "—", metrics, expect,
+        written = r.out_dir if r.status in (PASSED, FAILED) and r.out_dir else "—"
+        lines_data.append((r.spec, r.status, r.outcome or "—", metrics, expect, written,
                            f"{r.wall_time:.1f} s" if r.status != INVALID or r.wall_time else "—"))
     widths = [max(len(h), *(len(d[i]) for d in lines_data)) if lines_data else len(h)
               for i, h in enumerate(header)]
@@ -240,3 +267,75 @@ def exit_code(rows: Sequence[BatchRow]) -> int:
     if any(r.status == INVALID for r in rows):
         return 2
     return 0 if all(r.ok for r in rows) else 1
+
+
+# --------------------------------------------------------------------------- --compare
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def compare_summaries(fresh: Mapping[str, Any], ref: Mapping[str, Any], *, rtol: float = COMPARE_RTOL,
+                      atol: float = COMPARE_ATOL) -> list[str]:
+    """Differences of a fresh run's ``outcome`` and ``metrics`` from a reference summary.
+
+    Numbers match when ``|fresh - ref| <= atol + rtol |ref|``; everything else (strings,
+    booleans, None, list lengths, mapping keys) must be equal. One line per difference,
+    ``metrics.<dotted path>: <fresh> (reference <ref>)``.
+    """
+    out: list[str] = []
+
+    def walk(path: str, a: Any, b: Any) -> None:
+        if _is_number(a) and _is_number(b):
+            if not abs(float(a) - float(b)) <= atol + rtol * abs(float(b)):
+                out.append(f"{path}: {format_value(a, 10)} (reference {format_value(b, 10)}, "
+                           f"rtol {rtol:g}, atol {atol:g})")
+        elif isinstance(a, Mapping) and isinstance(b, Mapping):
+            for key in [*b, *(k for k in a if k not in b)]:
+                if key not in a:
+                    out.append(f"{path}.{key}: missing (reference {format_value(b[key])})")
+                elif key not in b:
+                    out.append(f"{path}.{key}: {format_value(a[key])} (not in the reference)")
+                else:
+                    walk(f"{path}.{key}", a[key], b[key])
+        elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+            for i, (x, y) in enumerate(zip(a, b)):
+                walk(f"{path}.{i}", x, y)
+        elif a != b or type(a) is not type(b) and not (_is_number(a) and _is_number(b)):
+            out.append(f"{path}: {format_value(a)} (reference {format_value(b)})")
+
+    walk("outcome", fresh.get("outcome"), ref.get("outcome"))
+    walk("metrics", fresh.get("metrics") or {}, ref.get("metrics") or {})
+    return out
+
+
+def compare_with(rows: Sequence[BatchRow], ref_root: str | os.PathLike[str], *, rtol: float = COMPARE_RTOL,
+                 atol: float = COMPARE_ATOL) -> None:
+    """Compare each run of ``rows`` with ``<ref_root>/<its directory name>/summary.json``.
+
+    A run whose outcome or metrics differ (see `compare_summaries`), or that has no
+    reference, becomes ``failed`` with one line per difference naming the metric.
+    """
+    from ..outputs.dataset import read_json
+
+    ref_root = Path(ref_root)
+    for row in rows:
+        if row.status not in (PASSED, FAILED) or row.out_dir is None:
+            continue
+        ref_file = ref_root / Path(row.out_dir).name / "summary.json"
+        if not ref_file.is_file():
+            lines = [f"compare: no reference {ref_file}"]
+        else:
+            try:
+                lines = [f"compare with {ref_file}: {d}" for d in
+                         compare_summaries(read_json(Path(row.out_dir) / "summary.json"), read_json(ref_file),
+                                           rtol=rtol, atol=atol)]
+            except (OSError, ValueError) as err:
+                lines = [f"compare: cannot read {ref_file} or the fresh summary: {err}"]
+        if len(lines) > _COMPARE_SHOWN:
+            lines = [*lines[:_COMPARE_SHOWN], f"compare with {ref_file}: ... and {len(lines) - _COMPARE_SHOWN} more"]
+        row.compared = not lines
+        if lines:
+            row.failures.extend(lines)
+            row.status = FAILED

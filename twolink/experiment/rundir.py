@@ -24,6 +24,7 @@ Nothing else in twolink decides where a run's directory goes or how it is swappe
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -35,7 +36,7 @@ import subprocess
 import tempfile
 import threading
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from importlib import metadata
@@ -52,6 +53,8 @@ __all__ = [
     "REPORT_FILE",
     "RUN_MARKERS",
     "PROVENANCE_PACKAGES",
+    "DEFAULT_ROOT",
+    "default_out_dir",
     "is_replaceable",
     "leftovers",
     "clean_stale",
@@ -71,6 +74,9 @@ SPEC_FILE, SUMMARY_FILE, REPORT_FILE = "spec.yaml", "summary.json", "report.md"
 RUN_MARKERS = (SUMMARY_FILE, SPEC_FILE)
 #: Infixes of the temporary siblings `staging` creates next to ``<out>``.
 _STAGING_INFIX, _OLD_INFIX = ".tmp-", ".old-"
+#: Where ``twolink run`` and ``twolink batch`` write by default (gitignored; ``reports/`` holds
+#: the committed reference runs, written only on purpose with ``--out-root reports``).
+DEFAULT_ROOT = Path("runs")
 #: The owner record inside a staging (or a replaced) directory: what proves it twolink's.
 OWNER_FILE = ".twolink-owner.json"
 
@@ -83,6 +89,19 @@ class RunDirError(ValueError):
 
 class OutputDirError(Exception):
     """The output directory cannot be used (exists and is not a previous run, is a file, ...)."""
+
+
+def default_out_dir(name: str, overrides: Sequence[str] = (), root: str | os.PathLike[str] = DEFAULT_ROOT) -> Path:
+    """``<root>/<name>``, or ``<root>/<name>+<8 hex digits>`` for a run with overrides.
+
+    The suffix is a hash of the overrides as given, so a run with overrides never replaces
+    the run of the spec as written, and the same overrides go to the same directory.
+    """
+    root = Path(root)
+    if not overrides:
+        return root / name
+    digest = hashlib.sha256("\n".join(overrides).encode("utf-8")).hexdigest()[:8]
+    return root / f"{name}+{digest}"
 
 
 def is_replaceable(path: Path) -> bool:

@@ -99,7 +99,8 @@ class RunResult:
         The contents of ``summary.json``.
     failures : list of str
         Why the run failed: a broken outcome (`outcome_failure`) first, then one message per
-        failed expectation (empty when the run passed).
+        failed expectation (empty when the run passed). A run with overrides does not fail
+        on the spec's expectations (they are for the spec as written): they are reported only.
     events : list of dict
         The run's event records (empty for kinds without events).
     data : object
@@ -213,6 +214,8 @@ def _summary(
         "expectations": expectations,
         "expectations_passed": all(e["passed"] for e in expectations),
         "warnings": caught_warnings(),
+        # The spec's expectations hold for the spec as written; a run with overrides reports them only.
+        "expectations_enforced": not overrides,
         "outcome_failure": outcome_failure(spec, outcome, metrics),
         "provenance": provenance(wall, started),
     })
@@ -294,7 +297,12 @@ def _echo_summary(result: RunResult, verbose: bool) -> None:
     exps = s.get("expectations") or []
     failed = [e["message"] for e in exps if not e["passed"]]
     if exps:
-        if failed:
+        if failed and not s.get("expectations_enforced", True):
+            click.echo(f"  expectations: {len(exps) - len(failed)}/{len(exps)} passed; not enforced, the run has "
+                       "overrides (the spec's expectations are for the spec as written); not met:")
+            for f in failed:
+                click.echo(f"    {f}")
+        elif failed:
             click.echo(f"  expectations: {len(exps) - len(failed)}/{len(exps)} passed; FAILED:")
             for f in failed:
                 click.echo(f"    {f}")
@@ -334,7 +342,8 @@ def run_experiment(
     verbose : bool
         Also print the event table.
     spec_path, overrides
-        Recorded in summary.json and the report.
+        Recorded in summary.json and the report. With overrides the spec's expectations are
+        checked and reported but not enforced (``expectations_enforced`` false).
     on_segment : callable, optional
         `RunContext.on_segment`: receives the trajectory's pieces as they are computed.
 
@@ -371,7 +380,8 @@ def run_experiment(
         if not quiet:
             for line in caught.lines():  # recorded in summary.json; here one line each, not a library's trace
                 click.echo(f"{spec.name}: warning: {line}", err=True)
-    failures = [e["message"] for e in summary["expectations"] if not e["passed"]]
+    enforced = summary.get("expectations_enforced", True)
+    failures = [e["message"] for e in summary["expectations"] if not e["passed"] and enforced]
     if summary.get("outcome_failure"):
         failures.insert(0, summary["outcome_failure"])
     result = RunResult(out_dir, summary["outcome"], summary, failures, list(kind_result.events), kind_result.data)

@@ -2,7 +2,8 @@
 
 `render_report` is a pure function of its arguments: the same summary, spec and events give
 the same bytes, so ``twolink report RUN_DIR`` reproduces a run's ``report.md`` exactly. The
-report therefore shows no wall time or timestamp (those stay in ``summary.json``).
+report therefore shows no wall time, timestamp or git commit (those stay in ``summary.json``),
+so a committed report changes only when the code's results or the spec change.
 
 Every number in the report comes from the summary (or the events); the "Compared with the
 paper" section states the paper's claims (Section 3) as text and judges them against the
@@ -538,8 +539,11 @@ def render_report(
     expectations = summary.get("expectations") or []
     failed = [e for e in expectations if not e.get("passed")]
     if expectations:
+        enforced = summary.get("expectations_enforced", True)
         out += [f"Expectations: {len(expectations) - len(failed)} of {len(expectations)} passed"
-                + ("." if not failed else f"; **{len(failed)} failed**."), ""]
+                + ("." if not failed else f"; **{len(failed)} failed**." if enforced else
+                   f"; {len(failed)} not met, not enforced: the run has overrides, and the spec's "
+                   "expectations are for the spec as written."), ""]
 
     metrics = summary.get("metrics") or {}
     section, comparison = parts.comparison
@@ -587,14 +591,12 @@ def render_report(
     out += ["## Resolved spec", "", "```yaml", dump_yaml(dict(spec_dict)).rstrip("\n"), "```", ""]
 
     prov = summary.get("provenance") or {}
-    out += ["## Provenance", ""]
-    rows = [("twolink", format_value(prov.get("twolink")))]
-    commit = prov.get("git_commit")
-    rows.append(("git commit", (f"`{commit}`" + (" (uncommitted changes)" if prov.get("git_dirty") else ""))
-                 if commit else "not a git checkout"))
-    rows.append(("python", format_value(prov.get("python"))))
+    out += ["## Versions", ""]
+    rows = [("twolink", format_value(prov.get("twolink"))), ("python", format_value(prov.get("python")))]
     for pkg, version in (prov.get("packages") or {}).items():
         rows.append((pkg, format_value(version)))
     out += _table(["", ""], rows)
-    out += ["", "Wall time and timestamp of the run are in `summary.json` (`provenance`)."]
+    out += ["", "The git commit (and whether the checkout was dirty), the wall time and the "
+                "timestamp of the run are in `summary.json` (`provenance`), not here, so that the report "
+                "depends only on the code and the spec."]
     return "\n".join(out) + "\n"
