@@ -6,7 +6,7 @@ global figure state or needs a display. `save_figure` writes the PNG.
 
 * `configuration_figure` - theta1, theta2 and foot x versus t with the controller reference
   dashed (Figures 5 and 7; ``wrap=True`` shows the angles mod 2 pi as in Figure 7);
-* `frames_figure` - the robot drawn every 0.08 s (Figures 6 and 8);
+* `frames_figure` - the robot drawn every 0.08 s (Figures 6 and 8; `frame_times` says when);
 * `forces_figure` - Fy against Fx with the static friction cone (Figure 4);
 * `forces_time_figure` - Fx, Fy, friction-cone margin and torque versus t;
 * `sweep_figure` - outcome and a metric across a parameter sweep.
@@ -101,7 +101,10 @@ def _wrap(t: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Where consecutive samples lie in different 2 pi windings the curve is carried to the
     window edge (linear interpolation of the crossing time), a NaN is inserted so no vertical
-    line is drawn, and it resumes from the opposite edge. Returns new ``(t, wrapped)`` arrays.
+    line is drawn, and it resumes from the opposite edge. Two samples at the same time (the
+    two sides of an event, where a reference may jump) are only separated by a NaN: carrying
+    such a jump to the edge would draw a vertical segment from 0 or 2 pi. Returns new
+    ``(t, wrapped)`` arrays.
     """
     t = np.asarray(t, dtype=float)
     a = np.asarray(angle, dtype=float)
@@ -121,7 +124,7 @@ def _wrap(t: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         ts.append(t[start : i + 1])
         ys.append(wrapped[start : i + 1])
         up = k[i + 1] > k[i]
-        if abs(k[i + 1] - k[i]) == 1 and a[i + 1] != a[i]:
+        if abs(k[i + 1] - k[i]) == 1 and a[i + 1] != a[i] and t[i + 1] > t[i]:
             edge = (k[i + 1] if up else k[i]) * TWO_PI
             tc = t[i] + (edge - a[i]) / (a[i + 1] - a[i]) * (t[i + 1] - t[i])
             ts.append(np.array([tc, tc, tc]))
@@ -133,6 +136,18 @@ def _wrap(t: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ts.append(t[start:])
     ys.append(wrapped[start:])
     return np.concatenate(ts), np.concatenate(ys)
+
+
+def _break_at_jumps(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, y)`` with a NaN between two samples at the same time whose values differ (a
+    reference that switches at an event), so the switch is not drawn as a vertical line."""
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    with np.errstate(invalid="ignore"):
+        jumps = np.flatnonzero((np.diff(t) == 0) & (np.abs(np.diff(y)) > 0))
+    if not jumps.size:
+        return t, y
+    return np.insert(t, jumps + 1, t[jumps]), np.insert(y, jumps + 1, np.nan)
 
 
 def _landing_time(traj: Trajectory) -> float | None:
@@ -186,7 +201,7 @@ def configuration_figure(
     """theta1, theta2 [rad] and foot x [m] versus t [s] (the paper's Figures 5 and 7).
 
     The simulated values are solid; the controller reference ``traj.reference[:, 0:2]`` is
-    dashed wherever it is defined. With ``wrap=True`` the angles (and their reference) are
+    dashed wherever it is defined, broken where it switches at an event (take-off, landing). With ``wrap=True`` the angles (and their reference) are
     drawn mod 2 pi in [0, 2 pi), broken at each wrap (Figure 7). The background is shaded per
     contact mode and liftoff/touchdown events are marked.
 
@@ -224,7 +239,7 @@ def configuration_figure(
                 rr = np.where(mask, r, np.nan)
                 if not np.isfinite(rr).any():
                     continue
-                tr_, rr_ = _wrap(t, rr) if wrap else (t, rr)
+                tr_, rr_ = _break_at_jumps(*(_wrap(t, rr) if wrap else (t, rr)))
                 (hr,) = ax.plot(tr_, rr_, color=colour, linestyle="--", linewidth=1.4, label=label, zorder=4)
                 line_handles.setdefault(label, hr)
             if wrap:
@@ -255,6 +270,17 @@ def _interpolate_states(traj: Trajectory, times: np.ndarray) -> np.ndarray:
     return (1.0 - w) * s[i] + w * s[j]
 
 
+def frame_times(t_start: float, t_end: float, spacing: float, include_end: bool = False) -> np.ndarray:
+    """Times [s] of the frames `frames_figure` draws: ``t_start``, ``t_start + spacing``, ... up
+    to ``t_end``, and ``t_end`` itself when ``include_end`` (e.g. the moment a run ends)."""
+    if spacing <= 0:
+        raise ValueError("spacing must be positive")
+    times = t_start + spacing * np.arange(int(np.floor((t_end - t_start) / spacing + 1e-9)) + 1)
+    if include_end and t_end - times[-1] > 1e-9 * max(1.0, abs(t_end)):
+        times = np.append(times, t_end)
+    return times
+
+
 def frames_figure(
     traj: Trajectory,
     p: RobotParameters,
@@ -262,19 +288,19 @@ def frames_figure(
     spacing: float = 0.08,
     t_start: float | None = None,
     t_end: float | None = None,
+    include_end: bool = False,
     title: str | None = None,
 ) -> Figure:
     """The robot drawn every ``spacing`` seconds in one axes (the paper's Figures 6 and 8).
 
     Links are lines, the three masses dots with area proportional to mass; frames are
     coloured by time (colorbar ``t [s]``); the foot path is drawn thin and the ground at y = 0.
+    ``include_end`` adds a last frame at ``t_end`` (see `frame_times`).
     """
-    if spacing <= 0:
-        raise ValueError("spacing must be positive")
     t = np.asarray(traj.t, dtype=float)
     t0 = float(t[0]) if t_start is None else float(t_start)
     t1 = float(t[-1]) if t_end is None else float(t_end)
-    times = t0 + spacing * np.arange(int(np.floor((t1 - t0) / spacing + 1e-9)) + 1)
+    times = frame_times(t0, t1, spacing, include_end)
     states = _interpolate_states(traj, times)
     pos = positions(p, states.T)
 

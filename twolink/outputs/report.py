@@ -33,6 +33,9 @@ __all__ = [
     "analysis_rows",
     "sweep_rows",
     "sweep_section",
+    "SweptValue",
+    "SPEC_KEY_UNITS",
+    "spec_key_unit",
     "flatten_metrics",
     "format_value",
     "render_report",
@@ -82,6 +85,22 @@ METRIC_UNITS: dict[str, str] = {
 }
 
 _ROBOT_UNITS = {"m1": "kg", "m2": "kg", "m3": "kg", "l1": "m", "l2": "m", "g": "m/s^2", "mu_s": "", "mu_d": ""}
+#: Units of spec keys by their last part (a swept parameter's axis and row); unknown keys: none.
+SPEC_KEY_UNITS: dict[str, str] = {
+    **_ROBOT_UNITS, "amplitude": "rad", "phase": "rad", "phi": "rad", "poles": "1/s", "torque": "N m",
+    "torque_limit": "N m", "x": "m", "y": "m", "theta1": "rad", "theta2": "rad", "dx": "m/s", "dy": "m/s",
+    "dtheta1": "rad/s", "dtheta2": "rad/s", "t_final": "s", "max_step": "s", "sample_rate": "Hz",
+    "frame_spacing": "s",
+}
+
+
+def spec_key_unit(key: str) -> str:
+    """The unit of a dotted spec key such as ``controller.orbit.amplitude`` ("" when unknown)."""
+    return SPEC_KEY_UNITS.get(key.rsplit(".", 1)[-1], "")
+
+
+class SweptValue(str):
+    """Stands for a spec value that a sweep varies: shown as this text, without a unit."""
 
 
 # --------------------------------------------------------------------------- formatting
@@ -122,6 +141,8 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
 
 
 def _with_unit(value: Any, unit: str) -> str:
+    if isinstance(value, SweptValue):
+        return str(value)
     text = format_value(value)
     return f"{text} {unit}" if unit and value is not None else text
 
@@ -348,8 +369,8 @@ def controller_rows(summary: Mapping[str, Any], spec: Mapping[str, Any], orbit: 
         o = c.get("orbit") or {}
         rows.append(("phi (2θ1 + θ2)", _with_unit(c.get("phi"), "rad")))
         if orbit:
-            rows.append(("orbit", f"amplitude {format_value(o.get('amplitude'))} rad, "
-                                  f"phase {format_value(o.get('phase'))} rad"))
+            rows.append(("orbit", f"amplitude {_with_unit(o.get('amplitude'), 'rad')}, "
+                                  f"phase {_with_unit(o.get('phase'), 'rad')}"))
             rows.append(("regulator poles", _with_unit(c.get("poles"), "1/s")))
             if c.get("torque_limit") is not None:
                 rows.append(("torque limit", _with_unit(c.get("torque_limit"), "N m")))
@@ -381,9 +402,9 @@ def simulation_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
         start += "; " + ", ".join(f"{k} = {format_value(v)}" for k, v in rates.items())
     s = spec.get("simulation") or {}
     return [("initial state", start),
-            ("simulation", f"t_final {format_value(s.get('t_final'))} s, {s.get('method')}, rtol "
+            ("simulation", f"t_final {_with_unit(s.get('t_final'), 's')}, {s.get('method')}, rtol "
                            f"{format_value(s.get('rtol'))}, atol {format_value(s.get('atol'))}, max_step "
-                           f"{format_value(s.get('max_step'))} s, {format_value(s.get('sample_rate'))} Hz")]
+                           f"{_with_unit(s.get('max_step'), 's')}, {_with_unit(s.get('sample_rate'), 'Hz')}")]
 
 
 def analysis_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
@@ -398,7 +419,8 @@ def analysis_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
 def sweep_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
     """The "sweep" row: the swept key and its values."""
     sw = spec.get("sweep") or {}
-    return [("sweep", f"{sw.get('parameter')} over {format_value(sw.get('values'))}")]
+    unit = spec_key_unit(str(sw.get("parameter", "")))
+    return [("sweep", f"{sw.get('parameter')} over {_with_unit(sw.get('values'), unit)}")]
 
 
 @dataclass(frozen=True)

@@ -85,7 +85,7 @@ def draw_simulate_figures(
 def _simulate_figures(
     traj: Trajectory, p: RobotParameters, spec: Mapping[str, Any], summary: Mapping[str, Any]
 ) -> list[tuple[str, str, Any]]:
-    from ...outputs.figures import configuration_figure, forces_time_figure, frames_figure
+    from ...outputs.figures import configuration_figure, forces_time_figure, frame_times, frames_figure
 
     ctype = spec["controller"]["type"]
     spacing = float(spec["outputs"]["frame_spacing"])
@@ -110,15 +110,15 @@ def _simulate_figures(
         lo = max(t0, float(m["takeoff_time"]) - 0.16)
         land = m.get("landing_time")
         hi = min(t1, float(land) + 0.4) if land is not None else t1
-        what = (f"from 0.16 s before take-off to 0.4 s after landing (t = {lo:.3f} to {hi:.3f} s)"
-                if land is not None else f"from 0.16 s before take-off to the end (t = {lo:.3f} to {hi:.3f} s)")
+        what = ("from 0.16 s before take-off to 0.4 s after landing" if land is not None
+                else "from 0.16 s before take-off to the end of the run")
         ref = " (cf. paper Fig. 8)"
     elif ctype == "regulator" and _slide_episodes(traj):
         episodes = _slide_episodes(traj)
         k = 1 if len(episodes) >= 2 else 0
         a, b = episodes[k]
         lo, hi = max(t0, a - 2 * spacing), min(t1, b + 2 * spacing)
-        what = (f"over the {'second' if k else 'first'} sliding episode (t = {a:.3f} to {b:.3f} s) "
+        what = (f"over the {'second' if k else 'first'} sliding episode ({a:.3f} to {b:.3f} s) "
                 f"padded by two frame spacings")
         ref = " (cf. paper Fig. 6)"
     else:
@@ -128,9 +128,15 @@ def _simulate_figures(
     if (hi - lo) / spacing > MAX_FRAMES:  # a tiny spacing would draw (and take) forever
         asked, spacing = spacing, (hi - lo) / MAX_FRAMES
         what += f" (outputs.frame_spacing {asked:g} s widened to draw at most {MAX_FRAMES} frames)"
-    fig = frames_figure(traj, p, spacing=spacing, t_start=lo, t_end=hi,
+    # A window that ends where the run ends (a fall, the end of a flight) shows that last moment.
+    at_end = hi >= t1
+    times = frame_times(lo, hi, spacing, include_end=at_end)
+    fig = frames_figure(traj, p, spacing=spacing, t_start=lo, t_end=hi, include_end=at_end,
                         title=f"frames every {spacing:.3g} s{ref}")
-    figures.append((f"The robot every {spacing:.3g} s {what}{ref}", "frames.png", fig))
+    shown = (f"frames at t = {times[0]:.3f} to {times[-1]:.3f} s"
+             + (f", the last one at the end of the run ({summary.get('outcome', 'end')})"
+                if at_end and len(times) > 1 and times[-1] - times[-2] < spacing * (1 - 1e-9) else ""))
+    figures.append((f"The robot every {spacing:.3g} s {what}: {shown}{ref}", "frames.png", fig))
 
     fig = forces_time_figure(traj, p, title="Ground reaction force, cone margin and torque")
     figures.append(("Ground reaction force Fx, Fy, friction-cone margin μs Fy − |Fx| (negative: outside the "

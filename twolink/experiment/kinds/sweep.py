@@ -10,6 +10,7 @@ The outputs' pyarrow and matplotlib users are imported where used (not by ``twol
 
 from __future__ import annotations
 
+import copy
 import csv
 import io
 import json
@@ -21,10 +22,12 @@ from ...model.parameters import RobotParameters
 from ...outputs.report import (
     METRIC_UNITS,
     ReportParts,
+    SweptValue,
     controller_rows,
     format_value,
     robot_rows,
     simulation_rows,
+    spec_key_unit,
     sweep_rows,
     sweep_section,
 )
@@ -66,7 +69,8 @@ def sweep_figures(dest: Path, sweep: Mapping[str, Any]) -> Figures:
     values = [r["value"] for r in rows]
     numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
     xs = values if numeric else [r["index"] for r in rows]
-    label = parameter if numeric else f"point index ({parameter})"
+    unit = spec_key_unit(parameter)
+    label = (f"{parameter} [{unit}]" if unit else parameter) if numeric else f"point index ({parameter})"
     metric = _sweep_metric(sweep.get("controller", ""), rows)
     unit = METRIC_UNITS.get(metric, "")
     fig = sweep_figure(xs, [r["outcome"] for r in rows], [r.get(metric) for r in rows],
@@ -89,6 +93,21 @@ def _write_sweep_table(dest: Path, sweep: Mapping[str, Any]) -> None:
         w.writerow(["" if r.get(k) is None else json.dumps(r[k]) if isinstance(r.get(k), (list, dict))
                     else r[k] for k in header])
     (dest / "sweep.csv").write_text(buf.getvalue(), encoding="utf-8")
+
+
+def _mark_swept(tree: Mapping[str, Any], parameter: str) -> dict[str, Any]:
+    """A copy of ``tree`` with the value at the dotted ``parameter`` replaced by a `SweptValue`
+    (for a ``robot.*`` key also in the summary's ``robot``)."""
+    out = copy.deepcopy(dict(tree))
+    node: Any = out
+    parts = parameter.split(".")
+    for part in parts[:-1]:
+        node = node.get(part) if isinstance(node, dict) else None
+    if isinstance(node, dict) and parts[-1] in node:
+        node[parts[-1]] = SweptValue("swept (see the sweep row)")
+    if parameter.startswith("robot.") and isinstance(out.get("robot"), dict) and parts[-1] in out["robot"]:
+        out["robot"][parts[-1]] = SweptValue("swept (see the sweep row)")
+    return out
 
 
 class SweepKind(BaseKind):
@@ -163,8 +182,11 @@ class SweepKind(BaseKind):
         return sweep_figures(dest, data)
 
     def report_parts(self, summary: Mapping[str, Any], spec_dict: Mapping[str, Any], data: Any) -> ReportParts:
-        rows = [*controller_rows(summary, spec_dict), *robot_rows(summary, spec_dict), *simulation_rows(spec_dict),
-                *sweep_rows(spec_dict)]
+        # The swept key's value in the spec is only the base the points override: show it as swept.
+        parameter = str((spec_dict.get("sweep") or {}).get("parameter", ""))
+        shown_spec, shown_summary = _mark_swept(spec_dict, parameter), _mark_swept(summary, parameter)
+        rows = [*controller_rows(shown_summary, shown_spec), *robot_rows(shown_summary, shown_spec),
+                *simulation_rows(shown_spec), *sweep_rows(spec_dict)]
         with_reports = bool((spec_dict.get("outputs") or {}).get("report", True))
         return ReportParts(run_rows=rows, sections=[("Sweep points", sweep_section(summary.get("metrics") or {},
                                                                                    with_reports))],
