@@ -127,3 +127,27 @@ def test_batch_compare_with_reference_runs(tmp_path: Path) -> None:
     assert missing.exit_code == 1 and "compare: no reference" in missing.output
     itself = invoke("batch", specs, "--out-root", tmp_path / "ref", "--compare", tmp_path / "ref")
     assert itself.exit_code == 2 and "is the --out-root" in itself.output
+
+
+def test_batch_shows_progress_on_a_terminal(tmp_path: Path, monkeypatch) -> None:
+    """On a terminal: specs done / total and the time left (click's progress bar); never in a pipe."""
+    import io
+
+    from twolink import cli
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    terminal = Terminal()
+    monkeypatch.setattr(cli, "_progress_stream", lambda: terminal)
+    specs = write_specs(tmp_path)
+    result = invoke("batch", specs, "--out-root", tmp_path / "out")
+    assert result.exit_code == 1
+    shown = terminal.getvalue()
+    assert "twolink batch" in shown and "0/2" in shown and "1/2" in shown and "2/2" in shown
+    assert f"{specs / 'a_pass.yaml'}: passed" in shown  # (the time left appears once a spec took >= 1 s)
+    assert "twolink batch" not in result.output  # the table's stdout is not mixed with the bar
+
+    monkeypatch.setattr(cli, "_progress_stream", lambda: None)  # a pipe: no bar at all
+    assert "0/2" not in invoke("batch", specs, "--out-root", tmp_path / "out").output

@@ -135,6 +135,12 @@ def _flags(ctx: click.Context, quiet: bool, verbose: bool) -> tuple[bool, bool]:
     return quiet, verbose
 
 
+def _progress_stream() -> Any:
+    """stderr when it is a terminal (the batch progress bar goes there), else None."""
+    stream = click.get_text_stream("stderr")
+    return stream if stream.isatty() else None
+
+
 _quiet_option = click.option("-q", "--quiet", "sub_quiet", is_flag=True, help="Print only errors.")
 _verbose_option = click.option("-v", "--verbose", "sub_verbose", is_flag=True, help="Print more detail.")
 
@@ -310,9 +316,16 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     from .experiment.batch import compare_with, detail_lines, exit_code, format_table, run_batch
 
+    stream = None if quiet else _progress_stream()
+    bar = (click.progressbar(length=len(expand_specs(specs)), label="twolink batch", show_eta=True, show_pos=True,
+                             file=stream, item_show_func=lambda spec: spec or "")
+           if stream is not None else None)
+
     def on_result(row: Any) -> None:
         if verbose:
             click.echo(f"{row.status:>7}  {row.spec}  ({row.wall_time:.1f} s)", err=True)
+        if bar is not None:
+            bar.update(1, f"{row.spec}: {row.status}")
 
     if not expand_specs(specs):
         click.echo(f"twolink batch: no *.yaml specs in {' '.join(specs)}", err=True)
@@ -326,10 +339,15 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
                        "the references they are compared with", err=True)
             ctx.exit(EXIT_INVALID)
     try:
+        if bar is not None:
+            bar.render_progress()  # 0/N at once: the first result may take a while
         rows = run_batch(specs, out_root, jobs=jobs, on_result=on_result)
     except KeyboardInterrupt as exc:
         click.echo("\ntwolink batch: interrupted", err=True)
         ctx.exit(_interrupt_exit_code(exc))
+    finally:
+        if bar is not None:
+            bar.render_finish()
     if compare_root is not None:
         compare_with(rows, compare_root)
     code = exit_code(rows)
