@@ -137,8 +137,9 @@ def _flags(ctx: click.Context, quiet: bool, verbose: bool) -> tuple[bool, bool]:
 
 def _progress_stream() -> Any:
     """stderr when it is a terminal (the batch progress bar goes there), else None."""
-    stream = click.get_text_stream("stderr")
-    return stream if stream.isatty() else None
+    import sys
+
+    return sys.stderr if sys.stderr.isatty() else None
 
 
 _quiet_option = click.option("-q", "--quiet", "sub_quiet", is_flag=True, help="Print only errors.")
