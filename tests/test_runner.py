@@ -274,7 +274,7 @@ def test_orbit_forces_impossible_amplitude_is_a_build_error(tmp_path: Path) -> N
 
 
 def test_sweep(tmp_path: Path) -> None:
-    result = run(tmp_path, SWEEP)
+    result = run(tmp_path, SWEEP, outputs={"points": "full"})  # each point with its dataset and report
     out = result.out_dir
     assert result.outcome == "completed"
     assert {"sweep.json", "sweep.csv", "sweep.png", "report.md", "summary.json", "spec.yaml", "points"} <= {

@@ -171,6 +171,9 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
     "--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None,
     help="Output directory [default: runs/<name>/; with overrides runs/<name>+<hash of the overrides>/].",
 )
+@click.option("--point", type=click.IntRange(min=0), default=None, metavar="N",
+              help="Of a sweep spec, run only point N (from 0) with all its outputs "
+              "[default output: runs/<name>-point-N/].")
 @click.option("--spawn", is_flag=True, help="Stream the run to a live Rerun viewer (started for it) as it goes.")
 @click.option("-j", "--jobs", type=click.IntRange(min=1), default=None,
               help="kind: map: points run in N local worker processes [default: 1, in this process].")
@@ -182,8 +185,8 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
 @_quiet_option
 @_verbose_option
 @click.pass_context
-def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None, spawn: bool,
-        jobs: int | None, scheduler: str | None, no_cache: bool, cache_dir: Path | None,
+def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None, point: int | None,
+        spawn: bool, jobs: int | None, scheduler: str | None, no_cache: bool, cache_dir: Path | None,
         sub_quiet: bool, sub_verbose: bool) -> None:
     """Run an experiment and write its outputs.
 
@@ -213,11 +216,17 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
         loaded = _load_checked(spec, overrides)
         if map_options and loaded.kind != "map":
             raise click.UsageError(f"{', '.join(map_options)}: only for kind: map (this spec is kind: {loaded.kind})")
-        target = out_dir if out_dir is not None else default_out_dir(loaded.name, overrides)
+        name, run_overrides = loaded.name, tuple(overrides)
+        if point is not None:  # one point of a sweep, as a run of its own
+            from .experiment.kinds.sweep import sweep_point_run
+
+            loaded, made_by = sweep_point_run(loaded, point, spec)
+            name, run_overrides = f"{loaded.name}-point-{point}", (*overrides, made_by)
+        target = out_dir if out_dir is not None else default_out_dir(name, overrides)
         live = _spawned_recording() if spawn else None
         with execution(jobs=jobs or 1, scheduler=scheduler, use_cache=not no_cache,
                        cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
-            result = run_loaded(loaded, target, spec_path=spec, overrides=tuple(overrides), recording=live,
+            result = run_loaded(loaded, target, spec_path=spec, overrides=run_overrides, recording=live,
                                 echo=not quiet, verbose=verbose)
     except click.UsageError:
         raise

@@ -478,7 +478,7 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     try:
         data = kind.load(run_dir, spec_dict, summary)
         for child in kind.child_runs(run_dir, data):
-            if (child / SUMMARY_FILE).is_file():
+            if (child / REPORT_FILE).is_file():  # e.g. a sweep's points only with outputs.points: full
                 rerender_report(child)
         _write_report(kind, run_dir, data, summary, spec_dict)
     except (KeyError, TypeError, ValueError) as err:

@@ -545,12 +545,18 @@ class SweepSpec(_Spec):
 
 
 class OutputsSpec(_Spec):
-    """Which artefacts to write; ``frame_spacing`` [s] between drawn robot frames."""
+    """Which artefacts to write; ``frame_spacing`` [s] between drawn robot frames.
+
+    ``points`` (sweeps): ``metrics`` writes only each point's spec.yaml and summary.json;
+    ``full`` also its dataset, recording and report as the flags above say. One point's
+    outputs can be had later with ``twolink run SPEC --point N``.
+    """
 
     recording: Flag = True
     dataset: Flag = True
     report: Flag = True
     frame_spacing: Positive = 0.08
+    points: Literal["metrics", "full"] = "metrics"
 
 
 # --------------------------------------------------------------------------- expectations

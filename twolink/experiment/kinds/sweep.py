@@ -1,7 +1,9 @@
 """``kind: sweep``: one simulate run per value of one spec key, and a table and figure over them.
 
 Each point is the spec with ``sweep.parameter`` set to one value (`sweep_points`), run as a
-child run into ``points/<i>-<value>/`` without expectations; a point whose spec cannot be
+child run into ``points/<i>-<value>/`` without expectations and, unless ``outputs.points:
+full``, without dataset, recording or report (its spec.yaml and summary.json only: a sweep
+computes metrics and does not draw); `sweep_point_run` is one point with all its outputs; a point whose spec cannot be
 built (`BuildError`) is a ``build_error`` row with an ``error.txt`` and the sweep goes on.
 Data files: ``sweep.json`` and ``sweep.csv`` (one row per point). The sweep's own ``expect``
 is checked against its summary (``outcome_counts.hopped``, ``points.3.outcome`` ...).
@@ -32,13 +34,13 @@ from ...outputs.report import (
     sweep_section,
 )
 from ..build import BuildError
-from ..loader import sweep_points
+from ..loader import Problem, SpecError, sweep_points
 from ..metrics import SIMULATION_OUTCOMES, SWEEP_METRICS
 from ..rundir import raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext, normalize
 
-__all__ = ["KIND", "SweepKind", "sweep_figures", "SWEEP_COLUMNS"]
+__all__ = ["KIND", "SweepKind", "sweep_figures", "SWEEP_COLUMNS", "sweep_point_run", "point_override"]
 
 #: Point metrics copied into each row of ``sweep.json`` / ``sweep.csv`` (None when absent).
 SWEEP_COLUMNS = ("reason", "takeoff_time", "advance", "n", "landing_error_theta1", "landing_error_theta2",
@@ -110,6 +112,38 @@ def _mark_swept(tree: Mapping[str, Any], parameter: str) -> dict[str, Any]:
     return out
 
 
+def _point_spec(point: ExperimentSpec, full: bool) -> ExperimentSpec:
+    """A sweep point as run inside the sweep: no expectations, and (unless ``outputs.points:
+    full``) no dataset, recording or report: its spec.yaml and summary.json only."""
+    update: dict[str, Any] = {"expect": []}
+    if not full:
+        update["outputs"] = point.outputs.model_copy(update={"dataset": False, "recording": False, "report": False})
+    return point.model_copy(update=update)
+
+
+def point_override(spec: ExperimentSpec, index: int) -> str:
+    """The override ``<parameter>=<value>`` that makes point ``index`` of the sweep ``spec``."""
+    return f"{spec.sweep.parameter}={json.dumps(normalize(spec.sweep.values[index]))}"
+
+
+def sweep_point_run(spec: ExperimentSpec, index: int, file: str) -> tuple[ExperimentSpec, str]:
+    """Point ``index`` of the sweep ``spec`` as a run of its own, with every output the sweep's
+    ``outputs`` ask for (``twolink run SPEC --point N``), and the override that makes it.
+
+    Raises
+    ------
+    SpecError
+        ``spec`` is not a sweep, or has no point ``index``.
+    """
+    if spec.kind != "sweep" or spec.sweep is None:
+        raise SpecError([Problem(file, "kind", f"--point needs a sweep spec (this one is kind {spec.kind})")])
+    n = len(spec.sweep.values)
+    if not 0 <= index < n:
+        raise SpecError([Problem(file, "sweep.values", f"--point {index}: the sweep has {n} points, 0 to {n - 1}")])
+    point = sweep_points(spec, file)[index].model_copy(update={"expect": []})
+    return point, point_override(spec, index)
+
+
 class SweepKind(BaseKind):
     """A one-parameter sweep of simulate runs."""
 
@@ -124,6 +158,7 @@ class SweepKind(BaseKind):
 
     def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
         points = sweep_points(spec, ctx.spec_path or "<spec>")
+        full = spec.outputs.points == "full"
         progress = ctx.progress
         rows = []
         counts: dict[str, int] = {}
@@ -133,14 +168,13 @@ class SweepKind(BaseKind):
             rel = f"points/{i}-{_slug(value)}"
             pdir = dest / rel
             pdir.mkdir(parents=True)
-            point = point.model_copy(update={"expect": []})
+            point = _point_spec(point, full)
             if progress is not None:
                 progress.restart(f"{spec.name} [{i + 1}/{len(points)}] {spec.sweep.parameter}={format_value(value)}",
                                  point.simulation.t_final)
             row: dict[str, Any] = {"index": i, "value": value}
             try:
-                psum = ctx.run_child(point, pdir, [*ctx.overrides,
-                                                   f"{spec.sweep.parameter}={json.dumps(normalize(value))}"])
+                psum = ctx.run_child(point, pdir, [*ctx.overrides, point_override(spec, i)], report=full)
             except BuildError as err:
                 (pdir / "error.txt").write_text(f"{err.key}: {err.message}\n", encoding="utf-8")
                 row.update({"outcome": "build_error", "message": f"{err.key}: {err.message}"})
@@ -187,7 +221,8 @@ class SweepKind(BaseKind):
         shown_spec, shown_summary = _mark_swept(spec_dict, parameter), _mark_swept(summary, parameter)
         rows = [*controller_rows(shown_summary, shown_spec), *robot_rows(shown_summary, shown_spec),
                 *simulation_rows(shown_spec), *sweep_rows(spec_dict)]
-        with_reports = bool((spec_dict.get("outputs") or {}).get("report", True))
+        outputs = spec_dict.get("outputs") or {}
+        with_reports = bool(outputs.get("report", True)) and outputs.get("points", "metrics") == "full"
         return ReportParts(run_rows=rows, sections=[("Sweep points", sweep_section(summary.get("metrics") or {},
                                                                                    with_reports))],
                            hidden_metrics=frozenset({"points", "point_columns"}))
