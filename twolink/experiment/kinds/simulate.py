@@ -163,7 +163,9 @@ class SimulateKind(BaseKind):
         return f"{controller} run"
 
     def run(self, spec: ExperimentSpec, dest: Path | None, ctx: RunContext) -> KindResult:
-        from ...outputs.dataset import events_records
+        import pyarrow.parquet as pq
+
+        from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
 
         setup = build(spec)
         progress = ctx.progress
@@ -180,24 +182,16 @@ class SimulateKind(BaseKind):
         metrics, outcome = simulate_metrics(spec, setup, traj)
         p = setup.params
         records = normalize(events_records(traj))
-        saved = None
-        # The table is built for the dataset, the figures and an in-memory run (dest None: the
-        # Python API hands it back), not for a metrics-only sweep point.
-        if dest is None or spec.outputs.dataset or spec.outputs.report:
-            import pyarrow.parquet as pq
-
-            from ...outputs.dataset import trajectory_from_table, trajectory_table, write_json
-
-            table = trajectory_table(traj, p)
-            if dest is not None and spec.outputs.dataset:
-                pq.write_table(table, str(dest / "trajectory.parquet"))
-                write_json(dest / "events.json", records)
-            # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
-            saved = SimulateData(trajectory_from_table(table, records), records, table)
+        table = trajectory_table(traj, p)
+        if dest is not None and spec.outputs.dataset:
+            pq.write_table(table, str(dest / "trajectory.parquet"))
+            write_json(dest / "events.json", records)
         if dest is not None and spec.outputs.recording:
             from ...outputs.recording import write_recording
 
             write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
+        # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
+        saved = SimulateData(trajectory_from_table(table, records), records, table)
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
