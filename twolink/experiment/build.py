@@ -6,6 +6,8 @@ This is the only place where spec models are turned into model and controller ob
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -16,13 +18,10 @@ from ..control.stance import RegulatorDesign, StanceRegulator, design_regulator
 from ..control.zero_dynamics import Equilibrium, Orbit, OrbitError, equilibrium, make_orbit
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
-from ..sim.hybrid import SimulationOptions
-from .spec import ExperimentSpec, HopControllerSpec, RegulatorControllerSpec
+from .spec import ExperimentSpec, HopControllerSpec, RegulatorControllerSpec, SimulationSpec
 
-
-#: The simulator's options; the work budget (``max_rhs_evals``, ``max_wall_time``) is passed
-#: on when the simulator has it.
-_OPTION_FIELDS = frozenset(f.name for f in fields(SimulationOptions))
+if TYPE_CHECKING:
+    from ..sim.hybrid import SimulationOptions
 
 
 class BuildError(ValueError):
@@ -44,10 +43,33 @@ class Setup:
     params: RobotParameters
     controller: Controller
     initial_state: np.ndarray
-    options: SimulationOptions
+    simulation: SimulationSpec
     equilibrium: Equilibrium | None = None
     orbit: Orbit | None = None
     design: RegulatorDesign | None = None
+
+    @cached_property
+    def options(self) -> SimulationOptions:
+        """The simulator's options from the spec's ``simulation`` section (`simulation_options`)."""
+        return simulation_options(self.simulation)
+
+
+def simulation_options(s: SimulationSpec) -> SimulationOptions:
+    """``simulation:`` as the simulator's options; the work budget (``max_rhs_evals``,
+    ``max_wall_time``) is passed on when the simulator has it.
+
+    The simulator (scipy, compiled kernels) is imported here, when a run needs it, so that
+    building a spec to check it (``twolink validate``, ``show``) does not load it.
+    """
+    from ..sim.hybrid import SimulationOptions
+
+    names = {f.name for f in fields(SimulationOptions)}
+    budget = {k: getattr(s, k) for k in ("max_rhs_evals", "max_wall_time") if k in names}
+    return SimulationOptions(
+        t_final=s.t_final, rtol=s.rtol, atol=s.atol,
+        max_step=np.inf if s.max_step is None else s.max_step,
+        sample_rate=s.sample_rate, method=s.method, **budget,
+    )
 
 
 def build_orbit(p: RobotParameters, c: RegulatorControllerSpec) -> tuple[Equilibrium, Orbit]:
@@ -118,11 +140,4 @@ def build(spec: ExperimentSpec) -> Setup:
         where = "controller.phi" if spec.initial.equilibrium else "initial"
         what = "the standing equilibrium of this phi puts" if spec.initial.equilibrium else "the start puts"
         raise BuildError(where, f"{what} a mass below the ground (joint {yj:.3g} m, tip {yt:.3g} m)")
-    s = spec.simulation
-    budget = {k: getattr(s, k) for k in ("max_rhs_evals", "max_wall_time") if k in _OPTION_FIELDS}
-    options = SimulationOptions(
-        t_final=s.t_final, rtol=s.rtol, atol=s.atol,
-        max_step=np.inf if s.max_step is None else s.max_step,
-        sample_rate=s.sample_rate, method=s.method, **budget,
-    )
-    return Setup(p, controller, state, options, eq, orbit, design)
+    return Setup(p, controller, state, spec.simulation, eq, orbit, design)

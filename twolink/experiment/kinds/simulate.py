@@ -5,8 +5,8 @@ Data files (by ``outputs.*``): ``trajectory.parquet`` and ``events.json`` (datas
 robot frames over a slide or the hop (Fig. 6 / Fig. 8) and the ground force against time,
 all drawn from the trajectory as saved, which is what ``twolink report`` reads back.
 
-pyarrow, matplotlib and rerun are imported where they are used, so that ``twolink validate``
-(which asks this module what a simulate run can report) does not load them.
+pyarrow, matplotlib, rerun and the simulator are imported where they are used, so that
+``twolink validate`` and ``show`` (which ask this module about a spec) do not load them.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from typing import Any
 from ...model.parameters import RobotParameters
 from ...model.state import Mode
 from ...outputs.report import ReportParts, default_parts
-from ...sim.hybrid import simulate
 from ...sim.trajectory import Trajectory
 from ..build import build
 from ..metrics import COMMON_METRICS, HOP_METRICS, SIMULATION_OUTCOMES, SLIDE_METRICS, TRACKING_METRICS, simulate_metrics
@@ -33,6 +32,14 @@ __all__ = ["KIND", "SimulateKind", "SimulateData", "simulate_figures", "draw_sim
 #: Most robot frames drawn in one frames figure.
 MAX_FRAMES = 150
 _NO_DATASET = "deleted, or the run had outputs.dataset: false"
+
+
+def simulate(*args: Any, **kwargs: Any) -> Trajectory:
+    """`twolink.sim.hybrid.simulate`, imported at the first call: ``twolink validate`` and
+    ``show`` ask this module about a spec without loading the simulator."""
+    from ...sim.hybrid import simulate as run
+
+    return run(*args, **kwargs)
 
 
 @dataclass
