@@ -37,3 +37,12 @@ def test_light_commands_do_not_load_outputs_or_the_simulator(args: list[str]) ->
     assert out.returncode == 0, out.stderr
     loaded = out.stdout.strip().splitlines()[-1].split()
     assert loaded == ["LOADED"], f"twolink {' '.join(args)} loaded {loaded[1:]}"
+
+
+@pytest.mark.parametrize("args", [["--help"], ["run", "--help"]])
+def test_help_does_not_load_the_compiled_kernels_or_scipy(args: list[str]) -> None:
+    probe = PROBE.replace('heavy = (', 'heavy = ("numba", "scipy", ')
+    out = subprocess.run([sys.executable, "-c", probe.format(args=args)], cwd=ROOT, capture_output=True,
+                         text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].split() == ["LOADED"]

@@ -29,7 +29,6 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import make_state
 from . import registry
@@ -728,6 +727,8 @@ class ExperimentSpec(_Spec):
                      f"needs a controller with phi (regulator or hop), not {ctype!r}")
                 )
         if not self.initial.preset:
+            from ..model.kinematics import heights  # compiled kernels: not for 'twolink --help'
+
             foot, joint, tip = heights(self.robot.to_parameters(), self.initial.state())
             for label, h in (("joint (m2)", joint), ("tip (m3)", tip)):
                 if h < -1e-12:
