@@ -70,3 +70,31 @@ def test_batch_marks_a_broken_run_failed(tmp_path: Path, monkeypatch) -> None:
     result = CliRunner().invoke(main, ["batch", str(tmp_path / "specs"), "--out-root", str(tmp_path / "out")])
     assert result.exit_code == 1, result.output
     assert "failed" in result.output and "outcome integration_failed: the integrator could not continue" in result.output
+
+
+RUNAWAY = """\
+name: runaway
+initial: {y: 0.5, theta1: 0.3, theta2: 2.5}
+controller: {type: constant, torque: 1.0e6}
+simulation: {t_final: 2.0, max_rhs_evals: 30000}
+outputs: {recording: false}
+"""
+
+
+def test_a_real_budget_exceeded_run_writes_and_reports_its_partial_trajectory(tmp_path: Path) -> None:
+    """The issue's runaway torque with a small work budget: exit 1, the partial trajectory saved."""
+    import pyarrow.parquet as pq
+
+    spec = tmp_path / "runaway.yaml"
+    spec.write_text(RUNAWAY)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["run", str(spec), "--out", str(out)])
+    assert result.exit_code == 1, result.output
+    assert "runaway: budget_exceeded — work budget exceeded at t = " in result.output
+    summary = json.loads((out / "summary.json").read_text())
+    t = pq.read_table(out / "trajectory.parquet")["t"].to_numpy()
+    assert 0.0 < t[-1] < 2.0 and summary["metrics"]["t_end"] == pytest.approx(t[-1])
+    assert "the partial trajectory (to t = " in summary["outcome_failure"]
+    assert "**This run failed**" in (out / "report.md").read_text()
+    batch = CliRunner().invoke(main, ["batch", str(spec), "--out-root", str(tmp_path / "batch")])
+    assert batch.exit_code == 1 and " failed " in batch.output
