@@ -98,3 +98,16 @@ def test_a_real_budget_exceeded_run_writes_and_reports_its_partial_trajectory(tm
     assert "**This run failed**" in (out / "report.md").read_text()
     batch = CliRunner().invoke(main, ["batch", str(spec), "--out-root", str(tmp_path / "batch")])
     assert batch.exit_code == 1 and " failed " in batch.output
+
+
+def test_library_warnings_are_listed_in_the_report() -> None:
+    """Warnings caught during a run (summary.json's ``warnings``) are one line each in report.md."""
+    from twolink.outputs.report import render_report
+
+    summary = {"name": "drop", "kind": "simulate", "controller": "zero", "outcome": "fell", "metrics": {},
+               "warnings": [{"source": "scipy", "category": "UserWarning",
+                             "message": "At least one element of `rtol` is too small."}]}
+    text = render_report(summary, {"name": "drop", "kind": "simulate", "controller": {"type": "zero"}}, [], [])
+    assert ("Library warnings during the run (1, also in `summary.json`):\n\n"
+            "- scipy: UserWarning: At least one element of `rtol` is too small.\n") in text
+    assert "Library warnings" not in render_report({**summary, "warnings": []}, {"name": "drop"}, [], [])

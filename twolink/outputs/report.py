@@ -558,6 +558,11 @@ def render_report(
     out += [line, ""]
     if summary.get("outcome_failure"):
         out += [f"**This run failed**: {summary['outcome_failure']}.", ""]
+    caught = [w for w in summary.get("warnings") or [] if isinstance(w, Mapping)]
+    if caught:
+        out += [f"Library warnings during the run ({len(caught)}, also in `summary.json`):", ""]
+        out += [f"- {w.get('source')}: {w.get('category')}: {_cell(w.get('message', ''))}" for w in caught]
+        out.append("")
     expectations = summary.get("expectations") or []
     failed = [e for e in expectations if not e.get("passed")]
     if expectations:
