@@ -119,3 +119,21 @@ def test_an_unremovable_replaced_directory_is_reported(tmp_path: Path, caplog) -
         os.chmod(stale / "sub", 0o700)
     assert len(problems) == 1 and "cannot be removed; remove it by hand" in problems[0]
     assert any("cannot be removed" in r.getMessage() for r in caplog.records)
+
+
+def test_a_replaced_directory_that_cannot_be_removed_is_reported(tmp_path: Path, monkeypatch, caplog) -> None:
+    """<out>.old-* left behind when the previous run cannot be deleted: a warning, not silence."""
+    from twolink.experiment import rundir
+
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text("{}")
+    monkeypatch.setattr(rundir.shutil, "rmtree", lambda path, ignore_errors=False: None)  # e.g. EACCES inside
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text("{}")
+    [old] = [p for p in leftovers(out) if ".old-" in p.name]
+    assert any(f"{old}: the replaced run directory cannot be removed; remove it by hand" in r.getMessage()
+               for r in caplog.records if r.levelname == "WARNING")
+    monkeypatch.undo()
+    # Its owner record names this (living) process: a later run leaves it alone, silently.
+    assert clean_stale(out) == [] and old.is_dir() and (old / rundir.OWNER_FILE).is_file()

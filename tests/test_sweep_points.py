@@ -59,3 +59,13 @@ def test_run_point_re_runs_one_point_into_its_own_directory(tmp_path: Path) -> N
     assert summary["overrides"] == ["robot.m1=4.0"]
     assert bad.exit_code == 2 and "--point 2: the sweep has 2 points, 0 to 1" in bad.output
     assert "Traceback" not in bad.output
+
+
+def test_the_sweep_progress_names_points_done_and_time_left(monkeypatch) -> None:
+    from twolink.experiment.kinds import sweep
+
+    clock = iter([100.0, 130.0])
+    monkeypatch.setattr(sweep.time, "monotonic", lambda: next(clock))
+    started = sweep.time.monotonic()
+    assert sweep._time_left(started, 0, 10) == ""
+    assert sweep._time_left(started, 3, 10) == ", ~70 s left"  # 10 s a point, 7 to go

@@ -16,6 +16,7 @@ import copy
 import csv
 import io
 import json
+import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -112,6 +113,14 @@ def _mark_swept(tree: Mapping[str, Any], parameter: str) -> dict[str, Any]:
     return out
 
 
+def _time_left(started: float, done: int, total: int) -> str:
+    """``, ~N s left`` from the mean time of the points done so far ("" before the first)."""
+    if done == 0:
+        return ""
+    left = (time.monotonic() - started) / done * (total - done)
+    return f", ~{left:.0f} s left" if left < 120 else f", ~{left / 60:.0f} min left"
+
+
 def _point_spec(point: ExperimentSpec, full: bool) -> ExperimentSpec:
     """A sweep point as run inside the sweep: no expectations, and (unless ``outputs.points:
     full``) no dataset, recording or report: its spec.yaml and summary.json only."""
@@ -159,6 +168,7 @@ class SweepKind(BaseKind):
     def run(self, spec: ExperimentSpec, dest: Path, ctx: RunContext) -> KindResult:
         points = sweep_points(spec, ctx.spec_path or "<spec>")
         full = spec.outputs.points == "full"
+        started = time.monotonic()
         progress = ctx.progress
         rows = []
         counts: dict[str, int] = {}
@@ -170,8 +180,8 @@ class SweepKind(BaseKind):
             pdir.mkdir(parents=True)
             point = _point_spec(point, full)
             if progress is not None:
-                progress.restart(f"{spec.name} [{i + 1}/{len(points)}] {spec.sweep.parameter}={format_value(value)}",
-                                 point.simulation.t_final)
+                progress.restart(f"{spec.name} [{i + 1}/{len(points)}{_time_left(started, i, len(points))}] "
+                                 f"{spec.sweep.parameter}={format_value(value)}", point.simulation.t_final)
             row: dict[str, Any] = {"index": i, "value": value}
             try:
                 psum = ctx.run_child(point, pdir, [*ctx.overrides, point_override(spec, i)], report=full)
