@@ -69,3 +69,10 @@ def test_the_sweep_progress_names_points_done_and_time_left(monkeypatch) -> None
     started = sweep.time.monotonic()
     assert sweep._time_left(started, 0, 10) == ""
     assert sweep._time_left(started, 3, 10) == ", ~70 s left"  # 10 s a point, 7 to go
+
+
+def test_a_sweeps_one_line_summary_counts_only_outcomes_that_occurred() -> None:
+    from twolink.experiment.runner import key_metrics
+
+    summary = {"kind": "sweep", "metrics": {"n_points": 3, "outcome_counts": {"hopped": 2, "fell": 0, "slid": 1}}}
+    assert key_metrics(summary) == {"n_points": 3, "outcome_counts": {"hopped": 2, "slid": 1}}

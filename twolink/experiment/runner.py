@@ -181,13 +181,15 @@ def outcome_failure(spec: ExperimentSpec, outcome: str, metrics: Mapping[str, An
 
 
 def key_metrics(summary: Mapping[str, Any]) -> dict[str, Any]:
-    """The few metrics worth a one-line summary, as the run's kind chooses them."""
+    """The few metrics worth a one-line summary, as the run's kind chooses them (counts that
+    are zero left out of a mapping such as a sweep's ``outcome_counts``)."""
     m = summary.get("metrics") or {}
     try:
         names = get_kind(summary.get("kind", "simulate")).key_metrics(summary)
     except KeyError:
         names = []
-    return {n: m.get(n) for n in names if n in m}
+    return {n: ({k: v for k, v in m[n].items() if v != 0} if isinstance(m[n], Mapping) else m[n])
+            for n in names if n in m}
 
 
 # --------------------------------------------------------------------------- one run
