@@ -42,14 +42,17 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import root
 
 from ..model.parameters import RobotParameters
-from ..sim.hybrid import SimulationOptions, simulate
 from ..sim.trajectory import Trajectory
 from .hop import HOPS_COMPLETED, HopController
+
+if TYPE_CHECKING:  # the simulator is imported where P is evaluated, not by 'twolink validate'
+    from ..sim.hybrid import SimulationOptions
 
 TWO_PI = 2.0 * math.pi
 #: Names and units of the section coordinates.
@@ -132,6 +135,8 @@ class LandingReturnMap:
             raise CycleFailure("not_a_landing", f"dy = {s[3]:.4g} m/s: the foot must be moving down", s)
         ctrl = self._controller
         ctrl.reset()
+        from ..sim.hybrid import simulate
+
         traj = simulate(self.p, ctrl, section_state(s), self.options)
         self.evaluations += 1
         if traj.outcome == "completed":  # t_final reached: still on its way to the next landing

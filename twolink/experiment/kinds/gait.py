@@ -52,7 +52,6 @@ from ...outputs.report import (
     robot_rows,
     simulation_rows,
 )
-from ...sim.hybrid import simulate
 from ...sim.trajectory import Trajectory
 from ..build import BuildError, build
 from ..metrics import COMMON_METRICS, SIMULATION_OUTCOMES, common_metrics
@@ -160,6 +159,13 @@ def _main_component(V: np.ndarray | None, w: np.ndarray | None, landings: np.nda
     if len(landings) >= 2:
         return int(np.argmax(np.ptp(landings, axis=0) / np.maximum(1.0, np.abs(landings).max(axis=0))))
     return 0
+
+
+def simulate(*args: Any, **kwargs: Any) -> Trajectory:
+    """`twolink.sim.hybrid.simulate`, imported at the first call (not by ``twolink validate``)."""
+    from ...sim.hybrid import simulate as run
+
+    return run(*args, **kwargs)
 
 
 def return_map_analysis(spec: ExperimentSpec, setup: Any, landings: np.ndarray, failed: bool) -> dict[str, Any]:
