@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: b5aa6b4098c7139c1a169982a5894ea7f72839d4244b195a639eb51958cef134
+# resolved twolink spec; spec_hash: 94cfe209395430197a0b951c8048846034105ba9e445fc842ff2d506c9ca88dc
 name: drop
 description: Passive robot (zero torque) dropped from y = 0.3 m at theta1 = 0.81,
   theta2 = 1.02 rad
@@ -31,14 +31,20 @@ simulation:
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: true
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: fell

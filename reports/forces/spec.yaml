@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: c0cb89efa697260c2722dfe8cd94ae1c6cf27a5dac36266c14799f50affb3591
+# resolved twolink spec; spec_hash: eab3c5b0a7fd6d3a80c885d1b118d039af4ef1bc11237f5b6d3caa4d04ad33c0
 name: forces
 description: 'Ground reaction force (Fx, Fy) along a small orbit that leaves the static
   friction cone on one side only and a large orbit that needs Fy < 0 (paper Figure
@@ -42,7 +42,10 @@ simulation:
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis:
   amplitudes: [0.15, 0.35]
   scan:
@@ -50,11 +53,14 @@ analysis:
     max: 0.45
     steps: 89
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: true
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: cone_exit_amplitude
   equals: null

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 818d820955a553fc62a375125df2c6b3614577282ea986af0db63f6cc87d426a
+# resolved twolink spec; spec_hash: 7a8dce9af016d0d09fa2485c54a8996f0556a0cbbd4ea619c98477024eba0d01
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,23 +44,30 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep:
   parameter: controller.orbit.amplitude
   values: [0.4, 0.42, 0.44, 0.46, 0.48, 0.5, 0.51, 0.52, 0.53, 0.54, 0.55, 0.56, 0.58,
     0.6, 0.62]
+return_map: null
+gait_search: null
 outputs:
   recording: false
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome_counts.hopped
   equals: null

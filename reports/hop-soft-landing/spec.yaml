@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 0749f4ec7d9c19cfc4fcc103d4ec19f7cfde0e24ef479a179cf1573e43872b92
+# resolved twolink spec; spec_hash: 2ece31f2bec92c92b4160676351230b2531103d193c0fc5d1c56ff78de7cb938
 name: hop-soft-landing
 description: 'The hop of hop.yaml with a soft recovery after landing (controller.recovery_time
   = 0.1 s): the regulator''s reference leaves the landing state and settles on the
@@ -43,20 +43,27 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.1
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: true
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: hopped

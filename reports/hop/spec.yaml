@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: dc05a5e63618f4657141d52c03692a6772591029ec47e9e2fdce4e63aeb4f413
+# resolved twolink spec; spec_hash: dbaada33876f810f64ded9188f58b93c356b4027353e34965a5b6b101f28f2af
 name: hop
 description: 'Hopping gait (paper Section 3.2): excite from the equilibrium on an
   orbit of amplitude 0.54 rad, take off, rotate theta2 by -2 pi (n = 1) so that theta1
@@ -43,20 +43,27 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: true
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: hopped

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 508eb1cfc8a49642808e63a52b8097ac620e323400b60c754f1d2aed69fa0929
+# resolved twolink spec; spec_hash: 27ab5634d2ebaeba70d0a20c6d818083cbab6527213673b79c7c1625ed0751d2
 name: slide
 description: 'Sliding gait (paper Section 3.1): the stance regulator u = alpha(x)
   + k (x - w(t)) follows an orbit of amplitude 0.15 rad about the equilibrium of phi
@@ -42,14 +42,20 @@ simulation:
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: true
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: slid

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 9bff1fcf1a6e81e6fa147f8e54a3713c868925b35600b96c4b13f9694070ff20
+# resolved twolink spec; spec_hash: 0731e3903afe89606c80240da25e172a42ed3933cef31aa92c7495c997226f40
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,18 +44,25 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: false
-  dataset: true
-  report: true
+  dataset: false
+  report: false
   frame_spacing: 0.08
+  points: metrics
 expect: []

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: e27f0a9363d294a1f0a876edc3fbae4c32a8cce6ad64d40f370ba331c546ae86
+# resolved twolink spec; spec_hash: c1b7ec7f4644f024466ddacc16a8a97168a8d8195a6e44db2a3e4e404823861b
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,18 +44,25 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: false
-  dataset: true
-  report: true
+  dataset: false
+  report: false
   frame_spacing: 0.08
+  points: metrics
 expect: []

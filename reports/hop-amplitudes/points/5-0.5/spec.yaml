@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: aef6cbff0cc5d01bca3a7b62b2843817e9d54b39956fdd8880e827b479409a88
+# resolved twolink spec; spec_hash: bef2292f57e3379dad52c520d4d2d648e35582f4d471f5c04c7ff73148246795
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,18 +44,25 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: false
-  dataset: true
-  report: true
+  dataset: false
+  report: false
   frame_spacing: 0.08
+  points: metrics
 expect: []

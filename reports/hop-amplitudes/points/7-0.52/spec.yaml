@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: e3900792b9fecbd16e846583bc451e80013284f4af2ea7f5dc4c7f6ba50d2093
+# resolved twolink spec; spec_hash: 71f03b9297c7f375a78f10ba7557de9661293f6c4cc4e495e5090e74bb601c12
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,18 +44,25 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: false
-  dataset: true
-  report: true
+  dataset: false
+  report: false
   frame_spacing: 0.08
+  points: metrics
 expect: []

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 8f417e5eef70f1c487db376b74c140745435b799f0f7613d4484fee9a98032ae
+# resolved twolink spec; spec_hash: f3a82f5391d0a536815480a354f652d3eb38c292e23989f0880d0041059b2312
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -44,18 +44,25 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  gait: null
 simulation:
   t_final: 4.0
   rtol: 1.0e-09
   atol: 1.0e-10
   max_step: 0.01
   sample_rate: 200.0
-  method: RK45
+  method: compiled
+  max_samples: 100000
+  max_rhs_evals: 2000000
+  max_wall_time: null
 analysis: null
 sweep: null
+return_map: null
+gait_search: null
 outputs:
   recording: false
-  dataset: true
-  report: true
+  dataset: false
+  report: false
   frame_spacing: 0.08
+  points: metrics
 expect: []
