@@ -382,7 +382,10 @@ def provenance(wall_time: float | None = None, started: datetime | None = None) 
     commit = _git("rev-parse", "HEAD") or None
     dirty = None
     if commit:
-        status = _git("status", "--porcelain", "--untracked-files=no")
+        # The code's state, not the outputs': regenerating the committed reports/ (or a run
+        # into runs/) must not mark the runs after the first as made from a dirty checkout.
+        status = _git("status", "--porcelain", "--untracked-files=no", "--", ":/",
+                      ":(exclude,top)reports", ":(exclude,top)runs")
         dirty = None if status is None else bool(status)
     packages = {}
     for name in PROVENANCE_PACKAGES:
