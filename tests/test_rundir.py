@@ -40,3 +40,32 @@ def test_read_run_file_names_the_file(tmp_path: Path) -> None:
     (tmp_path / "summary.json").write_text("{")
     with pytest.raises(RunDirError, match=r"summary\.json: cannot be read: ValueError: bad"):
         read_run_file(tmp_path, "summary.json", lambda p: (_ for _ in ()).throw(ValueError("bad")))
+
+
+def test_provenance_dirty_flag_ignores_the_output_directories(tmp_path: Path, monkeypatch) -> None:
+    """Regenerating reports/ (or writing runs/) must not make later runs look made from a dirty checkout."""
+    import shutil
+    import subprocess
+
+    from twolink.experiment import rundir
+
+    if shutil.which("git") is None:
+        pytest.skip("git not installed")
+
+    def git(*args: str) -> None:
+        subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *args], cwd=tmp_path, check=True,
+                       capture_output=True)
+
+    for name in ("pkg/code.py", "reports/hop/summary.json", "runs/hop/summary.json"):
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("1\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "init")
+    monkeypatch.setattr(rundir, "__file__", str(tmp_path / "pkg" / "code.py"))
+    assert rundir.provenance()["git_dirty"] is False
+    (tmp_path / "reports" / "hop" / "summary.json").write_text("2\n")
+    (tmp_path / "runs" / "hop" / "summary.json").write_text("2\n")
+    assert rundir.provenance()["git_dirty"] is False
+    (tmp_path / "pkg" / "code.py").write_text("2\n")
+    assert rundir.provenance()["git_dirty"] is True
