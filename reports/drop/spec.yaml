@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 94cfe209395430197a0b951c8048846034105ba9e445fc842ff2d506c9ca88dc
+# resolved twolink spec; spec_hash: b41bb49dabe1a732b4f5bfb6e047463c7696a7e21f7337e269a2109884de3ff8
 name: drop
 description: Passive robot (zero torque) dropped from y = 0.3 m at theta1 = 0.81,
   theta2 = 1.02 rad
@@ -39,6 +39,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: eab3c5b0a7fd6d3a80c885d1b118d039af4ef1bc11237f5b6d3caa4d04ad33c0
+# resolved twolink spec; spec_hash: d77f673766bf5e66cf8212fc1c1f8fd71640698cf096aeeadcf4c90860f3e9c8
 name: forces
 description: 'Ground reaction force (Fx, Fy) along a small orbit that leaves the static
   friction cone on one side only and a large orbit that needs Fy < 0 (paper Figure
@@ -55,6 +55,7 @@ analysis:
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true

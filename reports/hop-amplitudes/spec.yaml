@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 7a8dce9af016d0d09fa2485c54a8996f0556a0cbbd4ea619c98477024eba0d01
+# resolved twolink spec; spec_hash: a18623258c27cdab482542eedcce187f76e1f87deed2153aac7f8ae2a7e1752b
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -62,6 +62,7 @@ sweep:
     0.6, 0.62]
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: true

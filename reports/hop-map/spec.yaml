@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: e21632eeb1265c7713744bb414d4e44ab6eac19623b8c7f50b047c46aac2e66f
+# resolved twolink spec; spec_hash: 9687407ba545ee0c1351aa318318ca1394e5e076816a4ced47245e28d418c265
 name: hop-map
 description: 'Where the hop of hop.yaml hops, and why not elsewhere: the hop experiment
   over orbit amplitude 0.44-0.66 rad x phase 1.9-3.9 rad, each point''s outcome and
@@ -74,6 +74,7 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: hop_count
   equals: null

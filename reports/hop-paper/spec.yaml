@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 0d60c8bf32792f50007c7ebe43a9829c3856f982d1d9580f551d7b01182ac7a7
+# resolved twolink spec; spec_hash: 5fda7808384cbbb408a8fb6ed619b8c3f1dfb4e9202c3539fd6f8f29d617d09d
 name: hop-paper
 description: 'The hop most like the paper''s Section 3.2 (from the gait map): orbit
   amplitude 0.58 rad at phase 2.55 rad; it advances about 0.40 m with the foot passing
@@ -64,6 +64,7 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: hopped

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 2ece31f2bec92c92b4160676351230b2531103d193c0fc5d1c56ff78de7cb938
+# resolved twolink spec; spec_hash: 4a430fdf5e5dfce5046055b24a9993263d9752a28c4cd93dd3ac769b368b1e69
 name: hop-soft-landing
 description: 'The hop of hop.yaml with a soft recovery after landing (controller.recovery_time
   = 0.1 s): the regulator''s reference leaves the landing state and settles on the
@@ -58,6 +58,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: dbaada33876f810f64ded9188f58b93c356b4027353e34965a5b6b101f28f2af
+# resolved twolink spec; spec_hash: 228c0c80faf4cc8b710f4e17c95ee2133d67b8b4bb421c9f68c64a12dab5fe2e
 name: hop
 description: 'Hopping gait (paper Section 3.2): excite from the equilibrium on an
   orbit of amplitude 0.54 rad, take off, rotate theta2 by -2 pi (n = 1) so that theta1
@@ -58,6 +58,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 27ab5634d2ebaeba70d0a20c6d818083cbab6527213673b79c7c1625ed0751d2
+# resolved twolink spec; spec_hash: e1b7e811f2b6ac77ca3e93040382c6eacc6df1ca8d024a7955f7f63a53bc7e90
 name: slide
 description: 'Sliding gait (paper Section 3.1): the stance regulator u = alpha(x)
   + k (x - w(t)) follows an orbit of amplitude 0.15 rad about the equilibrium of phi
@@ -50,6 +50,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: true
   dataset: true

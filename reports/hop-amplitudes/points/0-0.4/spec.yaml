@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 0731e3903afe89606c80240da25e172a42ed3933cef31aa92c7495c997226f40
+# resolved twolink spec; spec_hash: 47a0d9a965c6666bcca8642ffdae0115dc3fa2e89d7fc9b9f2ecef7942ff58b2
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

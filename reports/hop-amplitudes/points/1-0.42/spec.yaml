@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 582e6599b47e7c6d1bd8d3bf89a0a9aa0ed1bee4c620b4f8ae92bc8c1c6d3555
+# resolved twolink spec; spec_hash: aae3d8de6911935155a39431824994e12526a1908af2432712b984043b55ceb9
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 79c6e1b90a4565617ab1931b8511f4fc0b24293f3126f2b028674499d9bb31c1
+# resolved twolink spec; spec_hash: f36370e8828d3179b9d92984224681d01bd516dafdb333222943e5d33d724f02
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 8d1139a112042cc3fda963a8e700ef5c19d1a29a03c136e8ae748482268ce85b
+# resolved twolink spec; spec_hash: 1f77f5f2eb6c24543089ac866e787f9a0b517f642f43881a447a322cc612905f
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: c1b7ec7f4644f024466ddacc16a8a97168a8d8195a6e44db2a3e4e404823861b
+# resolved twolink spec; spec_hash: fb31cb8c468fd58577b6e78412a7ab8b63397a15ef6d09b0b098a57b9e3e96fd
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: da16a15edbb8d7a54a7d4272a0c41a1d67c080744f3f484747b18dbbb293fea4
+# resolved twolink spec; spec_hash: 05ec7faf517c0ecf1a561c25d4832052c2520d1b36dce71ce2aec4c25aeecd2e
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: a7d2d4b226ec4ff1ee07afe70f45f9b6f7faf07139ce42dbbd614d766283e8e0
+# resolved twolink spec; spec_hash: afa7a11561d805df179c3ea06767e32124b3161dacca36186279825631d16457
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

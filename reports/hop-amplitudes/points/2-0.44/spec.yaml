@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 119c3702297bfc451514a1ccfc1086f210cfdbfdae987104b7633954aa693764
+# resolved twolink spec; spec_hash: fd338021305e290432ed45b0ea3022d0c2943b48dc94e7ebf718add409a9b6fb
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: d96bbad0d823af1a0ccd916d0d93167fe5299b702533efee9bd32ef099c2c5c7
+# resolved twolink spec; spec_hash: 646bb8eb0217795994f7fd0fc49855d815f0160d58c881307c8d1fc4c49af309
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

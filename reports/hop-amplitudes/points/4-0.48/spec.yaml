@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: d95a6bcaf611b9dece75977b799f50ff39a9e04794b07a10448c7c31d74c677b
+# resolved twolink spec; spec_hash: f0e0292ea32f8edbeb72ee6755cc2d9d0b327a2f6c8bf5366a6114f0bfcf15b3
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

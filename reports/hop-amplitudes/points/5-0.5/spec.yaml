@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: bef2292f57e3379dad52c520d4d2d648e35582f4d471f5c04c7ff73148246795
+# resolved twolink spec; spec_hash: df0e5376815d285cba6d82551c12c833ddcac7d0f207822ce1fd13205ca6cad8
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

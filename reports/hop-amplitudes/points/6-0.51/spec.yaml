@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 0a6beaeb98ef0412fa82a5c2ab99f804360226bddb3b34912f3d0272c216b086
+# resolved twolink spec; spec_hash: 8956306c8c94ffc4c9f17407887df587099073dea8b19cd6a41c91e767a17093
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 71f03b9297c7f375a78f10ba7557de9661293f6c4cc4e495e5090e74bb601c12
+# resolved twolink spec; spec_hash: 4271638e6868723f04a3918a5752424e7eeef3e0cf0a14aee9a3b8fceca0cf42
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

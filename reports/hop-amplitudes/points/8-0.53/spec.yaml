@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 1147c18d2f92402c512872aa57893a6469161e09c6b0d3f291271720f896ea3f
+# resolved twolink spec; spec_hash: 7c0ceb0146e760e0fad8aec24dbdd6c33bb4a93a82d89d5fa05bd26fc30a856b
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false

@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: f3a82f5391d0a536815480a354f652d3eb38c292e23989f0880d0041059b2312
+# resolved twolink spec; spec_hash: 9e0f3a0277b792bde769c65ad856064093ef7b53c0f4e39a6fde192e4b5db060
 name: hop-amplitudes
 description: 'The hop experiment (hop.yaml) repeated over orbit amplitudes 0.40-0.62
   rad at phase 2.7 rad: small orbits only slide, a window of amplitudes hops, and
@@ -59,6 +59,7 @@ analysis: null
 sweep: null
 return_map: null
 gait_search: null
+grid: null
 outputs:
   recording: false
   dataset: false
