@@ -1,6 +1,7 @@
 """Every command and example the README prints succeeds as printed (issue 8, item 8).
 
-The README's ``sh`` code blocks are parsed for ``twolink ...`` commands (also inside the two
+The README's ``sh`` code blocks are parsed for ``twolink ...`` commands (a recipe that needs
+something the README cannot provide, such as a Dask cluster, goes in a ``text`` block) (also inside the two
 ``... && .venv/bin/twolink ...`` lines); each runs, in README order, through click's runner in
 a temporary copy of the repository's ``experiments/`` and ``reports/``, and must exit 0. Then
 the ``python`` examples run there, and the ``yaml`` spec example validates. The committed
