@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 0f361f69f71472faccd57275903155ba45676234310547a33bc9a1f813456d50
+# resolved twolink spec; spec_hash: 3c057b892532024fcf97b0b0d99b2fa5bf3276ee92813b17ba6aead92f48d790
 name: gait-continuous
 description: 'Continuous hopping gait at the paper''s parameters (no rest between
   hops; the regulator rejoins the orbit at phase 4.2 rad at each landing): how far
@@ -86,6 +86,7 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: hops_completed
   equals: null

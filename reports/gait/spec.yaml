@@ -1,4 +1,4 @@
-# resolved twolink spec; spec_hash: 5f7931560f5025f0169c4cc15c18b78895c2c26a4710fcdec21018c9ba80e880
+# resolved twolink spec; spec_hash: a916675fda17521c747ec1ecafebd8e9d2658f00ba0fcba8badb2c89c027de79
 name: gait
 description: 'Hopping gait of eight hops (paper Section 3.2, repeated): excite from
   the equilibrium on the orbit of amplitude 0.54 rad, hop with one leg turn (n = 1),
@@ -81,6 +81,7 @@ outputs:
   dataset: true
   report: true
   frame_spacing: 0.08
+  points: metrics
 expect:
 - metric: outcome
   equals: completed
