@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -69,3 +71,31 @@ def test_provenance_dirty_flag_ignores_the_output_directories(tmp_path: Path, mo
     assert rundir.provenance()["git_dirty"] is False
     (tmp_path / "pkg" / "code.py").write_text("2\n")
     assert rundir.provenance()["git_dirty"] is True
+
+
+@pytest.mark.skipif(os.name != "posix", reason="signals")
+def test_an_interrupt_inside_a_c_callback_prints_no_traceback_and_is_raised_at_the_checkpoint(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """numba's compiler calls back into Python through ctypes; a SIGTERM there must not print
+    "Exception ignored ... Traceback" (seen in CI on a first compile), and still interrupts."""
+    import ctypes
+    import signal
+
+    from twolink.experiment.rundir import raise_if_interrupted, signals_as_interrupt
+
+    printed: list = []  # what the interpreter's hook would print as "Exception ignored ... Traceback"
+    monkeypatch.setattr(sys, "unraisablehook", printed.append)
+
+    @ctypes.CFUNCTYPE(None)
+    def callback() -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):  # the handler runs between these bytecodes and raises here
+            pass
+
+    with pytest.raises(KeyboardInterrupt, match="interrupted"):
+        with signals_as_interrupt():
+            callback()  # the KeyboardInterrupt dies in the callback (unraisable)
+            raise_if_interrupted()
+    assert printed == []
+    assert sys.unraisablehook == printed.append  # restored

@@ -71,7 +71,9 @@ def test_captures_nest_and_keep_the_filters_in_force() -> None:
 def test_warning_source() -> None:
     assert warning_source("/x/lib/python3.11/site-packages/scipy/integrate/_ivp/ivp.py") == "scipy"
     assert warning_source("/x/lib/python3.11/site-packages/yaml.py") == "yaml"
-    assert warning_source("/work/twolink/sim/hybrid.py") == "twolink"
+    import twolink.sim.hybrid
+
+    assert warning_source(twolink.sim.hybrid.__file__) == "twolink"  # a file of the installed package
 
 
 def test_a_library_warning_during_a_run_is_one_line_and_recorded(tmp_path: Path, warning_in_the_simulation) -> None:
@@ -120,3 +122,12 @@ def test_sweep_points_record_their_own_warnings_and_the_sweep_all(tmp_path: Path
     per_point = [json.loads((p / "summary.json").read_text())["warnings"] for p in points]
     assert per_point[0] == [] and [w["source"] for w in per_point[1]] == ["scipy"]
     assert json.loads((out / "summary.json").read_text())["warnings"] == per_point[1]
+
+
+def test_a_file_outside_the_package_is_not_twolink_even_under_a_directory_named_twolink() -> None:
+    # CI clones the project into .../twolink/, so its tests live under a directory of that name.
+    import twolink.experiment.warnings_capture as wc
+
+    assert warning_source("/tmp/x/twolink/tests/test_warnings_capture.py") == "test_warnings_capture"
+    assert warning_source(wc.__file__) == "twolink"
+    assert warning_source("/v/lib/python3.11/site-packages/scipy/integrate/_ivp/common.py") == "scipy"

@@ -33,6 +33,7 @@ import socket
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 import threading
 import uuid
@@ -260,7 +261,8 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
     The staging directory is then removed on any of them, and an interrupt that some
     library swallowed (matplotlib and weakref callbacks ignore exceptions) is still noticed
     at the next `raise_if_interrupted` checkpoint and before the result is moved into
-    place. A second signal does not interrupt the clean-up of the first. A signal the
+    place; one raised inside a C callback (numba compiling, ctypes) is not printed as an
+    "Exception ignored" traceback. A second signal does not interrupt the clean-up of the first. A signal the
     process ignores (``nohup``, background jobs) stays ignored. Only in the main thread.
     The interrupt's message is the signal's name, so callers can exit with 128 + its number.
     """
@@ -271,10 +273,17 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
         _INTERRUPT["hit"] = True
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
+    def unraisable(info: Any) -> None:
+        if _INTERRUPT["hit"] and info.exc_type is not None and issubclass(info.exc_type, KeyboardInterrupt):
+            return  # our interrupt, raised inside a C callback (numba's compiler); re-raised at a checkpoint
+        previous_hook(info)
+
     previous = {}
     if _INTERRUPT["depth"] == 0:
         _INTERRUPT["hit"] = False
     _INTERRUPT["depth"] += 1
+    previous_hook = sys.unraisablehook
+    sys.unraisablehook = unraisable
     if threading.current_thread() is threading.main_thread():
         for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
             if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
@@ -283,6 +292,7 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
         yield lambda: _INTERRUPT["hit"]
     finally:
         _INTERRUPT["depth"] -= 1
+        sys.unraisablehook = previous_hook
         for sig, old in previous.items():
             if old is not None:  # None: installed outside Python, cannot be restored from here
                 signal.signal(sig, old)

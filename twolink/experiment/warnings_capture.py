@@ -49,15 +49,21 @@ class CaughtWarning:
         return {"source": self.source, "category": self.category, "message": self.message}
 
 
+#: The twolink package's directory (a warning issued from a file inside it is twolink's).
+_PACKAGE = Path(__file__).resolve().parent.parent
+
+
 def warning_source(filename: str) -> str:
     """The package a warning came from, judged by the file that issued it."""
     parts = Path(filename).parts
     for marker in ("site-packages", "dist-packages"):
         if marker in parts and parts.index(marker) + 1 < len(parts):
             return Path(parts[parts.index(marker) + 1]).stem
-    if "twolink" in parts:
+    try:
+        Path(filename).resolve().relative_to(_PACKAGE)
         return "twolink"
-    return Path(filename).stem or "python"
+    except (OSError, ValueError):
+        return Path(filename).stem or "python"
 
 
 class WarningLog:
