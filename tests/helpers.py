@@ -29,6 +29,21 @@ outputs: {recording: false}
 """
 
 
+DROP_SPEC = """\
+name: drop
+initial: {y: 0.3, theta1: 0.81, theta2: 1.02}
+controller: {type: zero}
+simulation: {t_final: 0.3}
+outputs: {recording: false}
+"""
+
+#: The drop with an expectation that holds (it falls at t = 0.3986 s).
+DROP_SPEC_EXPECTING = DROP_SPEC + """\
+expect:
+  - {metric: t_end, min: 0.29}
+"""
+
+
 def point_kinematics(p: RobotParameters, s: np.ndarray):
     """Positions and velocities of foot, joint and tip (model-notes convention), written out by hand."""
     x, y, t1, t2, dx, dy, w1, w2 = s

@@ -10,17 +10,12 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from helpers import DROP_SPEC
 from twolink.cli import main
 from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.sim.hybrid import simulate as real_simulate
 
-DROP = """\
-name: drop
-initial: {y: 0.3, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.3}
-outputs: {recording: false}
-"""
+DROP = DROP_SPEC
 
 
 def _broken(outcome: str):

@@ -9,17 +9,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from helpers import DROP_SPEC_EXPECTING
 from twolink.cli import main
 
-DROP = """\
-name: drop
-initial: {y: 0.3, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.3}
-outputs: {recording: false}
-expect:
-  - {metric: t_end, min: 0.29}
-"""
+DROP = DROP_SPEC_EXPECTING
 
 
 @pytest.fixture(scope="module")
