@@ -252,8 +252,9 @@ def open_run(run_dir: str | os.PathLike[str]) -> Result:
     Raises
     ------
     RunDirError
-        The directory is not a twolink run, or a file the run's kind needs is missing or
-        damaged (the message names it).
+        The directory is not a twolink run, a file the run's kind needs is missing or
+        damaged, or ``summary.json`` disagrees with ``spec.yaml`` (the message names the file
+        and key). The same checks as ``twolink report`` (`twolink.experiment.runner.load_run`).
 
     Examples
     --------
@@ -265,35 +266,10 @@ def open_run(run_dir: str | os.PathLike[str]) -> Result:
     >>> same, back.events == ran.events
     (True, True)
     """
-    import yaml
+    from .experiment.runner import load_run
 
-    from .experiment.registry import get_kind
-    from .experiment.rundir import SPEC_FILE, SUMMARY_FILE, read_run_file
-    from .outputs.dataset import read_json
-
-    run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise RunDirError(f"{run_dir}: no such run directory")
-    summary = read_run_file(run_dir, SUMMARY_FILE, read_json, "not a twolink run directory")
-    spec_dict = read_run_file(run_dir, SPEC_FILE, lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
-                              "not a twolink run directory")
-    if not isinstance(summary, dict) or not isinstance(spec_dict, dict):
-        raise RunDirError(f"{run_dir}: summary.json or spec.yaml is not a mapping")
-    kind_name = summary.get("kind", spec_dict.get("kind"))
-    try:
-        kind = get_kind(kind_name)
-    except (KeyError, TypeError):
-        raise RunDirError(f"{run_dir}: unknown kind {kind_name!r} in summary.json") from None
-    try:
-        data = kind.load(run_dir, spec_dict, summary)
-    except RunDirError:
-        if (spec_dict.get("outputs") or {}).get("dataset", True):
-            raise
-        data = None  # a run saved without its dataset (outputs.dataset: false): outcome and metrics only
-    except (KeyError, TypeError, ValueError) as err:
-        raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
-    events = list(kind.report_events(data)) if data is not None else []
-    return Result(summary, events, data, spec_dict, run_dir)
+    saved = load_run(run_dir, allow_no_dataset=True)
+    return Result(saved.summary, saved.events, saved.data, saved.spec_dict, saved.run_dir)
 
 
 class Result:

@@ -74,6 +74,8 @@ __all__ = [
     "execute",
     "execute_result",
     "rerender_report",
+    "load_run",
+    "SavedRun",
     "key_metrics",
     "metric_value",
     "outcome_failure",
@@ -415,8 +417,9 @@ def _same(a: Any, b: Any) -> bool:
 def _check_agreement(run_dir: Path, spec: ExperimentSpec, summary: Mapping[str, Any], kind: Kind) -> None:
     """Refuse a run directory whose ``summary.json`` disagrees with its ``spec.yaml``.
 
-    Checks the name, kind, controller, robot, spec_hash, that the outcome is one the kind
-    can end with, and the expectations recomputed from the saved metrics.
+    Checks the name, kind, controller, robot (the same keys and values), spec_hash, that the
+    outcome is one the kind can end with, the message, overrides and expectations (recomputed
+    from the saved metrics), and the outcome failure.
     """
     where = f"{run_dir / SUMMARY_FILE}"
 
@@ -428,30 +431,121 @@ def _check_agreement(run_dir: Path, spec: ExperimentSpec, summary: Mapping[str, 
         raise RunDirError(f"{where}: not a JSON object")
     robot = summary.get("robot")
     if not isinstance(robot, Mapping):
-        raise RunDirError(f"{where}: robot: missing")
+        raise RunDirError(f"{where}: robot: " + ("missing" if robot is None else "not a JSON object"))
     for key, expected in (("name", spec.name), ("kind", spec.kind), ("controller", spec.controller.type)):
         if summary.get(key) != expected:
             raise disagree(key, summary.get(key), expected)
-    for key, expected in spec.robot.to_parameters().as_dict().items():
+    parameters = spec.robot.to_parameters().as_dict()
+    for key, expected in parameters.items():
+        if key not in robot:
+            raise RunDirError(f"{where}: robot.{key}: missing")
         if not _same(robot.get(key), expected):
             raise disagree(f"robot.{key}", robot.get(key), expected)
+    extra = sorted(str(k) for k in robot if k not in parameters)
+    if extra:
+        raise RunDirError(f"{where}: robot.{extra[0]}: not a robot parameter (the parameters are "
+                          f"{', '.join(parameters)})")
     if summary.get("spec_hash") != spec.spec_hash():
         raise disagree("spec_hash", summary.get("spec_hash"), spec.spec_hash())
     outcome = summary.get("outcome")
     if not isinstance(outcome, str) or outcome not in kind.outcomes:
         raise RunDirError(f"{where}: outcome {outcome!r} is not an outcome of a {spec.kind} run")
+    if not isinstance(summary.get("message", ""), str):
+        raise RunDirError(f"{where}: message: not a string")
     metrics = summary.get("metrics")
     if not isinstance(metrics, Mapping):
-        raise RunDirError(f"{where}: metrics: missing")
+        raise RunDirError(f"{where}: metrics: " + ("missing" if metrics is None else "not a JSON object"))
+    overrides = summary.get("overrides", [])
+    if not isinstance(overrides, list) or not all(isinstance(o, str) for o in overrides):
+        raise RunDirError(f"{where}: overrides: not a list of strings")
+    if summary.get("expectations_enforced", True) is not (not overrides):
+        raise RunDirError(f"{where}: expectations_enforced does not follow from the overrides "
+                          "(a run with overrides does not enforce the spec's expectations)")
     saved = summary.get("expectations") or []
     recomputed = _check_expectations(spec, normalize(metrics), outcome)
-    if len(saved) != len(recomputed) or any(
+    if not isinstance(saved, list) or len(saved) != len(recomputed) or any(
             not isinstance(s, Mapping) or s.get("metric") != r["metric"] or s.get("passed") != r["passed"]
+            or s.get("message") != r["message"]
             for s, r in zip(saved, recomputed)):
         raise RunDirError(f"{where}: expectations do not follow from {SPEC_FILE}'s expect and the saved "
                           "metrics; the run directory's files disagree (re-run the spec)")
     if summary.get("outcome_failure") != outcome_failure(spec, outcome, normalize(metrics)):
         raise RunDirError(f"{where}: outcome_failure does not follow from the outcome and {SPEC_FILE}")
+
+
+@dataclass
+class SavedRun:
+    """A saved run directory as `load_run` read and checked it.
+
+    Attributes
+    ----------
+    run_dir : Path
+    summary : dict
+        ``summary.json`` (agrees with ``spec.yaml``: see `load_run`).
+    spec : ExperimentSpec
+        ``spec.yaml`` validated by the spec loader.
+    spec_dict : dict
+        ``spec.yaml`` as saved (what the kind's figures and report read).
+    kind : Kind
+        The run's kind.
+    data : object or None
+        What `Kind.load` read back (`KindResult.data`); None only for a run saved
+        without its dataset when `load_run` was asked to allow that.
+    """
+
+    run_dir: Path
+    summary: dict[str, Any]
+    spec: ExperimentSpec
+    spec_dict: dict[str, Any]
+    kind: Kind
+    data: Any
+
+    @property
+    def events(self) -> list[dict[str, Any]]:
+        """The run's event records (empty without data, or for kinds without events)."""
+        return [] if self.data is None else list(self.kind.report_events(self.data))
+
+
+def load_run(run_dir: str | os.PathLike[str], *, allow_no_dataset: bool = False) -> SavedRun:
+    """Read and check a saved run directory: the one loader of ``twolink report`` and `twolink.open_run`.
+
+    Trusts nothing it reads: ``spec.yaml`` is validated by the spec loader; a
+    ``summary.json`` that is not an object, or disagrees with the spec (name, kind,
+    controller, robot, spec_hash, outcome, overrides, expectations), is refused; the kind's
+    data files are read by `Kind.load`, which checks them.
+
+    Parameters
+    ----------
+    run_dir : path
+        The run directory.
+    allow_no_dataset : bool
+        A run saved with ``outputs.dataset: false`` whose kind cannot load without its dataset
+        gives ``data`` None instead of an error.
+
+    Raises
+    ------
+    RunDirError
+        A needed file is missing, damaged, invalid, or disagrees with another; the message
+        names the file (and the key).
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise RunDirError(f"{run_dir}: no such run directory")
+    summary = read_run_file(run_dir, SUMMARY_FILE, read_json, "not a twolink run directory")
+    spec = _saved_spec(run_dir)
+    spec_dict = read_run_file(run_dir, SPEC_FILE, lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
+                              "not a twolink run directory")
+    kind = get_kind(spec.kind)
+    _check_agreement(run_dir, spec, summary, kind)
+    try:
+        data = kind.load(run_dir, spec_dict, summary)
+    except RunDirError:
+        if not (allow_no_dataset and not spec.outputs.dataset):
+            raise
+        data = None
+    except (KeyError, TypeError, ValueError) as err:
+        raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
+    return SavedRun(run_dir, summary, spec, spec_dict, kind, data)
 
 
 def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
@@ -461,8 +555,8 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     ``trajectory.parquet`` and ``events.json``, ``forces.parquet``, ``sweep.json``); child
     runs (a sweep's points) are re-rendered too.
 
-    Trusts nothing it reads: ``spec.yaml`` is validated by the spec loader, and a
-    ``summary.json`` that disagrees with it (name, kind, controller, robot, spec_hash,
+    Trusts nothing it reads (`load_run`): ``spec.yaml`` is validated by the spec loader, and
+    a ``summary.json`` that disagrees with it (name, kind, controller, robot, spec_hash,
     outcome, expectations) is refused.
 
     Raises
@@ -470,19 +564,13 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     RunDirError
         A needed file is missing, damaged, invalid, or disagrees with another (the message names it).
     """
-    run_dir = Path(run_dir)
-    summary = read_run_file(run_dir, SUMMARY_FILE, read_json, "not a twolink run directory")
-    spec = _saved_spec(run_dir)
-    spec_dict = read_run_file(run_dir, SPEC_FILE, lambda f: yaml.safe_load(f.read_text(encoding="utf-8")),
-                              "not a twolink run directory")
-    kind = get_kind(spec.kind)
-    _check_agreement(run_dir, spec, summary, kind)
+    saved = load_run(run_dir)
+    run_dir, kind, data = saved.run_dir, saved.kind, saved.data
     try:
-        data = kind.load(run_dir, spec_dict, summary)
         for child in kind.child_runs(run_dir, data):
             if (child / REPORT_FILE).is_file():  # e.g. a sweep's points only with outputs.points: full
                 rerender_report(child)
-        _write_report(kind, run_dir, data, summary, spec_dict)
+        _write_report(kind, run_dir, data, saved.summary, saved.spec_dict)
     except (KeyError, TypeError, ValueError) as err:
         if isinstance(err, RunDirError):
             raise

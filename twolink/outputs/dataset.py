@@ -162,6 +162,61 @@ def read_trajectory(path: PathLike, *, as_arrays: bool = False) -> pa.Table | di
     return table_arrays(table) if as_arrays else table
 
 
+def check_trajectory_table(table: pa.Table) -> pa.Table:
+    """``table`` if it has the columns of `COLUMNS` with their types, each mode a `Mode`, and
+    the reference columns all or none; else `ValueError` naming the column.
+
+    For a ``trajectory.parquet`` read back from disk (`read_trajectory` reads any parquet file).
+    """
+    names = set(table.column_names)
+    for name in COLUMNS:
+        if name not in names:
+            raise ValueError(f"column {name}: missing")
+        want = pa.string() if name == "mode" else pa.float64()
+        if table.schema.field(name).type != want:
+            raise ValueError(f"column {name}: {table.schema.field(name).type}, not {want}")
+    refs = [name for name in REFERENCE_COLUMNS if name in names]
+    if refs and len(refs) != len(REFERENCE_COLUMNS):
+        missing = next(name for name in REFERENCE_COLUMNS if name not in names)
+        raise ValueError(f"column {missing}: missing (the reference columns come all together)")
+    for name in refs:
+        if table.schema.field(name).type != pa.float64():
+            raise ValueError(f"column {name}: {table.schema.field(name).type}, not {pa.float64()}")
+    modes = set(table.column("mode").to_pylist())
+    bad = sorted(str(m) for m in modes - {m.value for m in Mode})
+    if bad:
+        raise ValueError(f"column mode: {bad[0]!r} is not a contact mode (stance, slide, flight)")
+    return table
+
+
+def _is_number(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_event_records(records: Any) -> list[dict[str, Any]]:
+    """``records`` if they are `events_records` as ``events.json`` holds them, else `ValueError`
+    naming the record and key (``[3].state: ...``)."""
+    if not isinstance(records, list):
+        raise ValueError("not a JSON list of event records")
+    modes = {m.value for m in Mode}
+    for i, r in enumerate(records):
+        if not isinstance(r, dict):
+            raise ValueError(f"[{i}]: not an event record (a JSON object)")
+        if not _is_number(r.get("t")):
+            raise ValueError(f"[{i}].t: " + ("missing" if "t" not in r else "not a number"))
+        if not isinstance(r.get("kind"), str):
+            raise ValueError(f"[{i}].kind: " + ("missing" if "kind" not in r else "not a string"))
+        for key in ("mode_before", "mode_after"):
+            if r.get(key) is not None and r[key] not in modes:
+                raise ValueError(f"[{i}].{key}: {r[key]!r} is not a contact mode (stance, slide, flight) or null")
+        state = r.get("state")
+        if not isinstance(state, list) or len(state) != 8 or not all(v is None or _is_number(v) for v in state):
+            raise ValueError(f"[{i}].state: not a list of 8 numbers (x, y, theta1, theta2, dx, dy, dtheta1, dtheta2)")
+        if r.get("detail") is not None and not isinstance(r["detail"], dict):
+            raise ValueError(f"[{i}].detail: not a JSON object")
+    return records
+
+
 def table_arrays(table: pa.Table) -> dict[str, np.ndarray]:
     """Columns of ``table`` as numpy arrays, in column order."""
     out: dict[str, np.ndarray] = {}
@@ -315,6 +370,8 @@ __all__ = [
     "trajectory_table",
     "write_trajectory",
     "read_trajectory",
+    "check_trajectory_table",
+    "check_event_records",
     "table_arrays",
     "column_units",
     "table_parameters",

@@ -403,10 +403,12 @@ class GaitKind(BaseKind):
         return KindResult(outcome, message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> GaitData:
-        from ...outputs.dataset import read_json, read_trajectory, trajectory_from_table
+        from ...outputs.dataset import (check_event_records, check_trajectory_table, read_json, read_trajectory,
+                                        trajectory_from_table)
 
-        events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
-        table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
+        events = read_run_file(run_dir, "events.json", lambda f: check_event_records(read_json(f)), _NO_DATASET)
+        table = read_run_file(run_dir, "trajectory.parquet", lambda f: check_trajectory_table(read_trajectory(f)),
+                              _NO_DATASET)
         gait = read_run_file(run_dir, "gait.json", read_json, "deleted")
         return GaitData(trajectory_from_table(table, events), events, gait, table)
 

@@ -202,10 +202,12 @@ class SimulateKind(BaseKind):
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
-        from ...outputs.dataset import read_json, read_trajectory, trajectory_from_table
+        from ...outputs.dataset import (check_event_records, check_trajectory_table, read_json, read_trajectory,
+                                        trajectory_from_table)
 
-        events = read_run_file(run_dir, "events.json", read_json, _NO_DATASET)
-        table = read_run_file(run_dir, "trajectory.parquet", read_trajectory, _NO_DATASET)
+        events = read_run_file(run_dir, "events.json", lambda f: check_event_records(read_json(f)), _NO_DATASET)
+        table = read_run_file(run_dir, "trajectory.parquet", lambda f: check_trajectory_table(read_trajectory(f)),
+                              _NO_DATASET)
         return SimulateData(trajectory_from_table(table, events), events, table)
 
     def figures(self, dest: Path, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],
