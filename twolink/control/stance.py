@@ -237,7 +237,15 @@ class StanceRegulator:
         def g(t: float, s: np.ndarray) -> float:
             return abs(decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(s, dtype=float))[0]) - self.singular_tol
 
-        return [Guard("controller_singular", g, -1.0, code=GUARD_LAW)]
+        def explain(t: float, s: np.ndarray) -> tuple[str, str, dict]:
+            beta = float(decoupling_and_alpha_kernel(self.p.array, np.ascontiguousarray(s, dtype=float))[0])
+            x = pinned_state(s)
+            return (f"decoupling term {{H1,{{H0,2theta1+theta2}}}} = {beta:.4g} at t = {t:.6g} s, theta1 = "
+                    f"{x[0]:.4f}, theta2 = {x[1]:.4f} rad: |beta| at or below singular_tol = {self.singular_tol:.4g} "
+                    "(the feedback alpha(x) needs 1/beta)",
+                    "decoupling_near_zero", {"beta": beta, "singular_tol": float(self.singular_tol)})
+
+        return [Guard("controller_singular", g, -1.0, code=GUARD_LAW, explain=explain)]
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,9 @@ class Guard:
 
     ``code`` names the same guard for the compiled integrator (``GUARD_*``; None: the guard
     exists only in Python, and a phase with it runs on the reference integrator).
+    ``explain``, for a guard that ends the run, gives ``(message, reason, detail)`` at the
+    located state: the run's message and reason and the end event's detail (None: a
+    generic ``<kind> at t = ...`` message and no reason).
     """
 
     kind: str
@@ -54,6 +57,7 @@ class Guard:
     direction: float
     detail: dict | None = None
     code: int | None = None
+    explain: Callable[[float, np.ndarray], tuple[str, str, dict]] | None = None
 
     def as_solve_ivp_event(self) -> Callable[[float, np.ndarray], float]:
         def event(t: float, y: np.ndarray) -> float:

@@ -552,11 +552,15 @@ def simulate(
                 break
             t_ev, y_ev, guard = end.t, end.state, guards[end.index]
             if guard.kind not in ("cone_exit", "slip_stop", "liftoff", "touchdown"):
-                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), dict(guard.detail or {})))
+                detail = dict(guard.detail or {})
                 outcome = "fell" if guard.kind == "fell" else guard.kind
                 message = f"{guard.kind} at t = {t_ev:.6g} s" + (
                     f" ({guard.detail['mass']} reached the ground)" if guard.kind == "fell" else ""
                 )
+                if guard.explain is not None:
+                    message, reason, more = guard.explain(t_ev, y_ev)
+                    detail.update(more)
+                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), detail))
                 break
             located = (t_ev, guard, y_ev)
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
