@@ -37,10 +37,13 @@ def map_sections(summary: Mapping[str, Any]) -> list[tuple[str, list[str]]]:
     stats = summary.get("points") or {}
     sections: list[tuple[str, list[str]]] = []
 
+    # How the points ran (computed or from the point cache, on which executor) and the code
+    # version that keys the cache change with every code edit or cache state, not with the
+    # results: they are in summary.json, so report.md depends only on the code's results and the spec.
     lines = [f"A map of {m['n_points']} points ({summary['point_kind']} runs, controller "
-             f"{summary.get('controller')}): {stats.get('computed', 0)} computed, {stats.get('cached', 0)} "
-             f"from the cache, {stats.get('invalid', 0)} invalid; code version {summary.get('code_version')}, "
-             f"run on {summary.get('executor', '—')}.", ""]
+             f"{summary.get('controller')}), {stats.get('invalid', 0)} invalid. How they ran (computed or "
+             "from the point cache, the executor) and the code version that keys the cache are in "
+             "`summary.json` (`points`, `executor`, `code_version`).", ""]
     lines += _table(["key", "unit", "values", "count"],
                     [[a["key"], units.get(a["key"], "") or "—", _values_text(a["values"]), len(a["values"])]
                      for a in grid])
