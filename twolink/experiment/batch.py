@@ -276,14 +276,26 @@ def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _short(spec_hash: Any) -> str:
+    """The first 12 hex digits of a spec_hash (``none`` when the summary has none)."""
+    return spec_hash[:12] if isinstance(spec_hash, str) and spec_hash else "none"
+
+
 def compare_summaries(fresh: Mapping[str, Any], ref: Mapping[str, Any], *, rtol: float = COMPARE_RTOL,
                       atol: float = COMPARE_ATOL) -> list[str]:
     """Differences of a fresh run's ``outcome`` and ``metrics`` from a reference summary.
 
-    Numbers match when ``|fresh - ref| <= atol + rtol |ref|``; everything else (strings,
-    booleans, None, list lengths, mapping keys) must be equal. One line per difference,
+    The two must come from the same resolved spec (``spec_hash``): results of different
+    specs are not comparable, so a changed spec is the one difference reported
+    (``ref spec changed: <fresh hash> vs <reference hash>``). Numbers match when
+    ``|fresh - ref| <= atol + rtol |ref|``; everything else (strings, booleans, None, list
+    lengths, mapping keys) must be equal. One line per difference,
     ``metrics.<dotted path>: <fresh> (reference <ref>)``.
     """
+    fresh_hash, ref_hash = fresh.get("spec_hash"), ref.get("spec_hash")
+    if fresh_hash != ref_hash:
+        return [f"ref spec changed: {_short(fresh_hash)} vs {_short(ref_hash)} (spec_hash of this run's resolved "
+                "spec vs the reference's; results of different specs are not comparable: regenerate the reference)"]
     out: list[str] = []
 
     def walk(path: str, a: Any, b: Any) -> None:
@@ -314,8 +326,9 @@ def compare_with(rows: Sequence[BatchRow], ref_root: str | os.PathLike[str], *, 
                  atol: float = COMPARE_ATOL) -> None:
     """Compare each run of ``rows`` with ``<ref_root>/<its directory name>/summary.json``.
 
-    A run whose outcome or metrics differ (see `compare_summaries`), or that has no
-    reference, becomes ``failed`` with one line per difference naming the metric.
+    A run made from another resolved spec than its reference, whose outcome or metrics
+    differ (see `compare_summaries`), or that has no reference, becomes ``failed`` with one
+    line per difference naming the metric.
     """
     from ..outputs.dataset import read_json
 
