@@ -46,7 +46,7 @@ def check_expectation_names(spec: ExperimentSpec) -> None:
             hint = f"; did you mean {close[0]!r}?" if close else ""
             what = kind.run_label(spec.controller.type)
             raise BuildError(f"expect[{i}].metric", f"{e.metric!r} is not a metric of a {what}{hint}")
-        elif "." in e.metric and (subkeys := known_subkeys(root)) is not None:
+        elif "." in e.metric and (subkeys := known_subkeys(root, spec.kind)) is not None:
             sub = e.metric.split(".")[1]
             if sub not in subkeys:
                 close = difflib.get_close_matches(sub, sorted(subkeys), n=1)

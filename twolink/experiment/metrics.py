@@ -341,11 +341,21 @@ PLAN_FIELDS = frozenset({
 })
 
 
-def known_subkeys(root: str) -> frozenset[str] | None:
-    """Keys of the mapping metric ``root`` (None when ``root`` is not a known mapping)."""
+#: Outcomes a point of a sweep can have: its run's, or ``build_error`` (the point cannot be built).
+SWEEP_POINT_OUTCOMES = SIMULATION_OUTCOMES | {"build_error"}
+#: Outcomes a point of a map can have: also ``invalid`` (the point's spec does not validate).
+MAP_POINT_OUTCOMES = SWEEP_POINT_OUTCOMES | {"invalid"}
+
+
+def known_subkeys(root: str, kind: str | None = None) -> frozenset[str] | None:
+    """Keys of the mapping metric ``root`` of a run of ``kind`` (None when ``root`` is not a known mapping).
+
+    ``outcome_counts`` has one key per outcome a point can have: `MAP_POINT_OUTCOMES` for a
+    map, else `SWEEP_POINT_OUTCOMES`.
+    """
     return {
         "event_counts": frozenset(EVENT_KINDS),
         "time_in_mode": frozenset(m.value for m in Mode),
-        "outcome_counts": SIMULATION_OUTCOMES | {"build_error"},
+        "outcome_counts": MAP_POINT_OUTCOMES if kind == "map" else SWEEP_POINT_OUTCOMES,
         "plan": PLAN_FIELDS,
     }.get(root)

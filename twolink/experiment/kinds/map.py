@@ -8,7 +8,8 @@ cached and on a local pool or a Dask cluster (`twolink.experiment.map_run`; how 
 Data file: ``map.parquet`` (one row per point, `twolink.outputs.map_table`); figures
 ``outcome_map.png`` and ``metric_maps.png``; the report's sections come from
 `twolink.outputs.map_report.map_sections`. The map's ``expect`` is checked against its
-summary (``hop_count``, ``outcome_counts.hopped``, ``hop_extent.0.min`` ...).
+summary (``hop_count``, ``outcome_counts.hopped``, ``outcome_counts.invalid``, ``hop_extent.0.min``
+...; ``outcome_counts`` has every outcome a point can have, `MAP_POINT_OUTCOMES`, zero or not).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import Any
 from ...model.parameters import RobotParameters
 from ...outputs.report import ReportParts, controller_rows, robot_rows, simulation_rows
 from ..grid import map_of
+from ..metrics import MAP_POINT_OUTCOMES
 from ..rundir import read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext
@@ -62,6 +64,9 @@ class MapKind(BaseKind):
         saved, _ = read_map_rows(dest / "map.parquet")  # metrics, figures and report from the rows as saved
         metrics, extra = map_parts(m, saved, computed=computed, cached=cached, executor=executor,
                                    overrides=ctx.overrides)
+        # every outcome a point can have, zero when none had it (as a sweep's), so that expect can name it
+        counts = metrics["outcome_counts"]
+        metrics["outcome_counts"] = {o: counts.get(o, 0) for o in sorted(MAP_POINT_OUTCOMES | set(counts))}
         return KindResult("completed", f"{len(saved)} points, {metrics['hop_count']} hopped", metrics,
                           spec.robot.to_parameters().as_dict(), data={"rows": saved, "map": m},
                           summary_extra=extra)
