@@ -22,6 +22,7 @@ from twolink.control.zero_dynamics import make_orbit
 from twolink.experiment import runner
 from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.experiment.build import BuildError
+from twolink.experiment.kinds.base import Progress
 from twolink.experiment.loader import load_spec
 from twolink.experiment.runner import OutputDirError, RunResult, metric_value, run_experiment
 from twolink.outputs import recording
@@ -346,13 +347,13 @@ def test_cli_run_prints_summary_and_events(tmp_path: Path) -> None:
 
 
 def test_progress_line_only_when_enabled(capsys: pytest.CaptureFixture[str]) -> None:
-    shown = runner._Progress("drop", 0.5, enabled=True, interval=0.0)
+    shown = Progress("drop", 0.5, enabled=True, interval=0.0)
     shown(0.25)
     shown(0.1)  # solver trial steps go back and forth: the display never goes backwards
     shown.close()
     err = capsys.readouterr().err
     assert err.startswith("\rdrop: t = 0.250 / 0.5 s\rdrop: t = 0.250 / 0.5 s") and err.endswith("\r")
-    hidden = runner._Progress("drop", 0.5, enabled=False)
+    hidden = Progress("drop", 0.5, enabled=False)
     hidden(0.25)
     hidden.close()
     assert capsys.readouterr().err == ""

@@ -83,9 +83,6 @@ __all__ = [
     "PROVENANCE_PACKAGES",
 ]
 
-#: The progress display (the old private name, kept for callers).
-_Progress = Progress
-
 
 @dataclass
 class RunResult:
