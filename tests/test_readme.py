@@ -7,6 +7,14 @@ a temporary copy of the repository's ``experiments/`` and ``reports/``, and must
 the ``python`` examples run there, and the ``yaml`` spec example validates. The committed
 ``reports/`` must come out unchanged and nothing may be written outside ``runs/``: what keeps
 ``git status`` clean after the README's two commands.
+
+One command is not run here: the last step of the README's test command (the line after
+``<!-- ci:test-command -->``), ``twolink batch experiments/ --jobs 2 --compare reports/``. That
+command is ``pytest && ... && twolink batch ...``: whoever runs it (``.ci/run`` does, verbatim)
+runs the batch right after this suite, and its exit status is the command's. Running it here
+too ran every experiment twice in CI (30-60 s) and checked nothing more. What the batch needs
+is still checked here: every spec of ``experiments/`` validates (``twolink validate
+experiments/``), and ``batch ... --compare reports/`` runs on two of them.
 """
 
 from __future__ import annotations
@@ -42,6 +50,21 @@ def readme_commands() -> list[list[str]]:
     return commands
 
 
+def ci_test_command() -> str:
+    """The README's test command: the line after ``<!-- ci:test-command -->`` and its sh fence."""
+    lines = README.splitlines()
+    i = lines.index("<!-- ci:test-command -->")
+    assert lines[i + 1] == "```sh", "the test command must be the first line of the sh block after the marker"
+    return lines[i + 2]
+
+
+def ci_batch() -> list[str]:
+    """The twolink arguments of the test command's last step (run by whoever runs the test command)."""
+    words = shlex.split(ci_test_command().split("&&")[-1])
+    assert Path(words[0]).name == "twolink", "the test command's last step must be its twolink batch"
+    return words[1:]
+
+
 def _snapshot(root: Path) -> dict[str, str]:
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file()}
@@ -62,8 +85,12 @@ def test_every_readme_command_and_example_succeeds(tmp_path: Path) -> None:
     runner = CliRunner()
     cwd = os.getcwd()
     os.chdir(tmp_path)
+    skipped = ci_batch()  # runs right after this suite, as the test command's last step (module docstring)
     try:
         for args in readme_commands():
+            if args == skipped:
+                skipped = None  # only its one place in the test command; the same text elsewhere would run
+                continue
             result = runner.invoke(main, args)
             assert result.exit_code == 0, f"twolink {' '.join(args)} exited {result.exit_code}:\n{result.output}"
             assert "Traceback" not in result.output
@@ -77,9 +104,24 @@ def test_every_readme_command_and_example_succeeds(tmp_path: Path) -> None:
                 os.remove("example.yaml")
     finally:
         os.chdir(cwd)
+    assert skipped is None, "the test command's batch is not among the README's commands"
     after = _snapshot(tmp_path)
     assert {k: v for k, v in after.items() if not k.startswith("runs" + os.sep)} == before
     assert (tmp_path / "runs" / "hop" / "report.md").is_file()
+
+
+def test_the_command_not_run_here_is_the_one_ci_runs_after_the_suite() -> None:
+    """The skip is honest only while the skipped batch is the test command's last step, after its
+    pytest, and ``.ci/run`` runs that line as it is."""
+    steps = [part.strip() for part in ci_test_command().split("&&")]
+    pytest_step = next(i for i, part in enumerate(steps) if " -m pytest" in part)
+    assert pytest_step < len(steps) - 1 and ci_batch() == ["batch", "experiments/", "--jobs", "2", "--compare", "reports/"]
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8")
+    assert "<!-- ci:test-command -->" in ci and 'bash -euo pipefail -c "$cmd"' in ci
+    # and what the batch needs holds: the README validates experiments/ and runs batch --compare
+    commands = readme_commands()
+    assert ["validate", "experiments/"] in commands
+    assert any(c[0] == "batch" and "--compare" in c and c != ci_batch() for c in commands)
 
 
 @pytest.mark.parametrize("lang", ["sh", "python", "yaml"])
