@@ -5,7 +5,10 @@ A benchmark, not a test: the numbers depend on the machine and its load; medians
 
 1. The table of issue 9: ``hop.yaml`` build + simulate without outputs; a sweep of the
    hop-amplitudes points computing metrics only (build, simulate, metrics) on 2 warm worker
-   processes; the CLI commands, each a fresh process.
+   processes; the CLI commands, each a fresh process; the README's main command
+   (``twolink run experiments/hop.yaml``) as right after a fresh install (`fresh_install_run`):
+   empty numba, matplotlib and point caches, twolink's sources without bytecode, JIT compile
+   included, and how much of it numba spends compiling.
 2. Simulated seconds per wall second in stance, slide and flight (`speed.py`'s cases).
 3. The same work in MuJoCo (`mujoco_model.py`): a passive flight and the regulated pinned
    stance of `speed.py`'s stance case, twolink at its default tolerances and MuJoCo at 1 ms
@@ -18,7 +21,9 @@ A benchmark, not a test: the numbers depend on the machine and its load; medians
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -98,6 +103,73 @@ def cli_time(args: list[str], repeat: int) -> float:
     return median_time(lambda: subprocess.run(cmd + args, check=True, capture_output=True, cwd=ROOT), repeat)[0]
 
 
+#: The console script ``twolink`` (``twolink.cli:main``), with numba's compile events summed and
+#: written to the file named by argv[1] (outermost compiles only: a callee compiles inside its caller).
+_FRESH_MAIN = """
+import json, sys, time
+from numba.core import event
+
+compiling = [0, 0.0, 0.0]  # depth, start of the outermost compile, total [s]
+
+
+class Compiles(event.Listener):
+    def on_start(self, ev):
+        if compiling[0] == 0:
+            compiling[1] = time.perf_counter()
+        compiling[0] += 1
+
+    def on_end(self, ev):
+        compiling[0] -= 1
+        if compiling[0] == 0:
+            compiling[2] += time.perf_counter() - compiling[1]
+
+
+event.register("numba:compile", Compiles())
+report, sys.argv = sys.argv[1], ["twolink", *sys.argv[2:]]
+try:
+    from twolink.cli import main
+    code = main()
+finally:
+    with open(report, "w") as f:
+        json.dump({"compile": compiling[2], "package": getattr(sys.modules.get("twolink"), "__file__", "")}, f)
+sys.exit(code)
+"""
+
+
+def fresh_install_run(spec: Path = HOP) -> tuple[float, float]:
+    """(wall time [s], numba compile time [s]) of ``twolink run SPEC`` as right after a fresh install.
+
+    A fresh process with empty caches in a temporary directory: ``NUMBA_CACHE_DIR`` (twolink's
+    compiled kernels, `twolink.model.jit.cache_dir`), ``XDG_CACHE_HOME`` (the map point cache
+    and, with ``MPLCONFIGDIR``, matplotlib's font cache), and a copy of the ``twolink`` package
+    without ``__pycache__`` first on ``PYTHONPATH`` with ``PYTHONDONTWRITEBYTECODE``, so its
+    modules compile from source (pip byte-compiles an installed package, so this is slightly
+    pessimistic; the third-party packages keep the bytecode their install wrote). The output
+    goes to the temporary directory. The compile time is the sum of numba's outermost
+    ``numba:compile`` events in that process (type inference, lowering, LLVM; not cache writes).
+    """
+    with tempfile.TemporaryDirectory(prefix="twolink-fresh-") as tmp:
+        tmp = Path(tmp)
+        src = tmp / "src"
+        shutil.copytree(ROOT / "twolink", src / "twolink", ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPYCACHEPREFIX", "NUMBA_DISABLE_JIT")}
+        env.update(
+            NUMBA_CACHE_DIR=str(tmp / "numba"), XDG_CACHE_HOME=str(tmp / "cache"), MPLCONFIGDIR=str(tmp / "mpl"),
+            PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=os.pathsep.join([str(src), env.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+        )
+        report = tmp / "compile.json"
+        cmd = [sys.executable, "-c", _FRESH_MAIN, str(report), "run", str(spec), "--out", str(tmp / "out")]
+        t0 = time.perf_counter()
+        done = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True)
+        wall = time.perf_counter() - t0
+        if done.returncode != 0:
+            raise RuntimeError(f"fresh-install run failed ({done.returncode}): {done.stderr.strip()[-500:]}")
+        measured = json.loads(report.read_text())
+        if not Path(measured["package"]).is_relative_to(src):
+            raise RuntimeError(f"the fresh-install run imported {measured['package']}, not the copy in {src}")
+        return wall, measured["compile"]
+
+
 def table(repeat: int, quick: bool) -> None:
     hop, traj = median_time(_hop_once, repeat)
     rows = [("hop.yaml: build + simulate, no outputs", f"{hop * 1e3:8.1f} ms", "<= 30 ms", traj.outcome)]
@@ -109,7 +181,10 @@ def table(repeat: int, quick: bool) -> None:
     rows.append(("twolink validate experiments/hop.yaml", f"{cli_time(['validate', str(HOP)], repeat):8.2f} s ",
                  "<= 0.3 s", ""))
     rows.append(("twolink --help", f"{cli_time(['--help'], repeat):8.2f} s ", "<= 0.3 s", ""))
-    rows.append(("README command after a fresh install", "     n/a   ", "<= 15 s", "needs empty caches"))
+    fresh = [fresh_install_run() for _ in range(1 if quick else 3)]
+    wall, jit = statistics.median(w for w, _ in fresh), statistics.median(c for _, c in fresh)
+    rows.append(("README command after a fresh install", f"{wall:8.2f} s ", "<= 15 s",
+                 f"{jit:.1f} s of it numba compiling"))
     print("## The issue-9 table (medians)")
     print(f"{'what':48s} {'now':>12s} {'target':>11s}")
     for what, now, target, note in rows:
