@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -136,8 +137,8 @@ sys.exit(code)
 """
 
 
-def fresh_install_run(spec: Path = HOP) -> tuple[float, float]:
-    """(wall time [s], numba compile time [s]) of ``twolink run SPEC`` as right after a fresh install.
+def fresh_install_run(spec: Path = HOP) -> tuple[float, float, float]:
+    """(wall time [s], CPU time [s], numba compile time [s]) of ``twolink run SPEC`` as right after a fresh install.
 
     A fresh process with empty caches in a temporary directory: ``NUMBA_CACHE_DIR`` (twolink's
     compiled kernels, `twolink.model.jit.cache_dir`), ``XDG_CACHE_HOME`` (the map point cache
@@ -146,7 +147,8 @@ def fresh_install_run(spec: Path = HOP) -> tuple[float, float]:
     modules compile from source (pip byte-compiles an installed package, so this is slightly
     pessimistic; the third-party packages keep the bytecode their install wrote). The output
     goes to the temporary directory. The compile time is the sum of numba's outermost
-    ``numba:compile`` events in that process (type inference, lowering, LLVM; not cache writes).
+    ``numba:compile`` events in that process (type inference, lowering, LLVM; not cache writes,
+    wall clock). The CPU time (user + system of the process) is the steadier number on a loaded machine.
     """
     with tempfile.TemporaryDirectory(prefix="twolink-fresh-") as tmp:
         tmp = Path(tmp)
@@ -159,15 +161,16 @@ def fresh_install_run(spec: Path = HOP) -> tuple[float, float]:
         )
         report = tmp / "compile.json"
         cmd = [sys.executable, "-c", _FRESH_MAIN, str(report), "run", str(spec), "--out", str(tmp / "out")]
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_CHILDREN)
         done = subprocess.run(cmd, env=env, cwd=tmp, capture_output=True, text=True)
-        wall = time.perf_counter() - t0
+        wall, cpu1 = time.perf_counter() - t0, resource.getrusage(resource.RUSAGE_CHILDREN)
         if done.returncode != 0:
             raise RuntimeError(f"fresh-install run failed ({done.returncode}): {done.stderr.strip()[-500:]}")
         measured = json.loads(report.read_text())
         if not Path(measured["package"]).is_relative_to(src):
             raise RuntimeError(f"the fresh-install run imported {measured['package']}, not the copy in {src}")
-        return wall, measured["compile"]
+        cpu = cpu1.ru_utime - cpu0.ru_utime + cpu1.ru_stime - cpu0.ru_stime
+        return wall, cpu, measured["compile"]
 
 
 def table(repeat: int, quick: bool) -> None:
@@ -182,9 +185,9 @@ def table(repeat: int, quick: bool) -> None:
                  "<= 0.3 s", ""))
     rows.append(("twolink --help", f"{cli_time(['--help'], repeat):8.2f} s ", "<= 0.3 s", ""))
     fresh = [fresh_install_run() for _ in range(1 if quick else 3)]
-    wall, jit = statistics.median(w for w, _ in fresh), statistics.median(c for _, c in fresh)
+    wall, cpu, jit = (statistics.median(run[i] for run in fresh) for i in range(3))
     rows.append(("README command after a fresh install", f"{wall:8.2f} s ", "<= 15 s",
-                 f"{jit:.1f} s of it numba compiling"))
+                 f"{jit:.1f} s of it numba compiling, {cpu:.1f} s CPU"))
     print("## The issue-9 table (medians)")
     print(f"{'what':48s} {'now':>12s} {'target':>11s}")
     for what, now, target, note in rows:

@@ -333,7 +333,7 @@ def phase_advance(
     rows_u = np.empty(cap)
     rows_f = np.empty((cap, 2))
     rows_r = np.empty((cap, 4))
-    nrow = 0
+    nrow = np.int64(0)  # not the literal 0: _push would compile a second specialization for it
     out = np.empty(LAW_OUT_SIZE)
     if start:
         ok, u, fx, fy = _start(law, pa, lp, mode, direction, codes, t_bound, rtol, atol, max_step, dt_sample,
