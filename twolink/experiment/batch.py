@@ -3,7 +3,8 @@
 Directories expand to their ``*.yaml`` files (sorted). Every spec is validated first; the
 valid ones run through `run_experiment` into ``<out_root>/<name>/`` (a name used twice gets
 ``-2``, ``-3`` ... in spec order), in-process for ``jobs == 1`` or in a
-`concurrent.futures.ProcessPoolExecutor` (spawned workers) otherwise. A spec that is
+`concurrent.futures.ProcessPoolExecutor` (spawned workers) otherwise, after compiling the
+numba code once in this process when its cache is cold (`warm_before_workers`). A spec that is
 invalid, cannot be built, raises, or fails an expectation is recorded and the batch goes on.
 """
 
@@ -27,6 +28,7 @@ from .build import BuildError
 from .checks import check_buildable
 from .loader import SpecError, expand_specs, load_spec
 from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
+from .warmup import warm_before_workers
 
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code",
            "compare_summaries", "compare_with", "COMPARE_RTOL", "COMPARE_ATOL"]
@@ -178,8 +180,10 @@ def run_batch(
             if on_result:
                 on_result(row)
     else:
+        workers = min(jobs, len(targets))
+        warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
         context = multiprocessing.get_context("spawn")
-        with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(targets)), mp_context=context) as pool:
+        with signals_as_interrupt(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
             futures: dict[Future[BatchRow], str] = {
                 pool.submit(_run_one, spec_path, out_dir, registry.registered(),
                             logging.getLogger("twolink").getEffectiveLevel()): spec_path

@@ -13,7 +13,8 @@
   an interrupted map keeps the points it finished and a re-run (or a finer grid sharing
   values) computes only the missing ones. Entries are written by this process as results
   arrive (Dask workers need no access to it). Old code versions' directories can be deleted.
-* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool; a
+* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool (the
+  numba code compiled once here first when its cache is cold, `warm_before_workers`); a
   ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
   The rows do not depend on the executor; a Dask worker running other code (another code
   version) is refused.
@@ -149,9 +150,12 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
             on_result(index, evaluate_point(spec))
         return
     from .rundir import raise_if_interrupted, signals_as_interrupt
+    from .warmup import warm_before_workers
 
+    workers = min(jobs, len(todo))
+    warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
     context = multiprocessing.get_context("spawn")
-    with signals_as_interrupt(), ProcessPoolExecutor(max_workers=min(jobs, len(todo)), mp_context=context) as pool:
+    with signals_as_interrupt(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         futures: dict[Future, int] = {pool.submit(evaluate_point, spec): index for index, spec in todo}
         try:
             pending = set(futures)
