@@ -200,10 +200,26 @@ class HopController:
         return self._law
 
     def stance_at(self, t: float) -> StanceRegulator:  # type: ignore[return]
-        """The stance regulator acting at time t [s] (the next excitation once a rest has ended)."""
-        if self._next is not None and t >= self._next[0]:
+        """The stance regulator acting at time t [s] (the next excitation once a rest has ended).
+
+        At the rest's end itself the recovery law still acts: the simulator ends the phase there
+        (`next_law_change`), so the last step of the rest sees no torque jump.
+        """
+        if self._next is not None and t > self._next[0]:
             return self._next[1]
         return self._law
+
+    def next_law_change(self) -> float | None:
+        """Time [s] of the scheduled change of the stance law (the end of the current rest), else None.
+
+        The simulator ends the integration interval there and calls `on_law_change`.
+        """
+        return None if self._next is None else self._next[0]
+
+    def on_law_change(self, t: float, state: np.ndarray) -> None:
+        """The rest has ended at t [s]: the excitation becomes the stance law."""
+        if self._next is not None and t >= self._next[0]:
+            self._law, self._next = self._next[1], None
 
     @property
     def law_changes(self) -> list[float]:
@@ -379,9 +395,10 @@ class HopController:
         """(kernel, parameters) of the law now in force in ``mode``, for the compiled integrator.
 
         The tracker with the current plan (or the joint hold) in flight, else the stance
-        regulator in use; valid until the next ``on_transition`` / ``on_touchdown``. None (the
-        phase then runs on the reference integrator) while a law change is scheduled within
-        the phase (the end of a rest) or before the first law is chosen.
+        regulator in use; valid until the next ``on_transition`` / ``on_touchdown`` /
+        ``on_law_change``. While a rest lasts it is the recovery law: the simulator ends the
+        phase at the rest's end (`next_law_change`). None (the phase then runs on the reference
+        integrator) before the first law is chosen.
         """
         from .laws import plan_law, tracker_law
 
@@ -390,6 +407,6 @@ class HopController:
         if mode is Mode.FLIGHT and self._hold is not None:
             t = self.tracker
             return tracker_law(t.alpha1, t.alpha2, t.torque_limit, 0.0, 1.0, np.array([self._hold.theta2]))
-        if self._law is None or self._next is not None:
+        if self._law is None:
             return None
         return self._law.compiled_law(mode)

@@ -11,9 +11,13 @@ torque [N m]. It may also provide
 * ``reference(t, mode)`` — the desired ``(theta1, theta2, dtheta1, dtheta2)`` or ``None``,
   recorded alongside the trajectory;
 * ``guards(mode)`` — extra terminal guards (`twolink.sim.events.Guard`) for a phase;
+* ``next_law_change()`` and ``on_law_change(t, state)`` — the time [s] of a scheduled change
+  of the torque law (or None), where the simulator ends the integration interval (the torque
+  jumps there), and the call that makes the change there; the law before it acts up to and
+  including that time;
 * ``compiled_law(mode)`` — ``(law, parameters)``: the same torque law in compiled form for
   the compiled integrator (`twolink.sim.compiled`), valid until the next ``on_transition`` /
-  ``on_touchdown``; ``law`` is a numba function of signature `LAW_SIGNATURE`,
+  ``on_touchdown`` / ``on_law_change``; ``law`` is a numba function of signature `LAW_SIGNATURE`,
   ``u = law(pa, lp, t, state, out)`` (see `twolink.sim.compiled` for ``out``). Without it
   (or when it returns None) the phase runs on the scipy reference integrator.
 

@@ -12,6 +12,13 @@ state. Two integrators give the same result:
   step by step exactly as `scipy.integrate.solve_ivp` drives them (events located by
   ``brentq`` on the step's dense output, output samples from the dense output).
 
+A controller may schedule a change of its torque law (``next_law_change()``, e.g. the end of
+a gait's rest): the torque, and so the right-hand side, jumps there, so both integrators end
+the integration interval exactly at that time, the controller changes its law
+(``on_law_change``) and the integration starts afresh there, in the same contact mode (no
+event, no extra output row) or, where the new torque breaks the contact, through the event
+that fires there (``cone_exit``, ``liftoff``, ``slip_stop``; detail ``law_change``).
+
 Output samples are produced as the integration passes them, so memory grows with the
 simulated time reached, not with ``t_final``; a work budget (right-hand-side evaluations,
 steps, wall time) ends a run that would not finish with outcome ``budget_exceeded``.
@@ -317,17 +324,22 @@ def _guard_root(g: Callable[[float], float], t_old: float, t: float) -> float:
 def _reference_phase(
     phase: _Phase, guards: list[Guard], t0: float, state: np.ndarray, options: SimulationOptions,
     budget: _Budget, rec: _Recorder, progress: Callable[[float], None] | None,
+    t_stop: float | None = None, start_row: bool = True,
 ) -> _PhaseEnd:
     """One phase on a scipy solver, stepped exactly as `solve_ivp` steps it with terminal events.
 
-    Output samples k / sample_rate in (t0, t_final), and t_final itself when reached, come from
-    each step's dense output as the step passes them (solve_ivp's ``t_eval``), so nothing is
-    allocated for the part of the run not reached.
+    The phase ends (``finished``) at ``t_stop`` (default t_final): a scheduled change of the
+    controller's law, where the right-hand side jumps, is the end of an integration interval,
+    never inside a step. Output samples k / sample_rate in (t0, t_final), and t_final itself
+    when reached, come from each step's dense output as the step passes them (solve_ivp's
+    ``t_eval``), so nothing is allocated for the part of the run not reached. ``start_row``:
+    a row at t0 (not after a law change, which is not an event: the rows stay the sample grid).
     """
-    rec.add(phase, np.array([t0]), state[:, None])
+    if start_row:
+        rec.add(phase, np.array([t0]), state[:, None])
     rhs = phase.rhs if progress is None else _with_progress(phase.rhs, progress)
     solver = REFERENCE_METHODS.get(options.method, RK45)(  # compiled falls back to its reference
-        rhs, t0, state, options.t_final, max_step=options.max_step,
+        rhs, t0, state, options.t_final if t_stop is None else t_stop, max_step=options.max_step,
         rtol=max(options.rtol, 100 * _EPS), atol=options.atol,
     )
     events = [g.fn for g in guards]
@@ -385,7 +397,7 @@ def _reference_phase(
 def _compiled_phase(
     law: tuple, p: RobotParameters, controller: Controller, mode: Mode, direction: int, guards: list[Guard],
     t0: float, state: np.ndarray, options: SimulationOptions, budget: _Budget, rec: _Recorder,
-    progress: Callable[[float], None] | None,
+    progress: Callable[[float], None] | None, t_stop: float | None = None, start_row: bool = True,
 ) -> _PhaseEnd:
     """One phase on the compiled RK45 (`twolink.sim.compiled`); the same result as `_reference_phase`."""
     from . import compiled as c
@@ -405,13 +417,16 @@ def _compiled_phase(
     start = True
     while True:
         status, index, *rows = c.phase_advance(
-            kernel, pa, lp, code, int(direction), codes, dirs, ws, float(options.t_final), float(options.t_final),
+            kernel, pa, lp, code, int(direction), codes, dirs, ws, float(options.t_final if t_stop is None else t_stop),
+            float(options.t_final),
             rtol, float(options.atol), float(options.max_step), dt, COMPILED_CHUNK_STEPS,
             float(options.max_rhs_evals - budget.rhs_evals),
             float(max_steps - budget.steps), start,
         )
         if start and status == c.LAW_FAILED and np.isnan(rows[2][0]):  # no torque at the start: no row
             _law_failure(controller, float(t0), np.array(state, dtype=float), mode)
+        if start and not start_row:
+            rows = [r[1:] for r in rows]
         start = False
         rec.add_block(rows[0], rows[1], mode, rows[2], rows[3], rows[4])
         t = float(ws[c._T])
@@ -462,6 +477,40 @@ def _with_progress(
         return f(t, y)
 
     return rhs
+
+
+def _next_law_change(controller: Controller, t: float, state: np.ndarray) -> float | None:
+    """Time [s] after t of the controller's next scheduled law change (``next_law_change()``), else None.
+
+    A change already due at t (an event landed exactly on it) is made here, before the phase starts.
+    """
+    scheduled = getattr(controller, "next_law_change", None)
+    t_change = scheduled() if scheduled is not None else None
+    if t_change is not None and t_change <= t:
+        controller.on_law_change(t, state)  # type: ignore[attr-defined]
+        t_change = scheduled()  # type: ignore[misc]
+    return t_change if t_change is not None and t_change > t else None
+
+
+def _mode_after_law_change(
+    p: RobotParameters, controller: Controller, t: float, state: np.ndarray, mode: Mode, direction: int,
+) -> tuple[Mode, int, str | None]:
+    """(mode, direction, event kind) after the controller's law changed at (t, state) in ``mode``.
+
+    The torque jumps there, and with it the contact force: a foot on the ground is checked
+    for the contact mode consistent with the new torque (`consistent_ground_mode`). Where it
+    differs, the event is the guard that fires at t (the force left the cone, Fy fell below
+    zero, the slip stopped); the kind is None where the mode stays.
+    """
+    if mode is Mode.FLIGHT:
+        return mode, direction, None
+    u = float(controller(t, state, mode))
+    new_mode, new_dir = consistent_ground_mode(p, state, u)
+    if (new_mode, new_dir) == (mode, direction):
+        return mode, direction, None
+    if new_mode is Mode.FLIGHT:
+        return new_mode, new_dir, "liftoff"
+    return new_mode, new_dir, "cone_exit" if new_mode is Mode.SLIDE else "slip_stop"
 
 
 def _phase_law(controller: Controller, mode: Mode, guards: list[Guard], options: SimulationOptions) -> tuple | None:
@@ -523,27 +572,45 @@ def simulate(
     switch_times: list[float] = []
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
+    start_row = True
     while True:
         rec.send(events)
         pending: tuple[float, np.ndarray, Mode] | None = None
         located: tuple[float, Guard, np.ndarray] | None = None
-        phase = _Phase(p, controller, mode, direction)
-        guards = mode_guards(p, mode, direction, phase.force)
-        guards += list(getattr(controller, "guards", lambda m: [])(mode))
         try:
+            t_change = _next_law_change(controller, t, state)
+            t_stop = options.t_final if t_change is None else min(t_change, options.t_final)
+            phase = _Phase(p, controller, mode, direction)
+            guards = mode_guards(p, mode, direction, phase.force)
+            guards += list(getattr(controller, "guards", lambda m: [])(mode))
             law = _phase_law(controller, mode, guards, options)
             below = _law_guard_below_zero(guards, t, state)
             if below is not None:  # e.g. |beta| already under singular_tol: no crossing left to locate
                 rec.add(phase, np.array([t]), state[:, None])
                 end = _PhaseEnd("event", t, state.copy(), below)
             elif law is None:
-                end = _reference_phase(phase, guards, t, state, options, budget, rec, progress)
+                end = _reference_phase(phase, guards, t, state, options, budget, rec, progress, t_stop, start_row)
             else:
                 end = _compiled_phase(law, p, controller, mode, direction, guards, t, state, options, budget,
-                                      rec, progress)
+                                      rec, progress, t_stop, start_row)
+            start_row = True
             if end.status == "failed":
                 outcome, message = "integration_failed", end.message
                 break
+            if end.status == "finished" and t_stop < options.t_final:  # the controller's law changes here
+                t, state = end.t, end.state
+                controller.on_law_change(t, state)  # type: ignore[attr-defined]
+                new_mode, new_dir, kind = _mode_after_law_change(p, controller, t, state, mode, direction)
+                if kind is None:  # the same contact mode: a new integration interval, not an event
+                    start_row = False
+                    continue
+                events.append(Event(t, kind, mode, new_mode, state.copy(),
+                                    {"law_change": True, **({"direction": new_dir} if new_mode is Mode.SLIDE else {})}))
+                pending = (t, state, new_mode)
+                if on_transition is not None:
+                    on_transition(t, state, mode, new_mode)
+                mode, direction = new_mode, new_dir
+                continue
             if end.status == "finished":
                 break
             if end.status == "budget":
