@@ -94,3 +94,80 @@ def test_map_pool_warms_up_before_its_workers(monkeypatch) -> None:
     with pytest.raises(_PoolStarted):
         map_run.run_points([(0, {}), (1, {}), (2, {})], lambda index, row: None, jobs=2)
     assert order == ["warm for 2", "pool of 2"]
+
+
+# --------------------------------------------------------------------------- pruning the caches
+
+
+def _version_dir(parent: Path, name: str, age_days: float, files=("a/f.py311.nbi", "a/f.py311.1.nbc")) -> Path:
+    import os
+    import time
+
+    d = parent / name
+    for f in files:
+        (d / f).parent.mkdir(parents=True, exist_ok=True)
+        (d / f).write_bytes(b"x")
+    stamp = time.time() - age_days * 86400.0
+    for path in [d, *d.rglob("*")]:
+        os.utime(path, (stamp, stamp))
+    return d
+
+
+def test_numba_cache_pruning_policy(tmp_path: Path) -> None:
+    from twolink.model.jit_cache import prune_numba_cache
+
+    current = tmp_path / "0123456789abcdef"
+    old = _version_dir(tmp_path, "1111111111111111", 45)
+    recent = [_version_dir(tmp_path, f"{i:016x}", i) for i in range(2, 8)]  # 2 ... 7 days old
+    busy = [_version_dir(tmp_path, f"{i:016x}", 0.1) for i in range(10, 16)]  # written to today: all stay
+    foreign = _version_dir(tmp_path, "2222222222222222", 90, files=("notes.txt",))  # not a numba cache
+    unrelated = _version_dir(tmp_path, "my-own-numba-cache", 90)
+    removed = prune_numba_cache(current)
+    assert sorted(removed) == sorted([old, *recent])  # too old; beyond the 4 most recent, idle for a day
+    assert all(d.exists() for d in [*busy, foreign, unrelated])
+    assert prune_numba_cache(busy[0]) == []  # an existing directory: nothing to do
+
+
+def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: Path, monkeypatch) -> None:
+    import shutil
+
+    from twolink.model import jit_cache
+
+    current = "0123456789abcdef"
+    _version_dir(tmp_path, current, 400)
+    _version_dir(tmp_path, "1111111111111111", 400)
+    assert jit_cache.prune_versions(tmp_path, current, pattern=jit_cache._NUMBA_VERSION,
+                                    suffixes=(".nbi", ".nbc")) == [tmp_path / "1111111111111111"]
+    assert (tmp_path / current).exists()
+    _version_dir(tmp_path, "3333333333333333", 400)
+
+    def refuse(path, *args, **kwargs):
+        raise PermissionError(f"read-only: {path}")
+
+    monkeypatch.setattr(shutil, "rmtree", refuse)
+    assert jit_cache.prune_numba_cache(tmp_path / "4444444444444444") == []
+    assert jit_cache.prune_numba_cache(tmp_path / "missing" / "4444444444444444") == []
+
+
+def test_point_cache_pruning_when_a_new_code_version_runs(tmp_path: Path) -> None:
+    from twolink.experiment.map_run import PointCache
+    from twolink.experiment.points import prune_point_cache
+
+    files = ("ab/ab12.json",)
+    old = _version_dir(tmp_path, "0.1.0+aaaaaaaaaaaaaaaa", 31, files)
+    kept = _version_dir(tmp_path, "0.1.0+bbbbbbbbbbbbbbbb", 29, files)
+    cache = PointCache(tmp_path, "0.1.0+cccccccccccccccc")
+    assert prune_point_cache(tmp_path, cache.version) == [old]
+    cache.put("cd34", {"outcome": "hopped"})
+    _version_dir(tmp_path, "0.1.0+dddddddddddddddd", 60, files)
+    assert prune_point_cache(tmp_path, cache.version) == []  # the current version exists: not a new one
+    assert kept.exists() and cache.get("cd34") == {"outcome": "hopped"}
+
+
+def test_a_map_run_prunes_its_point_cache(tmp_path: Path, monkeypatch) -> None:
+    calls = []
+    monkeypatch.setattr(map_run, "prune_point_cache", lambda root, version: calls.append((Path(root), version)))
+    monkeypatch.setattr(map_run, "compute_rows", lambda *a, **k: ([], 0, 0))
+    ex = map_run.Execution(cache_dir=tmp_path)
+    map_run.run_grid(type("M", (), {"name": "m", "axes": [], "keys": []})(), [], ex)
+    assert calls == [(tmp_path, map_run.code_version())]

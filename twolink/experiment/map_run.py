@@ -12,7 +12,9 @@
   It lives outside the run directory, which is replaced atomically at the end of a run, so
   an interrupted map keeps the points it finished and a re-run (or a finer grid sharing
   values) computes only the missing ones. Entries are written by this process as results
-  arrive (Dask workers need no access to it). Old code versions' directories can be deleted.
+  arrive (Dask workers need no access to it). When a code version's directory is new, other
+  versions' directories not written to for 30 days, or beyond the 4 most recently written
+  and not written to for a day, are removed (`prune_point_cache`).
 * **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool (the
   numba code compiled once here first when its cache is cold, `warm_before_workers`); a
   ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
@@ -42,7 +44,7 @@ import click
 from ..outputs.dataset import read_json
 from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
-from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key
+from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key, prune_point_cache
 from .spec import ExperimentSpec
 
 __all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
@@ -310,6 +312,8 @@ def run_grid(m: MapSpec, points: Sequence[GridPoint], ex: Execution, *, progress
              ) -> tuple[list[dict[str, Any]], int, int, str]:
     """Rows of the points run as ``ex`` says; also the computed and cached counts and the executor's name."""
     cache = PointCache(ex.cache_dir or default_cache_dir()) if ex.use_cache else None
+    if cache is not None:
+        prune_point_cache(cache.root.parent, cache.version)  # old code versions' entries, when this one is new
     executor = f"Dask scheduler {ex.scheduler}" if ex.scheduler else f"{ex.jobs} local process{'es' if ex.jobs > 1 else ''}"
     if ex.announce:
         sizes = " x ".join(str(len(v)) for _, v in m.axes)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import os
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,7 @@ from .metrics import simulate_metrics
 from .spec import ExperimentSpec
 
 __all__ = [
+    "prune_point_cache",
     "MAP_COLUMNS",
     "HASH_EXCLUDED",
     "code_version",
@@ -154,3 +157,26 @@ def evaluate_point(spec_dict: Mapping[str, Any]) -> dict[str, Any]:
 def evaluate_remote(spec_dict: Mapping[str, Any]) -> tuple[dict[str, Any], str]:
     """`evaluate_point` plus the worker's `code_version` (a map refuses results of other code)."""
     return evaluate_point(spec_dict), code_version()
+
+
+#: Directory names of the point cache's code versions (`code_version`) and the files in them.
+_POINT_VERSION = re.compile(r"[0-9A-Za-z.\-]+\+[0-9a-f]{16}")
+_POINT_FILES = (".json",)
+
+
+def prune_point_cache(root: str | os.PathLike[str], version: str) -> list[Path]:
+    """Prune the map point cache ``root`` when ``version``'s directory does not exist yet.
+
+    Other code versions' entries are never reused; their directories go by the policy of
+    `twolink.model.jit_cache.prune_versions` (not written to for 30 days, or beyond the 4 most
+    recently written and not written to for a day). Returns the directories removed; never fails.
+    """
+    from ..model.jit_cache import prune_versions
+
+    current = Path(root) / version
+    try:
+        if current.exists():
+            return []
+    except OSError:
+        return []
+    return prune_versions(root, version, pattern=_POINT_VERSION, suffixes=_POINT_FILES)

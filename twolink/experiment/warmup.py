@@ -40,7 +40,9 @@ def warm_before_workers(workers: int) -> None:
     if workers <= 1:
         return
     from ..model.jit import cache_dir
+    from ..model.jit_cache import prune_numba_cache
 
+    prune_numba_cache(cache_dir())  # other source versions' caches, when this one is new
     if compiled_cache_is_warm(cache_dir()):
         return
     from ..control.laws import warm_up
