@@ -110,19 +110,19 @@ _FRESH_MAIN = """
 import json, sys, time
 from numba.core import event
 
-compiling = [0, 0.0, 0.0]  # depth, start of the outermost compile, total [s]
+compiling = [0, 0.0, 0.0]  # depth, start of the outermost compile, total [s of this process's CPU time]
 
 
 class Compiles(event.Listener):
     def on_start(self, ev):
         if compiling[0] == 0:
-            compiling[1] = time.perf_counter()
+            compiling[1] = time.process_time()
         compiling[0] += 1
 
     def on_end(self, ev):
         compiling[0] -= 1
         if compiling[0] == 0:
-            compiling[2] += time.perf_counter() - compiling[1]
+            compiling[2] += time.process_time() - compiling[1]
 
 
 event.register("numba:compile", Compiles())
@@ -138,7 +138,7 @@ sys.exit(code)
 
 
 def fresh_install_run(spec: Path = HOP) -> tuple[float, float, float]:
-    """(wall time [s], CPU time [s], numba compile time [s]) of ``twolink run SPEC`` as right after a fresh install.
+    """(wall time [s], CPU time [s], numba's compile CPU time [s]) of ``twolink run SPEC`` as right after a fresh install.
 
     A fresh process with empty caches in a temporary directory: ``NUMBA_CACHE_DIR`` (twolink's
     compiled kernels, `twolink.model.jit.cache_dir`), ``XDG_CACHE_HOME`` (the map point cache
@@ -146,9 +146,9 @@ def fresh_install_run(spec: Path = HOP) -> tuple[float, float, float]:
     without ``__pycache__`` first on ``PYTHONPATH`` with ``PYTHONDONTWRITEBYTECODE``, so its
     modules compile from source (pip byte-compiles an installed package, so this is slightly
     pessimistic; the third-party packages keep the bytecode their install wrote). The output
-    goes to the temporary directory. The compile time is the sum of numba's outermost
-    ``numba:compile`` events in that process (type inference, lowering, LLVM; not cache writes,
-    wall clock). The CPU time (user + system of the process) is the steadier number on a loaded machine.
+    goes to the temporary directory. The compile time is the CPU time of numba's outermost
+    ``numba:compile`` events in that process (type inference, lowering, LLVM; not cache writes).
+    CPU times (the process's user + system) are the steadier numbers on a loaded machine.
     """
     with tempfile.TemporaryDirectory(prefix="twolink-fresh-") as tmp:
         tmp = Path(tmp)
@@ -187,7 +187,7 @@ def table(repeat: int, quick: bool) -> None:
     fresh = [fresh_install_run() for _ in range(1 if quick else 3)]
     wall, cpu, jit = (statistics.median(run[i] for run in fresh) for i in range(3))
     rows.append(("README command after a fresh install", f"{wall:8.2f} s ", "<= 15 s",
-                 f"{jit:.1f} s of it numba compiling, {cpu:.1f} s CPU"))
+                 f"{cpu:.1f} s CPU, {jit:.1f} s of it numba compiling"))
     print("## The issue-9 table (medians)")
     print(f"{'what':48s} {'now':>12s} {'target':>11s}")
     for what, now, target, note in rows:
