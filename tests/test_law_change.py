@@ -9,6 +9,7 @@ return-map cycle, which starts with a rest) instead of falling back to the scipy
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import replace
 from pathlib import Path
 
@@ -28,14 +29,17 @@ OVERRIDES = ["controller.gait.hops=2", "simulation.t_final=5.5"]
 
 
 def _spy(monkeypatch: pytest.MonkeyPatch) -> dict[str, list[tuple[float, float]]]:
-    """(t0, t_stop) of every phase, per integrator."""
+    """(t0, t_stop) of every phase, per integrator (t_stop NaN: t_final)."""
     phases: dict[str, list[tuple[float, float]]] = {"_reference_phase": [], "_compiled_phase": []}
-    for name, t0_at, stop_at in (("_reference_phase", 2, 8), ("_compiled_phase", 6, 12)):
+    for name in phases:
         real = getattr(hybrid, name)
+        signature = inspect.signature(real)
 
-        def spy(*args, _real=real, _name=name, _t0=t0_at, _stop=stop_at, **kwargs):
-            stop = args[_stop] if len(args) > _stop else kwargs.get("t_stop")
-            phases[_name].append((float(args[_t0]), float(stop) if stop is not None else np.nan))
+        def spy(*args, _real=real, _name=name, _signature=signature, **kwargs):
+            bound = _signature.bind(*args, **kwargs)
+            bound.apply_defaults()
+            stop = bound.arguments["t_stop"]
+            phases[_name].append((float(bound.arguments["t0"]), np.nan if stop is None else float(stop)))
             return _real(*args, **kwargs)
 
         monkeypatch.setattr(hybrid, name, spy)
