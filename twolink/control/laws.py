@@ -19,14 +19,13 @@ give the same torque and reference.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numpy as np
 
 from ..model.contact import flight_joint_response_kernel
 from ..model.dynamics import mass_matrix_and_bias_kernel
 from ..model.jit import jit
-from ..sim.controller import LAW_SIGNATURE
+from ..sim.controller import law_signature
 from .elliptic import ellipj
 from .zero_dynamics import Equilibrium, Orbit
 
@@ -156,6 +155,7 @@ def _tracker(pa, lp, t, state, out):
     return min(max(u, -lim), lim)
 
 
+@jit(signature=law_signature)
 def _torque_law(pa: np.ndarray, lp: np.ndarray, t: float, state: np.ndarray, out: np.ndarray) -> float:
     """u = law(pa, lp, t, state, out): the law named by lp[0] (see the module docstring)."""
     out[0] = np.nan
@@ -175,10 +175,10 @@ def _torque_law(pa: np.ndarray, lp: np.ndarray, t: float, state: np.ndarray, out
     return np.nan
 
 
-@lru_cache(maxsize=None)
 def law_kernel():
-    """The compiled torque law (compiled, or loaded from the on-disk cache, on first use)."""
-    return jit(LAW_SIGNATURE)(_torque_law)
+    """The compiled torque law, a numba function of signature `law_signature` (compiled, or loaded from
+    the on-disk cache, on first use)."""
+    return _torque_law.dispatcher
 
 
 def _limit(torque_limit: float | None) -> float:

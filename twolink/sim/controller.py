@@ -27,20 +27,35 @@ not import the controllers above it; `twolink.control` implements it.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from functools import lru_cache
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numba import types
 
 from ..model.state import Mode
 
-__all__ = ["Controller", "ControllerFailure", "LAW_SIGNATURE", "LAW_OUT_SIZE"]
+__all__ = ["Controller", "ControllerFailure", "LAW_SIGNATURE", "LAW_OUT_SIZE", "law_signature"]
 
-_F8 = types.float64[::1]
-#: Signature of a compiled control law: u = law(pa, lp, t, state, out), all arrays float64 contiguous.
-LAW_SIGNATURE = types.float64(_F8, _F8, types.float64, _F8, _F8)
 #: Length of a law's ``out`` array: reference (4), the law's guard value, a failure flag.
 LAW_OUT_SIZE = 6
+
+
+@lru_cache(maxsize=None)
+def law_signature() -> Any:
+    """numba signature of a compiled control law: u = law(pa, lp, t, state, out), all arrays float64 contiguous.
+
+    Built on first use (it imports numba); also the module attribute ``LAW_SIGNATURE``.
+    """
+    from numba import types
+
+    f8 = types.float64[::1]
+    return types.float64(f8, f8, types.float64, f8, f8)
+
+
+def __getattr__(name: str) -> Any:
+    if name == "LAW_SIGNATURE":  # built lazily, so that importing the protocol does not import numba
+        return law_signature()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 class ControllerFailure(Exception):
