@@ -9,7 +9,8 @@ robot reduces to (Eqs. 3-4, with the sign of Eq. 4 corrected, see ``shared/notes
 The right-hand side equals R sin(theta1 - theta1_e), so with I < 0 (the paper's masses)
 theta1 - theta1_e is an exact pendulum of natural frequency omega0 = sqrt(R / |I|) about
 the standing equilibrium theta1_e, whose centre of mass is straight above the foot.
-Orbits are written in closed form with Jacobi elliptic functions.
+Orbits are written in closed form with Jacobi elliptic functions (`twolink.control.elliptic`,
+the same functions the compiled regulator evaluates).
 
 Orbit parameters: ``amplitude`` is the largest deviation of theta1 from theta1_e [rad]
 (0 <= amplitude < pi; pi is the separatrix); ``phase`` is the orbit's phase at t = 0 [rad]
@@ -22,10 +23,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import ellipj, ellipk
 
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
+from .elliptic import ellipj, ellipk
 
 
 class OrbitError(ValueError):
@@ -126,7 +127,7 @@ class Orbit:
     @property
     def quarter(self) -> float:
         """Complete elliptic integral K(k^2)."""
-        return float(ellipk(self.k**2))
+        return ellipk(self.k**2)
 
     @property
     def period(self) -> float:
@@ -137,14 +138,21 @@ class Orbit:
         K = self.quarter
         return self.equilibrium.omega0 * np.asarray(t, dtype=float) + K + self.phase / (2 * math.pi) * 4 * K
 
+    def _sn_cn(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        u = self._argument(t)
+        m = self.k**2
+        # one time: the compiled kernel; many: the same function on the array
+        sn, cn, _, _ = ellipj(float(u), m) if u.ndim == 0 else ellipj.py_func(u, m)
+        return np.asarray(sn), np.asarray(cn)
+
     def theta1(self, t: np.ndarray | float) -> np.ndarray:
         """theta1 along the orbit [rad]."""
-        sn, _, _, _ = ellipj(self._argument(t), self.k**2)
+        sn, _ = self._sn_cn(t)
         return self.equilibrium.theta1 + 2.0 * np.arcsin(self.k * sn)
 
     def state(self, t: np.ndarray | float) -> np.ndarray:
         """w(t) = (theta1, theta2, dtheta1, dtheta2) [rad, rad/s]; shape (4,) or (4, N)."""
-        sn, cn, _, _ = ellipj(self._argument(t), self.k**2)
+        sn, cn = self._sn_cn(t)
         th1 = self.equilibrium.theta1 + 2.0 * np.arcsin(self.k * sn)
         w1 = 2.0 * self.k * self.equilibrium.omega0 * cn
         return np.array([th1, self.phi - 2.0 * th1, w1, -2.0 * w1])
