@@ -38,8 +38,6 @@ from functools import cached_property, lru_cache
 import numpy as np
 from numpy.polynomial import Polynomial
 from numpy.polynomial.polynomial import polyder, polyval
-from scipy.integrate import cumulative_simpson
-from scipy.optimize import brentq
 
 from ..model.contact import flight_joint_response
 from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
@@ -48,8 +46,14 @@ from ..model.parameters import RobotParameters
 from ..sim.controller import ControllerFailure
 
 TWO_PI = 2.0 * math.pi
-_GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(160)
-_GL_S = 0.5 * (_GL_NODES + 1.0)  # the nodes on s in [0, 1]
+_GL_POINTS = 160
+
+
+@lru_cache(maxsize=None)
+def _gauss_legendre() -> tuple[np.ndarray, np.ndarray]:
+    """(nodes on s in [0, 1], weights on [-1, 1]) of the 160-point Gauss-Legendre rule (computed on first use)."""
+    nodes, weights = np.polynomial.legendre.leggauss(_GL_POINTS)
+    return 0.5 * (nodes + 1.0), weights
 
 
 def time_of_flight(p: RobotParameters, vy_com: float) -> float:
@@ -253,8 +257,9 @@ def _theta2_polynomial(
 
 def _dynamic_phase(p: RobotParameters, p_theta1: float, T: float, poly: np.ndarray) -> float:
     """D = int_0^T c1 p / (c2 + c3 - 2 c4 cos theta2_d) dt by Gauss-Legendre quadrature (Eq. 6)."""
-    den = p.c2 + p.c3 - 2.0 * p.c4 * np.cos(polyval(_GL_S, poly))
-    return 0.5 * T * float(np.sum(_GL_WEIGHTS * p.c1 * p_theta1 / den))
+    nodes, weights = _gauss_legendre()
+    den = p.c2 + p.c3 - 2.0 * p.c4 * np.cos(polyval(nodes, poly))
+    return 0.5 * T * float(np.sum(weights * p.c1 * p_theta1 / den))
 
 
 class _DynamicPhaseAlongBump:
@@ -265,9 +270,10 @@ class _DynamicPhaseAlongBump:
     """
 
     def __init__(self, p: RobotParameters, p_theta1: float, T: float, at_zero: np.ndarray, bump: np.ndarray):
-        self.fixed = polyval(_GL_S, at_zero)
-        self.bump = polyval(_GL_S, bump)
-        self.numerator = _GL_WEIGHTS * p.c1 * p_theta1
+        nodes, weights = _gauss_legendre()
+        self.fixed = polyval(nodes, at_zero)
+        self.bump = polyval(nodes, bump)
+        self.numerator = weights * p.c1 * p_theta1
         self.a, self.b, self.half_T = p.c2 + p.c3, 2.0 * p.c4, 0.5 * T
 
     def __call__(self, c: float | np.ndarray) -> float | np.ndarray:
@@ -302,6 +308,8 @@ def _cumulative_simpson(f: np.ndarray, h: float) -> np.ndarray:
     is needed, otherwise scipy's is used.
     """
     if f.size % 2 == 0 or f.size < 3:
+        from scipy.integrate import cumulative_simpson  # rare; imported here (0.3 s) to keep `build` light
+
         return cumulative_simpson(f, dx=h, initial=0.0)
     f0, f1, f2 = f[:-2:2], f[1:-1:2], f[2::2]
     pieces = np.empty(f.size)
@@ -436,9 +444,10 @@ class _DynamicPhaseWithGradient:
     """
 
     def __init__(self, p: RobotParameters, p_theta1: float, T: float, base: np.ndarray, B: np.ndarray):
-        self.fixed = polyval(_GL_S, base)
-        self.Phi = polyval(_GL_S, B)  # (k, nodes)
-        self.numerator = _GL_WEIGHTS * p.c1 * p_theta1
+        nodes, weights = _gauss_legendre()
+        self.fixed = polyval(nodes, base)
+        self.Phi = polyval(nodes, B)  # (k, nodes)
+        self.numerator = weights * p.c1 * p_theta1
         self.a, self.b, self.half_T = p.c2 + p.c3, 2.0 * p.c4, 0.5 * T
 
     def __call__(self, c: np.ndarray) -> float:
@@ -697,6 +706,8 @@ def plan_flight(
         )
     th1_0, th2_0, w2_0 = float(state[2]), float(state[3]), float(state[7])
     com0 = (float(r.com[0]), float(r.com[1]))
+    from scipy.optimize import brentq  # here, not at the top: building a hop controller does not plan
+
     vcom0 = (float(v.com[0]), vy)
     extra = np.zeros(coefficients - 1)
     order0 = 2 if ddtheta2_0 is None else 3

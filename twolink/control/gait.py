@@ -21,8 +21,6 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.integrate import simpson
-from scipy.interpolate import CubicHermiteSpline
 
 from ..model.kinematics import heights, velocities
 from ..model.parameters import RobotParameters
@@ -120,6 +118,8 @@ def _piece(t: np.ndarray, f: np.ndarray, t0: float, t1: float) -> float:
     cubic through the four samples nearest each end extrapolated over the gaps to t0 and t1."""
     if t.size == 0:
         return 0.0
+    from scipy.integrate import simpson  # here, not at the top: `build` imports this module
+
     total = float(simpson(f, x=t)) if t.size >= 3 else float(np.sum(0.5 * np.diff(t) * (f[:-1] + f[1:])))
     if t1 > t[-1]:
         total += _extrapolated(t[-4:], f[-4:], t[-1], t1)
@@ -176,6 +176,8 @@ def _lowest(t: np.ndarray, h: np.ndarray, dh: np.ndarray, interior: bool) -> flo
     t, h, dh = t[keep], h[keep], dh[keep]
     if t.size < 2:
         return float(h.min()) if (h.size and not interior) else math.inf
+    from scipy.interpolate import CubicHermiteSpline  # here, not at the top: `build` imports this module
+
     spline = CubicHermiteSpline(t, h, dh)
     crit = spline.derivative().roots(extrapolate=False)
     span = t[-1] - t[0]

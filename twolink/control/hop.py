@@ -42,7 +42,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ..model.contact import flight_dynamics, stance_dynamics
 from ..model.kinematics import velocities
@@ -92,6 +91,8 @@ def nearest_orbit_phase(orbit: Orbit, x: np.ndarray, samples: int = 720) -> floa
     grid = np.linspace(0.0, 2.0 * math.pi, samples, endpoint=False)
     i = int(np.argmin(dist2(grid)))
     h = 2.0 * math.pi / samples
+    from scipy.optimize import minimize_scalar  # here, not at the top: building a hop controller does not call it
+
     res = minimize_scalar(lambda ph: float(dist2(ph)), bounds=(grid[i] - h, grid[i] + h),
                           method="bounded", options={"xatol": 1e-12})
     return float(res.x % (2.0 * math.pi))

@@ -45,7 +45,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.optimize import root
 
 from ..model.parameters import RobotParameters
 from ..sim.trajectory import Trajectory
@@ -241,6 +240,8 @@ def find_fixed_point(
     except CycleFailure as failure:
         return result(s0, math.inf, 0, f"P is undefined at the start: {failure}")
     if method == "hybr":
+        from scipy.optimize import root  # here, not at the top: `build` imports this module
+
         try:
             sol = root(F, s0, jac=lambda s: J - np.eye(n), method="hybr", options={"xtol": 1e-10})
             s = np.asarray(sol.x, dtype=float)
