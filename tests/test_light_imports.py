@@ -1,5 +1,8 @@
 """``twolink validate``, ``show`` and ``--help`` import neither the heavy output libraries nor
-the simulator (issue 9, item 4): checked in a fresh interpreter through ``sys.modules``."""
+the simulator, numba or scipy (issue 9, item 4): checked in a fresh interpreter through
+``sys.modules``. validate and show build what a run would build with the kernels interpreted
+(`twolink.model.jit.interpreted`), so numba is not loaded for them. This is about which
+modules load, not about time (`benchmarks/run.py` times the commands)."""
 
 from __future__ import annotations
 
@@ -10,17 +13,29 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+HEAVY = ("matplotlib", "pyarrow", "pandas", "rerun", "numba", "llvmlite", "scipy", "twolink.sim.hybrid",
+         "twolink.sim.compiled", "twolink.outputs.figures", "twolink.outputs.recording", "twolink.outputs.dataset")
 PROBE = """\
 import sys
+{call}
+heavy = {heavy!r}
+print("LOADED", *sorted(set(m if m in heavy else m.split(".")[0] for m in sys.modules
+                           if m in heavy or m.split(".")[0] in heavy)))
+"""
+CLI = """\
 from twolink.cli import main
 try:
     main({args!r})
 except SystemExit as stop:
     assert stop.code in (0, None), stop.code
-heavy = ("matplotlib", "pyarrow", "rerun", "twolink.sim.hybrid", "twolink.outputs.figures",
-         "twolink.outputs.recording", "twolink.outputs.dataset")
-print("LOADED", *sorted(m for m in sys.modules if m in heavy or m.split(".")[0] in heavy))
 """
+
+
+def _loaded(call: str) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", PROBE.format(call=call, heavy=HEAVY)], cwd=ROOT,
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip().splitlines()[-1].split()[1:]
 
 
 @pytest.mark.parametrize("args", [
@@ -28,21 +43,15 @@ print("LOADED", *sorted(m for m in sys.modules if m in heavy or m.split(".")[0] 
     ["validate", "experiments/"],
     ["show", "experiments/hop.yaml", "robot.m1=3"],
     ["show", "experiments/hop-amplitudes.yaml"],
+    ["show", "experiments/drop.yaml"],  # its start is checked against the ground with the kinematics kernel
     ["run", "--help"],
     ["batch", "--help"],
 ])
-def test_light_commands_do_not_load_outputs_or_the_simulator(args: list[str]) -> None:
-    out = subprocess.run([sys.executable, "-c", PROBE.format(args=args)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    loaded = out.stdout.strip().splitlines()[-1].split()
-    assert loaded == ["LOADED"], f"twolink {' '.join(args)} loaded {loaded[1:]}"
+def test_light_commands_load_no_heavy_module(args: list[str]) -> None:
+    loaded = _loaded(CLI.format(args=args))
+    assert loaded == [], f"twolink {' '.join(args)} loaded {loaded}"
 
 
-@pytest.mark.parametrize("args", [["--help"], ["run", "--help"]])
-def test_help_does_not_load_the_compiled_kernels_or_scipy(args: list[str]) -> None:
-    probe = PROBE.replace('heavy = (', 'heavy = ("numba", "scipy", ')
-    out = subprocess.run([sys.executable, "-c", probe.format(args=args)], cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1].split() == ["LOADED"]
+def test_api_load_spec_loads_no_heavy_module() -> None:
+    call = "import twolink\nfor name in ('drop', 'hop', 'gait', 'forces'):\n    twolink.load_spec(f'experiments/{name}.yaml')"
+    assert _loaded(call) == []

@@ -94,19 +94,21 @@ def load_spec(source: SpecSource, overrides: Sequence[str] = ()) -> ExperimentSp
     twolink.experiment.loader.SpecError: <spec>: robot.m1: must be > 0 (got -1) (from override 'robot.m1=-1')
     """
     from .experiment import loader
+    from .model.jit import interpreted
 
     if isinstance(overrides, str):
         overrides = [overrides]
-    if isinstance(source, Mapping):
-        file, spec = _MAPPING_FILE, loader.validate_mapping(source, _MAPPING_FILE, overrides)
-    elif isinstance(source, str) and _is_yaml_text(source):
-        file = _MAPPING_FILE
-        spec = loader.validate_mapping(loader.read_spec_text(source, file), file, overrides)
-    elif isinstance(source, (str, os.PathLike)):
-        file, spec = str(source), loader.load_spec(source, overrides)
-    else:
-        raise TypeError(f"a spec is a path, a mapping or YAML text, not {type(source).__name__}")
-    _check_buildable(spec, file)
+    with interpreted():  # a check: the kernels' Python functions, no numba to load (twolink.model.jit)
+        if isinstance(source, Mapping):
+            file, spec = _MAPPING_FILE, loader.validate_mapping(source, _MAPPING_FILE, overrides)
+        elif isinstance(source, str) and _is_yaml_text(source):
+            file = _MAPPING_FILE
+            spec = loader.validate_mapping(loader.read_spec_text(source, file), file, overrides)
+        elif isinstance(source, (str, os.PathLike)):
+            file, spec = str(source), loader.load_spec(source, overrides)
+        else:
+            raise TypeError(f"a spec is a path, a mapping or YAML text, not {type(source).__name__}")
+        _check_buildable(spec, file)
     return spec
 
 

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 import logging
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from . import __version__
-from .experiment.loader import Problem, SpecError, dump_resolved_yaml, expand_specs, load_spec
-from .experiment.spec import ExperimentSpec
+
+if TYPE_CHECKING:  # each command imports what it needs, so that --help imports no spec machinery
+    from .experiment.loader import SpecError
+    from .experiment.spec import ExperimentSpec
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -43,8 +45,10 @@ def _report(error: SpecError) -> None:
 
 
 def _load_or_exit(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> ExperimentSpec:
+    from .experiment.loader import SpecError
+
     try:
-        return _load_checked(spec, overrides)
+        return _load_checked(spec, overrides, interpreted=True)
     except SpecError as error:
         _report(error)
         ctx.exit(EXIT_INVALID)
@@ -66,16 +70,25 @@ def main(ctx: click.Context, quiet: bool, verbose: bool) -> None:
     _configure_logging(quiet, verbose)
 
 
-def _load_checked(spec: str, overrides: tuple[str, ...] = ()) -> ExperimentSpec:
-    """Load and validate a spec, then check that it can be built (raises SpecError)."""
+def _load_checked(spec: str, overrides: tuple[str, ...] = (), interpreted: bool = False) -> ExperimentSpec:
+    """Load and validate a spec, then check that it can be built (raises SpecError).
+
+    ``interpreted``: the model's kernels run as plain Python (`twolink.model.jit.interpreted`),
+    for a check that does not go on to run the spec: the same answer without loading numba.
+    """
+    from contextlib import nullcontext
+
     from .experiment.build import BuildError
     from .experiment.checks import check_buildable
+    from .experiment.loader import Problem, SpecError, load_spec
+    from .model.jit import interpreted as interpreted_kernels
 
-    loaded = load_spec(spec, overrides)
-    try:
-        check_buildable(loaded)
-    except BuildError as err:
-        raise SpecError([Problem(spec, err.key, err.message)]) from None
+    with interpreted_kernels() if interpreted else nullcontext():
+        loaded = load_spec(spec, overrides)
+        try:
+            check_buildable(loaded)
+        except BuildError as err:
+            raise SpecError([Problem(spec, err.key, err.message)]) from None
     return loaded
 
 
@@ -88,6 +101,8 @@ def validate(ctx: click.Context, specs: tuple[str, ...]) -> None:
     Checks everything `twolink run` checks before simulating, e.g. that the orbit exists.
     Exits 2 if any spec is invalid, 0 otherwise.
     """
+    from .experiment.loader import SpecError, expand_specs
+
     quiet = ctx.obj.get("quiet", False)
     verbose = ctx.obj.get("verbose", False)
     files = [str(p) for p in expand_specs(specs)]
@@ -97,7 +112,7 @@ def validate(ctx: click.Context, specs: tuple[str, ...]) -> None:
     invalid = False
     for path in files:
         try:
-            spec = _load_checked(path)
+            spec = _load_checked(path, interpreted=True)
         except SpecError as error:
             _report(error)
             invalid = True
@@ -121,6 +136,8 @@ def show(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> None:
 
     OVERRIDES are dotted.key=value with YAML values, e.g. robot.m1=3.
     """
+    from .experiment.loader import dump_resolved_yaml
+
     loaded = _load_or_exit(ctx, spec, overrides)
     click.echo(dump_resolved_yaml(loaded), nl=False)
 
@@ -204,6 +221,7 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     target = out_dir
     from .experiment.build import BuildError
+    from .experiment.loader import SpecError
     from .api import run_loaded
     from .experiment.map_run import MapError, execution
     from .experiment.rundir import OutputDirError, default_out_dir
@@ -325,6 +343,7 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
     from .experiment.batch import compare_with, detail_lines, exit_code, format_table, run_batch
+    from .experiment.loader import expand_specs
 
     stream = None if quiet else _progress_stream()
     bar = (click.progressbar(length=len(expand_specs(specs)), label="twolink batch", show_eta=True, show_pos=True,
