@@ -39,10 +39,29 @@ def test_ellipj_outside_the_unit_interval_is_nan_in_the_shape_of_u() -> None:
     assert all(math.isnan(v) for v in ellipj(0.3, -0.1))
 
 
-def test_ellipk_matches_scipy() -> None:
-    ms = np.r_[MS[:-1], -1e-300, -0.5, -5.0, -1e3, -1e8, 1 - 1e-15, np.random.default_rng(5).uniform(-10, 1, 300)]
-    ours = np.array([ellipk(m) for m in ms])
-    np.testing.assert_allclose(ours, scipy_ellipk(ms), rtol=2e-15, atol=0)
+def _agm_k(m: float) -> float:
+    """K(m) = pi / (2 AGM(1, sqrt(1 - m))) (DLMF 19.8.5): an independent algorithm."""
+    a, b = 1.0, math.sqrt(1.0 - m)
+    for _ in range(60):  # quadratic convergence; rounding may keep a and b one ulp apart
+        if abs(a - b) <= 4e-16 * a:
+            break
+        a, b = 0.5 * (a + b), math.sqrt(a * b)
+    return math.pi / (a + b)
+
+
+ELLIPK_MS = np.r_[MS[:-1], -1e-300, 1e-300, -0.5, -5.0, -1e3, -1e8, 1 - 2.0**-50,
+                  np.random.default_rng(5).uniform(-10, 1, 3000), 1 - np.random.default_rng(6).uniform(0, 1e-9, 300)]
+
+
+def test_ellipk_is_scipys_to_the_bit() -> None:
+    """The same algorithm (Cephes ellpk) as scipy's: K, the orbit period and the committed reports unchanged."""
+    ours = np.array([ellipk(m) for m in ELLIPK_MS])
+    assert np.array_equal(ours, scipy_ellipk(ELLIPK_MS))
+
+
+def test_ellipk_matches_the_arithmetic_geometric_mean() -> None:
+    ours = np.array([ellipk(m) for m in ELLIPK_MS])
+    np.testing.assert_allclose(ours, [_agm_k(m) for m in ELLIPK_MS], rtol=1e-15, atol=0)
 
 
 def test_ellipk_closed_forms_and_limits() -> None:

@@ -6,7 +6,7 @@ descending Landen (Gauss) transformation (DLMF 22.20(ii)), with the series of DL
 near m = 0 and m = 1; dn = sqrt(1 - m sn^2) as scipy's. It is a numba kernel for scalars
 (the compiled stance regulator's orbit reference w(t)) and, as ``ellipj.py_func``, evaluates
 arrays of ``u`` with numpy: its branches and loop counts depend on ``m`` only, each step is
-elementwise in ``u``. `ellipk` is K(m) by the arithmetic-geometric mean (DLMF 19.8.5).
+elementwise in ``u``. `ellipk` is K(m), a port of Cephes ``ellpk`` (scipy's ``ellipk``).
 Both are tested against scipy to rounding error (`tests/test_elliptic.py`).
 """
 
@@ -74,19 +74,48 @@ def ellipj(u, m: float):
     return sn, np.cos(phi), np.sqrt(1.0 - m * sn * sn), phi
 
 
-def ellipk(m: float) -> float:
-    """Complete elliptic integral of the first kind K(m) = pi / (2 AGM(1, sqrt(1 - m))), m = k^2 (DLMF 19.8.5).
+# Cephes ellpk: K(1 - x) = P(x) - log(x) Q(x) on 0 < x <= 1 (relative error 2.5e-16), highest power first.
+_ELLPK_P = (
+    1.37982864606273237150E-4, 2.28025724005875567385E-3, 7.97404013220415179367E-3, 9.85821379021226008714E-3,
+    6.87489687449949877925E-3, 6.18901033637687613229E-3, 8.79078273952743772254E-3, 1.49380448916805252718E-2,
+    3.08851465246711995998E-2, 9.65735902811690126535E-2, 1.38629436111989062502E0,
+)
+_ELLPK_Q = (
+    2.94078955048598507511E-5, 9.14184723865917226571E-4, 5.94058303753167793257E-3, 1.54850516649762399335E-2,
+    2.39089602715924892727E-2, 3.01204715227604046988E-2, 3.73774314173823228969E-2, 4.88280347570998239232E-2,
+    7.03124996963957469739E-2, 1.24999999999870820058E-1, 4.99999999999999999821E-1,
+)
+_LOG4 = 1.3862943611198906188E0
 
-    Like `scipy.special.ellipk`: +inf at m = 1, NaN for m > 1 (and for NaN).
+
+def _polevl(x: float, coefficients: tuple[float, ...]) -> float:
+    acc = coefficients[0]
+    for c in coefficients[1:]:
+        acc = acc * x + c
+    return acc
+
+
+def _ellpk(x: float) -> float:
+    """Cephes ``ellpk``: K(m) of the complementary parameter x = 1 - m."""
+    if x < 0.0:
+        return math.nan
+    if x > 1.0:  # m < 0: K(m) = K(1 - 1/x) / sqrt(x) (DLMF 19.7.5)
+        return 0.0 if math.isinf(x) else _ellpk(1.0 / x) / math.sqrt(x)
+    if x > _MACHEP:
+        return _polevl(x, _ELLPK_P) - math.log(x) * _polevl(x, _ELLPK_Q)
+    if x == 0.0:
+        return math.inf
+    return _LOG4 - 0.5 * math.log(x)
+
+
+def ellipk(m: float) -> float:
+    """Complete elliptic integral of the first kind K(m), m = k^2 (DLMF 19.2.8), like `scipy.special.ellipk`.
+
+    Cephes ``ellpk`` of 1 - m (the algorithm behind scipy's function): a polynomial
+    approximation with the logarithmic singularity at m = 1 explicit. +inf at m = 1, NaN for
+    m > 1 (and for NaN).
     """
     m = float(m)
-    if not m <= 1.0:
+    if math.isnan(m):
         return math.nan
-    if m == 1.0:
-        return math.inf
-    a, b = 1.0, math.sqrt(1.0 - m)
-    for _ in range(64):  # quadratic convergence: a handful of steps, ~30 as m -> 1
-        if abs(a - b) <= _MACHEP * a:
-            break
-        a, b = 0.5 * (a + b), math.sqrt(a * b)
-    return math.pi / (a + b)
+    return _ellpk(1.0 - m)
