@@ -209,3 +209,12 @@ def test_law_signature_is_still_exported():
     assert controller.LAW_SIGNATURE == controller.law_signature()
     with pytest.raises(AttributeError):
         controller.NO_SUCH_NAME  # noqa: B018
+
+
+def test_kernel_exposes_its_dispatcher():
+    from twolink.control.elliptic import ellipj
+
+    ellipj(0.3, 0.5)
+    assert ellipj.signatures and ellipj.signatures == ellipj.dispatcher.signatures
+    with pytest.raises(AttributeError):
+        ellipj._no_such_attribute  # noqa: B018

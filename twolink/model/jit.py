@@ -68,7 +68,11 @@ class Kernel:
 
     Calling the kernel calls its numba dispatcher (`dispatcher`, built on first use), or,
     inside `interpreted`, ``py_func``. ``signature`` is numba's (compiled eagerly when the
-    dispatcher is built) or a function returning it, called then.
+    dispatcher is built) or a function returning it, called then. Other kernels call it by
+    its global name (resolved when they are built); to hand it to compiled code as a value
+    (a first-class function argument, like a control law), pass ``kernel.dispatcher``: numba
+    cannot type the `Kernel` object itself. The dispatcher's other attributes (``signatures``,
+    ``inspect_types``, ...) are reachable on the kernel.
     """
 
     def __init__(self, py_func: Callable, signatures: tuple = (), options: dict | None = None,
@@ -97,6 +101,11 @@ class Kernel:
         if dispatcher is None:
             dispatcher = self.dispatcher
         return dispatcher(*args)
+
+    def __getattr__(self, name: str) -> Any:
+        if name.startswith("_"):  # no dispatcher (nor numba import) for protocol look-ups
+            raise AttributeError(name)
+        return getattr(self.dispatcher, name)
 
     def __reduce__(self) -> tuple:
         return _kernel_named, (self.__module__, self.__qualname__)
