@@ -64,6 +64,38 @@ _META_MESSAGE = b"twolink.message"
 _META_PARAMETERS = b"twolink.parameters"
 
 
+def float_array(values: np.ndarray) -> pa.Array:
+    """A float64 Arrow array holding ``values`` (no copy when already contiguous float64).
+
+    Built from the buffer directly: ``pa.array`` on a numpy array imports pandas when it is
+    installed (to check for a Series), about 0.3 s of a run. NaN stays a value, not a null,
+    as with ``pa.array``.
+    """
+    a = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    return pa.Array.from_buffers(pa.float64(), len(a), [None, pa.py_buffer(a)])
+
+
+def string_array(values: Sequence[str]) -> pa.Array:
+    """A UTF-8 string Arrow array of ``values`` built from its offsets and bytes (see `float_array`)."""
+    encoded = [v.encode("utf-8") for v in values]
+    offsets = np.zeros(len(encoded) + 1, dtype=np.int32)
+    np.cumsum([len(b) for b in encoded], out=offsets[1:])
+    return pa.StringArray.from_buffers(len(encoded), pa.py_buffer(offsets), pa.py_buffer(b"".join(encoded)))
+
+
+def column_array(column: pa.ChunkedArray | pa.Array) -> np.ndarray:
+    """A float64 column as a read-only numpy array, without the pandas import of ``to_numpy``.
+
+    Columns with nulls or of another type go through ``to_numpy`` (nulls become NaN).
+    """
+    arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    if arr.type != pa.float64() or arr.null_count:
+        return arr.to_numpy(zero_copy_only=False).astype(float, copy=False)
+    if not len(arr):
+        return np.empty(0, dtype=float)
+    return np.frombuffer(arr.buffers()[1], dtype=np.float64, count=len(arr), offset=arr.offset * 8)
+
+
 def _field(name: str, unit: str, description: str) -> pa.Field:
     dtype = pa.string() if name == "mode" else pa.float64()
     return pa.field(name, dtype, nullable=False, metadata={"unit": unit, "description": description})
@@ -140,7 +172,7 @@ def trajectory_table(traj: Trajectory, p: RobotParameters) -> pa.Table:
             _META_PARAMETERS: json.dumps(p.as_dict(), sort_keys=True).encode(),
         },
     )
-    arrays = [pa.array(data[f.name], type=f.type) for f in fields]
+    arrays = [string_array(data[f.name]) if f.name == "mode" else float_array(data[f.name]) for f in fields]
     return pa.Table.from_arrays(arrays, schema=schema)
 
 
@@ -158,7 +190,7 @@ def read_trajectory(path: PathLike, *, as_arrays: bool = False) -> pa.Table | di
     Returns the pyarrow Table (with its field and schema metadata), or with
     ``as_arrays=True`` a dict of numpy arrays (``mode`` as an array of str).
     """
-    table = pq.read_table(str(path))
+    table = pq.ParquetFile(str(path)).read()  # pq.read_table imports pyarrow.dataset and pandas
     return table_arrays(table) if as_arrays else table
 
 
@@ -225,7 +257,7 @@ def table_arrays(table: pa.Table) -> dict[str, np.ndarray]:
         if name == "mode":
             out[name] = np.array(col.to_pylist(), dtype=str)
         else:
-            out[name] = col.to_numpy().astype(float, copy=False)
+            out[name] = column_array(col)
     return out
 
 
@@ -367,6 +399,9 @@ __all__ = [
     "REFERENCE_COLUMNS",
     "mechanical_energy",
     "has_reference",
+    "float_array",
+    "string_array",
+    "column_array",
     "trajectory_table",
     "write_trajectory",
     "read_trajectory",
