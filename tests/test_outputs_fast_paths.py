@@ -72,3 +72,68 @@ def test_dataset_round_trip_does_not_import_pandas(tmp_path: Path) -> None:
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split() == ["False"], "writing or reading the dataset imported pandas"
+
+
+# --------------------------------------------------------------------------- figures: one draw, measured margins
+
+
+@pytest.fixture(scope="module")
+def dropped():
+    from twolink.control.base import ZeroTorque
+    from twolink.model.parameters import RobotParameters
+    from twolink.model.state import make_state
+    from twolink.sim.hybrid import SimulationOptions, simulate
+
+    p = RobotParameters()
+    return p, simulate(p, ZeroTorque(), make_state(y=0.3, theta1=0.81, theta2=1.02), SimulationOptions(t_final=1.0))
+
+
+def _inside(inner, outer, tol: float = 0.5) -> bool:
+    return (inner.x0 >= outer.x0 - tol and inner.y0 >= outer.y0 - tol and inner.x1 <= outer.x1 + tol
+            and inner.y1 <= outer.y1 + tol)
+
+
+def test_margin_layout_fits_wide_tick_labels_legend_and_title(dropped) -> None:
+    import dataclasses
+
+    from twolink.outputs.figures import MarginLayout, forces_time_figure
+
+    p, traj = dropped
+    wide = dataclasses.replace(traj, force=traj.force * 1000.0 - 123456.0)  # tick labels like -123000
+    fig = forces_time_figure(wide, p, title="a title")
+    assert isinstance(fig.get_layout_engine(), MarginLayout)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    axes = fig.axes
+    decorations = [ax.yaxis.get_tightbbox(r) for ax in axes]
+    assert all(_inside(d, fig.bbox) for d in decorations)
+    bottom_axis = axes[-1].xaxis.get_tightbbox(r)
+    legend = fig.legends[0].get_window_extent(r)
+    assert _inside(legend, fig.bbox) and legend.y1 <= bottom_axis.y0  # the legend below the t axis
+    title = fig._suptitle.get_window_extent(r)
+    assert _inside(title, fig.bbox) and title.y0 >= decorations[0].y1  # the title above the top panel
+    for upper, lower in zip(axes, decorations[1:]):
+        assert lower.y1 <= upper.bbox.y0  # a panel's labels stay below the panel above
+    assert min(d.x0 for d in decorations) < 0.25 * fig.bbox.width  # and the panels use the width
+
+
+def test_frames_colorbar_label_inside_and_one_draw_per_save(dropped, tmp_path: Path, monkeypatch) -> None:
+    from matplotlib.figure import Figure
+
+    from twolink.outputs.figures import frames_figure, save_figure
+
+    p, traj = dropped
+    fig = frames_figure(traj, p, spacing=0.08)
+    draws = []
+    real_draw = Figure.draw
+    monkeypatch.setattr(Figure, "draw", lambda self, renderer: (draws.append(1), real_draw(self, renderer))[1])
+    save_figure(fig, tmp_path / "frames.png")
+    assert len(draws) == 1  # Figure.savefig would lay the figure out in a draw of its own first
+    fig = frames_figure(traj, p, spacing=0.08)
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    ax, cax = fig.axes
+    for box in (ax.yaxis.get_tightbbox(r), ax.xaxis.get_tightbbox(r), ax.title.get_window_extent(r),
+                cax.yaxis.get_tightbbox(r)):
+        assert _inside(box, fig.bbox)
+    assert cax.bbox.x0 > ax.yaxis.get_tightbbox(r).x1 and cax.bbox.x0 > ax.bbox.x1  # the colorbar beside the axes

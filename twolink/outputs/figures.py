@@ -2,7 +2,8 @@
 
 Every function is pure: it takes a `Trajectory` (or arrays) and `RobotParameters` and
 returns a new `matplotlib.figure.Figure` built without pyplot, so nothing here touches a
-global figure state or needs a display. `save_figure` writes the PNG.
+global figure state or needs a display. `save_figure` writes the PNG, drawing the figure once;
+`MarginLayout` places the panels so that their labels fit.
 
 * `configuration_figure` - theta1, theta2 and foot x versus t with the controller reference
   dashed (Figures 5 and 7; ``wrap=True`` shows the angles mod 2 pi as in Figure 7);
@@ -19,9 +20,12 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib import colormaps
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.cm import ScalarMappable
 from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
+from matplotlib.image import imsave
+from matplotlib.layout_engine import LayoutEngine
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
 
@@ -46,6 +50,8 @@ EVENT_STYLE: dict[str, dict] = {
     "touchdown": {"color": "#2a6f2b", "linestyle": (0, (1, 1.5)), "linewidth": 1.5},
 }
 DPI = 120
+#: zlib level of the PNGs: 1 writes them about twice as fast as PIL's default 6, ~10 % larger.
+PNG_COMPRESS_LEVEL = 1
 #: Frame colours: viridis without its pale yellow end, which vanishes on white.
 _FRAME_CMAP = ListedColormap(colormaps["viridis"](np.linspace(0.0, 0.85, 256)), name="viridis_dark")
 
@@ -183,8 +189,101 @@ def _time_legend(fig: Figure, handles: Sequence) -> None:
         )
 
 
-def _new_figure(figsize: tuple[float, float]) -> Figure:
-    return Figure(figsize=figsize, layout="constrained")
+class MarginLayout(LayoutEngine):
+    """Lay out a figure's grid of axes so that the decorations at its edges fit.
+
+    The margins are measured on the figure's renderer: left, the y axes' tick labels and
+    labels; right, those of a colorbar and the overhang of the last x tick label; bottom,
+    the lowest x axis and a figure legend at the bottom; top, the axes titles and the
+    suptitle; between rows, whatever sticks out of the inner axes. Unlike constrained
+    layout, which measures every artist of every axes twice per draw (a third of the time
+    to save a run's figures), it looks only at these few artists, and once the margins are
+    known it needs no second pass unless they changed the ticks.
+
+    Parameters
+    ----------
+    pad : float
+        Space [in] between the decorations and the figure edge.
+    gap : float
+        Space [in] between the rows of axes, beyond what sticks out of them.
+    """
+
+    _adjust_compatible = True
+    _colorbar_gridspec = True
+
+    def __init__(self, *, pad: float = 0.06, gap: float = 0.12, **kwargs) -> None:
+        super().__init__(**kwargs)
+        self._pad, self._gap = pad, gap
+
+    def execute(self, fig: Figure) -> None:
+        """Set ``fig``'s subplot parameters from its measured decorations (called by each draw)."""
+        axes = [ax for ax in fig.axes if ax.get_subplotspec() is not None and ax.get_visible()]
+        if not axes:
+            return
+        renderer = fig._get_renderer()
+        for _ in range(2):  # the margins change the axes' size, which may change their ticks
+            left, right, bottom, top, hspace = self._margins(fig, axes, renderer)
+            old = fig.subplotpars
+            if np.allclose((left, right, bottom, top, hspace), (old.left, old.right, old.bottom, old.top, old.hspace),
+                           atol=0.5 / max(fig.bbox.width, fig.bbox.height)):
+                break
+            fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top, hspace=hspace)
+
+    def _margins(self, fig: Figure, axes: list, renderer) -> tuple[float, float, float, float, float]:
+        """(left, right, bottom, top, hspace) as `Figure.subplots_adjust` takes them."""
+        width, height = fig.bbox.width, fig.bbox.height
+        pad, gap, tol = self._pad * fig.dpi, self._gap * fig.dpi, 1.0  # px
+        cells = [ax.get_position(original=True).transformed(fig.transFigure) for ax in axes]
+        x0, x1 = min(c.x0 for c in cells), max(c.x1 for c in cells)
+        y0, y1 = min(c.y0 for c in cells), max(c.y1 for c in cells)
+        over = {"left": [0.0], "right": [0.0], "bottom": [0.0], "top": [0.0], "inner": [0.0]}
+        for ax, cell in zip(axes, cells):
+            ax.apply_aspect()
+            # Only what can stick out at an edge is measured: every y axis (the panels are one
+            # column, or an axes and its colorbar), the x axis of the lowest row, the titles of the top row.
+            boxes = [ax.yaxis.get_tightbbox(renderer)]
+            if cell.y0 <= y0 + tol:
+                boxes.append(ax.xaxis.get_tightbbox(renderer))
+            if cell.y1 >= y1 - tol:
+                boxes += [t.get_window_extent(renderer) for t in (ax.title, ax._left_title, ax._right_title)
+                          if t.get_visible() and t.get_text()]
+            boxes = [b for b in boxes if b is not None and b.width + b.height > 0]
+            if not boxes:
+                continue
+            deco = type(cell).union(boxes)
+            if cell.x0 <= x0 + tol:
+                over["left"].append(cell.x0 - deco.x0)
+            if cell.x1 >= x1 - tol:
+                over["right"].append(deco.x1 - cell.x1)
+            if cell.y0 <= y0 + tol:
+                over["bottom"].append(cell.y0 - deco.y0)
+            if cell.y1 >= y1 - tol:
+                over["top"].append(deco.y1 - cell.y1)
+            else:
+                over["inner"].append(deco.y1 - cell.y1)
+        left, right = max(over["left"]) + pad, max(over["right"]) + pad
+        bottom, top = max(over["bottom"]) + pad, max(over["top"]) + pad
+        for legend in fig.legends:  # figure legends sit at the bottom (see _time_legend, forces_figure)
+            bottom += legend.get_window_extent(renderer).height + pad
+        if fig._suptitle is not None and fig._suptitle.get_text():
+            top += height - fig._suptitle.get_window_extent(renderer).y0
+        rows = axes[0].get_subplotspec().get_gridspec().nrows
+        space = gap + max(over["inner"])
+        cell_height = max((height - top - bottom - (rows - 1) * space) / rows, 1.0)
+        clip = lambda v: float(min(max(v, 0.0), 0.45))  # noqa: E731 - keep room for the axes
+        return (clip(left / width), 1.0 - clip(right / width), clip(bottom / height), 1.0 - clip(top / height),
+                space / cell_height if rows > 1 else fig.subplotpars.hspace)
+
+
+def _new_figure(figsize: tuple[float, float], layout: str | LayoutEngine | None = None) -> Figure:
+    """A figure at the PNG's DPI on an Agg canvas (where `MarginLayout` measures), without pyplot.
+
+    ``layout`` None is a `MarginLayout`; the Figure 4 and sweep figures, drawn once per
+    experiment rather than once per run, keep constrained layout.
+    """
+    fig = Figure(figsize=figsize, dpi=DPI, layout=MarginLayout() if layout is None else layout)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 # --------------------------------------------------------------------------- figures
@@ -367,7 +466,7 @@ def forces_figure(
     The cone boundary Fy = |Fx| / mu_s is dot-dashed; the line Fy = 0 (below which the
     foot would need to be pulled down) is drawn solid grey.
     """
-    fig = _new_figure((6.5, 5.0))
+    fig = _new_figure((6.5, 5.0), layout="constrained")
     ax = fig.subplots()
     styles = ["--", "-", ":", (0, (6, 2, 1, 2, 1, 2))]
     fx_all, fy_all = [], []
@@ -469,7 +568,7 @@ def sweep_figure(
     code = np.array([categories.index(o) for o in outcomes], dtype=float)
 
     has_metric = metric_values is not None
-    fig = _new_figure((7.0, 5.5 if has_metric else 3.0))
+    fig = _new_figure((7.0, 5.5 if has_metric else 3.0), layout="constrained")
     axes = fig.subplots(2 if has_metric else 1, 1, sharex=True, squeeze=False)[:, 0]
 
     ax = axes[0]
@@ -505,9 +604,17 @@ def sweep_figure(
 
 
 def save_figure(fig: Figure, path: str | Path) -> Path:
-    """Write ``fig`` as PNG at 120 dpi (creating parent directories) and release it."""
+    """Write ``fig`` as PNG at 120 dpi (creating parent directories) and release it.
+
+    The figure is laid out and drawn once on an Agg canvas (``Figure.savefig`` lays it out
+    in a draw of its own first) and its pixels written as they are.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI, format="png")
+    fig.set_dpi(DPI)
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    canvas.draw()
+    imsave(path, canvas.buffer_rgba(), format="png", origin="upper", dpi=DPI,
+           pil_kwargs={"compress_level": PNG_COMPRESS_LEVEL})
     fig.clear()
     return path
