@@ -274,15 +274,23 @@ def execute_result(
 
     ctx = RunContext(spec_path, list(overrides), started, progress, run_child, on_segment)
     result = kind.run(spec, dest, ctx)
-    summary = _summary(spec, result.outcome, result.message, result.metrics, result.robot, spec_path, overrides,
-                       time.perf_counter() - t_start, started)
-    summary.update(normalize(result.summary_extra))
-    if dest is None:
-        return normalize(summary), result  # as write_json + read_json give it back
-    write_json(dest / SUMMARY_FILE, summary)
-    if spec.outputs.report and report:
-        summary = read_json(dest / SUMMARY_FILE)  # the report shows exactly what was saved
-        _write_report(kind, dest, result.data, summary, spec_dict)
+    try:
+        summary = _summary(spec, result.outcome, result.message, result.metrics, result.robot, spec_path,
+                           overrides, time.perf_counter() - t_start, started)
+        summary.update(normalize(result.summary_extra))
+        if dest is None:
+            return normalize(summary), result  # as write_json + read_json give it back
+        write_json(dest / SUMMARY_FILE, summary)
+        if spec.outputs.report and report:
+            summary = read_json(dest / SUMMARY_FILE)  # the report shows exactly what was saved
+            _write_report(kind, dest, result.data, summary, spec_dict)
+    finally:
+        # A kind may still be writing outputs in the background (the simulate kind's figures):
+        # the report took them; anything left (an error, no report) is stopped here, before
+        # the staging directory is swapped in or removed.
+        cancel = getattr(result.data, "cancel_pending", None)
+        if callable(cancel):
+            cancel()
     return summary, result
 
 

@@ -45,11 +45,23 @@ def simulate(*args: Any, **kwargs: Any) -> Trajectory:
 @dataclass
 class SimulateData:
     """A simulate run's data as saved: the trajectory (from its table), the event records and
-    the table itself (a ``pyarrow.Table``, as in ``trajectory.parquet``)."""
+    the table itself (a ``pyarrow.Table``, as in ``trajectory.parquet``).
+
+    ``pending_figures``: the figures being drawn in a forked process while the run writes its
+    other outputs (see `SimulateKind.run`), with the arguments they are drawn from; taken by
+    `SimulateKind.figures`, stopped by `cancel_pending`.
+    """
 
     trajectory: Trajectory
     events: list[dict[str, Any]]
     table: Any = None
+    pending_figures: tuple[Any, tuple] | None = None
+
+    def cancel_pending(self) -> None:
+        """Stop figures still being drawn in the background (a run that failed or draws no report)."""
+        pending, self.pending_figures = self.pending_figures, None
+        if pending is not None:
+            pending[0].cancel()
 
 
 def _slide_episodes(traj: Trajectory) -> list[tuple[float, float]]:
@@ -151,6 +163,25 @@ def _simulate_figures(
     return figures
 
 
+def _figure_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """What `simulate_figures` reads of a summary."""
+    return {"metrics": summary.get("metrics"), "outcome": summary.get("outcome")}
+
+
+def _draw_in_background(dest: Path, traj: Trajectory, p: RobotParameters, spec: ExperimentSpec,
+                        metrics: Mapping[str, Any], outcome: str) -> tuple[Any, tuple] | None:
+    """Start `simulate_figures` in a forked process (None where forking is not safe, see
+    `twolink.outputs.background.can_fork`), from the spec and summary entries as the runner
+    will save them; `SimulateKind.figures` checks they are what was saved before using them."""
+    from ...outputs.background import ForkedCall, can_fork
+
+    if not can_fork():
+        return None
+    spec_dict = normalize(spec.resolved_dict(), sort=False)  # as the runner passes it to `figures`
+    shown = _figure_summary({"metrics": normalize(metrics), "outcome": outcome})
+    return ForkedCall(simulate_figures, dest, traj, p, spec_dict, shown), (dest, p, spec_dict, shown)
+
+
 class SimulateKind(BaseKind):
     """One simulation of the hybrid model from the spec's initial state under its controller."""
 
@@ -190,15 +221,21 @@ class SimulateKind(BaseKind):
         p = setup.params
         records = normalize(events_records(traj))
         table = trajectory_table(traj, p)
-        if dest is not None and spec.outputs.dataset:
-            pq.write_table(table, str(dest / "trajectory.parquet"))
-            write_json(dest / "events.json", records)
-        if dest is not None and spec.outputs.recording:
-            from ...outputs.recording import write_recording
-
-            write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
         # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
         saved = SimulateData(trajectory_from_table(table, records), records, table)
+        if dest is not None and spec.outputs.report:
+            saved.pending_figures = _draw_in_background(dest, saved.trajectory, p, spec, metrics, outcome)
+        try:
+            if dest is not None and spec.outputs.dataset:
+                pq.write_table(table, str(dest / "trajectory.parquet"))
+                write_json(dest / "events.json", records)
+            if dest is not None and spec.outputs.recording:
+                from ...outputs.recording import write_recording
+
+                write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
+        except BaseException:
+            saved.cancel_pending()
+            raise
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> SimulateData:
@@ -212,6 +249,12 @@ class SimulateKind(BaseKind):
 
     def figures(self, dest: Path, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],
                 summary: Mapping[str, Any]) -> Figures:
+        pending, data.pending_figures = data.pending_figures, None
+        if pending is not None:
+            call, drawn_from = pending
+            if drawn_from == (dest, p, spec_dict, _figure_summary(summary)):
+                return call.result()
+            call.cancel()  # drawn from something else than what was saved: draw again
         return simulate_figures(dest, data.trajectory, p, spec_dict, summary)
 
     def draw_figures(self, data: SimulateData, p: RobotParameters, spec_dict: Mapping[str, Any],

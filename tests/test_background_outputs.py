@@ -1,0 +1,169 @@
+"""Figures drawn in a forked process beside the other outputs (issue 9): same files, same
+errors, same warnings, and nothing left behind on an error or a signal.
+
+`ForkedCall` is tested directly; the end-to-end tests run ``twolink run`` in a fresh
+interpreter, where forking is allowed (the pytest process has threads of its own), once with
+the fork and once with ``TWOLINK_FORK=0``, and compare.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import pytest
+
+from helpers import DROP_SPEC
+from twolink.experiment.warnings_capture import capture_warnings
+from twolink.outputs.background import ForkedCall, ForkedCallError
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the fork path is Linux only")
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+def _child_pid() -> int:
+    return os.getpid()
+
+
+def _fail() -> None:
+    raise ValueError("the figure cannot be drawn")
+
+
+def _warn() -> int:
+    warnings.warn("a child's warning", RuntimeWarning, stacklevel=1)
+    return 7
+
+
+def _sleep() -> None:
+    time.sleep(60)
+
+
+def _die() -> None:
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_forked_call_returns_the_childs_value_and_reaps_it() -> None:
+    call = ForkedCall(_child_pid)
+    child = call.result()
+    assert child != os.getpid() and _gone(child)
+    with pytest.raises(ForkedCallError):
+        call.result()  # taken once
+
+
+def test_forked_call_reraises_the_childs_exception() -> None:
+    with pytest.raises(ValueError, match="^the figure cannot be drawn$"):
+        ForkedCall(_fail).result()
+
+
+def test_forked_call_reissues_the_childs_warnings_in_the_parent() -> None:
+    with capture_warnings() as log:
+        assert ForkedCall(_warn).result() == 7
+    assert log.records() == [{"source": "test_background_outputs", "category": "RuntimeWarning",
+                              "message": "a child's warning"}]  # issued from this file, as in process
+
+
+def test_cancel_kills_and_reaps_the_child() -> None:
+    call = ForkedCall(_sleep)
+    pid = call._pid
+    call.cancel()
+    assert _gone(pid)
+    call.cancel()  # twice is fine
+
+
+def test_a_child_killed_by_a_signal_is_an_error() -> None:
+    with pytest.raises(ForkedCallError, match="signal 9"):
+        ForkedCall(_die).result()
+
+
+PROBE = """\
+import os, sys
+import twolink.outputs.background as bg
+import twolink.outputs.figures as figures
+made = []
+init = bg.ForkedCall.__init__
+def counted(self, *args, **kwargs):
+    init(self, *args, **kwargs)
+    made.append(self._pid)
+    print("CHILD", self._pid, flush=True)
+bg.ForkedCall.__init__ = counted
+if sys.argv[3] == "fail":
+    def broken(*args, **kwargs):
+        raise ValueError("the frames cannot be drawn")
+    figures.frames_figure = broken
+elif sys.argv[3] == "slow":
+    import time
+    def slow(*args, **kwargs):
+        time.sleep(60)
+    figures.frames_figure = slow
+from twolink.cli import main
+try:
+    main(["run", sys.argv[1], "--out", sys.argv[2]])
+except SystemExit as stop:
+    code = stop.code
+print("FORKED", len(made), "EXIT", code, flush=True)
+"""
+
+
+def _probe(tmp_path: Path, out: Path, how: str = "", fork: bool = True) -> subprocess.CompletedProcess:
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(DROP_SPEC)
+    env = {**os.environ, "TWOLINK_FORK": "1" if fork else "0"}
+    return subprocess.run([sys.executable, "-c", PROBE, str(spec), str(out), how], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_figures_drawn_in_the_fork_equal_those_drawn_in_process(tmp_path: Path) -> None:
+    forked = _probe(tmp_path, tmp_path / "forked")
+    serial = _probe(tmp_path, tmp_path / "serial", fork=False)
+    assert forked.stdout.split()[-4:] == ["FORKED", "1", "EXIT", "0"], forked.stderr
+    assert serial.stdout.split()[-4:] == ["FORKED", "0", "EXIT", "0"], serial.stderr
+    pngs = sorted(p.name for p in (tmp_path / "serial").glob("*.png"))
+    assert pngs == ["configuration.png", "forces_time.png", "frames.png"]
+    for name in pngs:
+        assert (tmp_path / "forked" / name).read_bytes() == (tmp_path / "serial" / name).read_bytes(), name
+    figures_part = [(tmp_path / d / "report.md").read_text().split("## ")[1:] for d in ("forked", "serial")]
+    assert [s for s in figures_part[0] if "![" in s] == [s for s in figures_part[1] if "![" in s]
+
+
+def test_an_error_in_the_forked_figures_is_reported_as_in_process(tmp_path: Path) -> None:
+    forked = _probe(tmp_path, tmp_path / "forked", "fail")
+    serial = _probe(tmp_path, tmp_path / "serial", "fail", fork=False)
+    assert "FORKED 1 EXIT 1" in forked.stdout and "FORKED 0 EXIT 1" in serial.stdout
+    assert "ValueError: the frames cannot be drawn" in forked.stderr
+    assert forked.stderr == serial.stderr and "Traceback" not in forked.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]  # no run, no staging directory left
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_signal_while_the_fork_draws_stops_both_and_leaves_nothing(tmp_path: Path, sig: int) -> None:
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(DROP_SPEC)
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", PROBE, str(spec), str(out), "slow"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    line = proc.stdout.readline()
+    assert line.startswith("CHILD"), proc.stderr.read()
+    child = int(line.split()[1])
+    time.sleep(0.5)
+    os.killpg(proc.pid, sig) if sig == signal.SIGINT else proc.send_signal(sig)  # Ctrl-C hits the group
+    stdout, stderr = proc.communicate(timeout=60)
+    assert f"EXIT {128 + sig}" in stdout, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    deadline = time.monotonic() + 10
+    while not _gone(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _gone(child)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]
