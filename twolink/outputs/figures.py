@@ -197,8 +197,8 @@ class MarginLayout(LayoutEngine):
     the lowest x axis and a figure legend at the bottom; top, the axes titles and the
     suptitle; between rows, whatever sticks out of the inner axes. Unlike constrained
     layout, which measures every artist of every axes twice per draw (a third of the time
-    to save a run's figures), it looks only at these few artists, and once the margins are
-    known it needs no second pass unless they changed the ticks.
+    to save a run's figures), it looks only at these few artists, and measures again only
+    when the new margins changed the ticks.
 
     Parameters
     ----------
@@ -221,13 +221,16 @@ class MarginLayout(LayoutEngine):
         if not axes:
             return
         renderer = fig._get_renderer()
-        for _ in range(2):  # the margins change the axes' size, which may change their ticks
+
+        def ticks() -> list[tuple[float, ...]]:
+            return [(*ax.xaxis.get_majorticklocs(), np.nan, *ax.yaxis.get_majorticklocs()) for ax in axes]
+
+        for _ in range(2):
             left, right, bottom, top, hspace = self._margins(fig, axes, renderer)
-            old = fig.subplotpars
-            if np.allclose((left, right, bottom, top, hspace), (old.left, old.right, old.bottom, old.top, old.hspace),
-                           atol=0.5 / max(fig.bbox.width, fig.bbox.height)):
-                break
+            before = ticks()
             fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top, hspace=hspace)
+            if all(np.array_equal(a, b, equal_nan=True) for a, b in zip(before, ticks())):
+                break  # the new size kept the ticks, so the labels measured are those drawn
 
     def _margins(self, fig: Figure, axes: list, renderer) -> tuple[float, float, float, float, float]:
         """(left, right, bottom, top, hspace) as `Figure.subplots_adjust` takes them."""
