@@ -167,3 +167,27 @@ def test_a_signal_while_the_fork_draws_stops_both_and_leaves_nothing(tmp_path: P
         time.sleep(0.05)
     assert _gone(child)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]
+
+
+def _prepare_fails() -> None:
+    raise ImportError("no matplotlib here")
+
+
+def test_a_waiting_child_runs_its_work_once_submitted() -> None:
+    call = ForkedCall.waiting(lambda: None)
+    with pytest.raises(ForkedCallError, match="no work yet"):
+        call.result()
+    big = list(range(200_000))  # a pickle larger than a pipe's buffer: submit must not block
+    call.submit(sum, big)
+    assert call.result() == sum(big)
+
+
+def test_a_waiting_child_reports_its_preparations_error_and_leaves_if_never_given_work() -> None:
+    call = ForkedCall.waiting(_prepare_fails)
+    call.submit(_child_pid)
+    with pytest.raises(ImportError, match="no matplotlib here"):
+        call.result()
+    idle = ForkedCall.waiting()
+    pid = idle._pid
+    idle.cancel()
+    assert _gone(pid)

@@ -88,10 +88,18 @@ class ForkedCall:
     fn : callable
         Runs in the child; its return value and any exception must be picklable (an
         exception that is not comes back as `ForkedCallError` with its text).
+
+    See `waiting` for a child started before its work is known.
     """
 
-    def __init__(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+    def __init__(self, fn: Callable[..., Any] | None, *args: Any, _prepare: Callable[[], Any] | None = None,
+                 **kwargs: Any) -> None:
         read, write = os.pipe()
+        self._go: int | None = None
+        self._job: int | None = None
+        if fn is None:  # the job comes later (`submit`): its pickle in a memory file, its length through a pipe
+            self._job = os.memfd_create("twolink-job", os.MFD_CLOEXEC)
+            go_read, self._go = os.pipe()
         gc.freeze()  # the child's collector then leaves the parent's objects (and their pages) alone
         with warnings.catch_warnings():  # Python >= 3.12 warns of any thread; can_fork vetted them
             warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
@@ -99,14 +107,60 @@ class ForkedCall:
             pid = os.fork()
         if pid == 0:  # the child: never returns
             os.close(read)
-            self._child(write, fn, args, kwargs)
+            if fn is None:
+                os.close(self._go)
+                self._child(write, _prepare, lambda: self._receive(go_read, self._job))
+            self._child(write, None, lambda: (fn, args, kwargs))
         gc.unfreeze()
         os.close(write)
+        if fn is None:
+            os.close(go_read)
         self._pid: int | None = pid
-        self._read = read
+        self._read: int | None = read
+
+    @classmethod
+    def waiting(cls, prepare: Callable[[], Any] | None = None) -> ForkedCall:
+        """A child that runs ``prepare()`` now (e.g. imports) and then waits for `submit`.
+
+        Its work can start while the parent computes what it needs; a child never given
+        work leaves quietly when `cancel` (or the parent's exit) closes its pipe.
+        """
+        return cls(None, _prepare=prepare)
+
+    def submit(self, fn: Callable[..., Any], *args: Any, **kwargs: Any) -> None:
+        """Give a `waiting` child its work: ``fn(*args, **kwargs)`` (pickled: a module-level
+        function and picklable arguments). Does not wait for the child."""
+        if self._go is None or self._job is None:
+            raise ForkedCallError("this call already has its work")
+        payload = memoryview(pickle.dumps((fn, args, kwargs), protocol=pickle.HIGHEST_PROTOCOL))
+        done = 0
+        while done < len(payload):
+            done += os.pwrite(self._job, payload[done:], done)
+        try:
+            os.write(self._go, len(payload).to_bytes(8, "little"))
+        except BrokenPipeError:
+            pass  # the child is gone: `result` says so
+        os.close(self._go)
+        os.close(self._job)
+        self._go = self._job = None
 
     @staticmethod
-    def _child(write: int, fn: Callable[..., Any], args: tuple, kwargs: dict) -> None:
+    def _receive(go: int, job: int) -> tuple:
+        """(fn, args, kwargs) once the parent has sent them; leave quietly if it never will."""
+        head = b""
+        while len(head) < 8:
+            chunk = os.read(go, 8 - len(head))
+            if not chunk:
+                os._exit(0)  # no work: the parent cancelled, or is gone
+            head += chunk
+        size, parts, done = int.from_bytes(head, "little"), [], 0
+        while done < size:
+            parts.append(os.pread(job, size - done, done))
+            done += len(parts[-1])
+        return pickle.loads(b"".join(parts))
+
+    @staticmethod
+    def _child(write: int, prepare: Callable[[], Any] | None, job: Callable[[], tuple]) -> None:
         code = 1
         try:
             for sig in _SIGNALS:  # die at once on an interrupt; the parent reports it and cleans up
@@ -115,6 +169,15 @@ class ForkedCall:
             _die_with_parent()
             with warnings.catch_warnings(record=True) as caught:  # the filters in force are kept
                 try:
+                    failed = None
+                    try:
+                        if prepare is not None:
+                            prepare()
+                    except BaseException as err:  # noqa: BLE001 - reported as the work's error
+                        failed = err
+                    fn, args, kwargs = job()
+                    if failed is not None:
+                        raise failed
                     outcome: tuple = ("value", fn(*args, **kwargs))
                 except BaseException as err:  # noqa: BLE001 - handed to the parent, re-raised there
                     outcome = ("error", err)
@@ -135,6 +198,8 @@ class ForkedCall:
         """Wait for the child; return its value or raise its exception (its warnings re-issued here)."""
         if self._pid is None:
             raise ForkedCallError("the call was cancelled or its result already taken")
+        if self._go is not None:
+            raise ForkedCallError("the call has no work yet (see submit)")
         try:
             chunks = []
             while chunk := os.read(self._read, 1 << 16):
@@ -170,10 +235,12 @@ class ForkedCall:
                     continue
                 except ChildProcessError:
                     break
-        if self._read is not None:
-            os.close(self._read)
-            self._read = None
+        for name in ("_read", "_go", "_job"):
+            fd = getattr(self, name, None)
+            if fd is not None:
+                os.close(fd)
+                setattr(self, name, None)
 
     def __del__(self) -> None:
-        if getattr(self, "_pid", None) is not None or getattr(self, "_read", None) is not None:
+        if any(getattr(self, name, None) is not None for name in ("_pid", "_read", "_go", "_job")):
             self.cancel()

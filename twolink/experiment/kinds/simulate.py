@@ -168,18 +168,29 @@ def _figure_summary(summary: Mapping[str, Any]) -> dict[str, Any]:
     return {"metrics": summary.get("metrics"), "outcome": summary.get("outcome")}
 
 
-def _draw_in_background(dest: Path, traj: Trajectory, p: RobotParameters, spec: ExperimentSpec,
-                        metrics: Mapping[str, Any], outcome: str) -> tuple[Any, tuple] | None:
-    """Start `simulate_figures` in a forked process (None where forking is not safe, see
-    `twolink.outputs.background.can_fork`), from the spec and summary entries as the runner
-    will save them; `SimulateKind.figures` checks they are what was saved before using them."""
+def _import_figures() -> None:
+    from ...outputs import figures  # noqa: F401 - matplotlib, imported while the parent simulates
+
+
+def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
+    """A forked process that imports matplotlib now and draws this run's figures once they are
+    submitted (`_submit_figures`); None when the run draws none or forking is not safe here
+    (see `twolink.outputs.background.can_fork`)."""
+    if dest is None or not spec.outputs.report:
+        return None
     from ...outputs.background import ForkedCall, can_fork
 
-    if not can_fork():
-        return None
+    return ForkedCall.waiting(_import_figures) if can_fork() else None
+
+
+def _submit_figures(worker: Any, dest: Path, traj: Trajectory, p: RobotParameters, spec: ExperimentSpec,
+                    metrics: Mapping[str, Any], outcome: str) -> tuple[Any, tuple]:
+    """Have ``worker`` draw `simulate_figures` from the spec and summary entries as the runner
+    will save them; `SimulateKind.figures` checks they are what was saved before using them."""
     spec_dict = normalize(spec.resolved_dict(), sort=False)  # as the runner passes it to `figures`
     shown = _figure_summary({"metrics": normalize(metrics), "outcome": outcome})
-    return ForkedCall(simulate_figures, dest, traj, p, spec_dict, shown), (dest, p, spec_dict, shown)
+    worker.submit(simulate_figures, dest, traj, p, spec_dict, shown)
+    return worker, (dest, p, spec_dict, shown)
 
 
 class SimulateKind(BaseKind):
@@ -205,27 +216,28 @@ class SimulateKind(BaseKind):
 
         from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
 
-        setup = build(spec)
-        progress = ctx.progress
-        stream = getattr(ctx, "on_segment", None)
-        on_segment = None if stream is None else (lambda piece: stream(piece, setup.params))
+        worker = _figure_worker(dest, spec)  # started first: matplotlib loads while we simulate
         try:
-            shown = progress if progress is not None and progress.enabled else None
-            traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options, progress=shown,
-                            on_segment=on_segment)
-        finally:
-            if progress is not None:
-                progress.close()
-        raise_if_interrupted()
-        metrics, outcome = simulate_metrics(spec, setup, traj)
-        p = setup.params
-        records = normalize(events_records(traj))
-        table = trajectory_table(traj, p)
-        # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
-        saved = SimulateData(trajectory_from_table(table, records), records, table)
-        if dest is not None and spec.outputs.report:
-            saved.pending_figures = _draw_in_background(dest, saved.trajectory, p, spec, metrics, outcome)
-        try:
+            setup = build(spec)
+            progress = ctx.progress
+            stream = getattr(ctx, "on_segment", None)
+            on_segment = None if stream is None else (lambda piece: stream(piece, setup.params))
+            try:
+                shown = progress if progress is not None and progress.enabled else None
+                traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options,
+                                progress=shown, on_segment=on_segment)
+            finally:
+                if progress is not None:
+                    progress.close()
+            raise_if_interrupted()
+            metrics, outcome = simulate_metrics(spec, setup, traj)
+            p = setup.params
+            records = normalize(events_records(traj))
+            table = trajectory_table(traj, p)
+            # Figures are drawn from the trajectory as saved (exactly what `twolink report` reads back).
+            saved = SimulateData(trajectory_from_table(table, records), records, table)
+            if worker is not None:  # drawn beside the dataset and the recording
+                saved.pending_figures = _submit_figures(worker, dest, saved.trajectory, p, spec, metrics, outcome)
             if dest is not None and spec.outputs.dataset:
                 pq.write_table(table, str(dest / "trajectory.parquet"))
                 write_json(dest / "events.json", records)
@@ -234,7 +246,8 @@ class SimulateKind(BaseKind):
 
                 write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
         except BaseException:
-            saved.cancel_pending()
+            if worker is not None:
+                worker.cancel()
             raise
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
