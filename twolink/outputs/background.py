@@ -100,18 +100,30 @@ class ForkedCall:
         if fn is None:  # the job comes later (`submit`): its pickle in a memory file, its length through a pipe
             self._job = os.memfd_create("twolink-job", os.MFD_CLOEXEC)
             go_read, self._go = os.pipe()
-        gc.freeze()  # the child's collector then leaves the parent's objects (and their pages) alone
-        with warnings.catch_warnings():  # Python >= 3.12 warns of any thread; can_fork vetted them
-            warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
-                                    category=DeprecationWarning)
-            pid = os.fork()
+        freeze = gc.get_freeze_count() == 0  # (a program that froze objects itself keeps them frozen)
+        if freeze:
+            gc.freeze()  # the child's collector then leaves the parent's objects (and their pages) alone
+        try:
+            with warnings.catch_warnings():  # Python >= 3.12 warns of any thread; can_fork vetted them
+                warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
+                                        category=DeprecationWarning)
+                pid = os.fork()
+        except BaseException:  # e.g. no memory or process left for a child
+            if freeze:
+                gc.unfreeze()
+            for fd in (read, write, self._go, self._job, go_read if fn is None else None):
+                if fd is not None:
+                    os.close(fd)
+            self._go = self._job = None
+            raise
         if pid == 0:  # the child: never returns
             os.close(read)
             if fn is None:
                 os.close(self._go)
                 self._child(write, _prepare, lambda: self._receive(go_read, self._job))
             self._child(write, None, lambda: (fn, args, kwargs))
-        gc.unfreeze()
+        if freeze:
+            gc.unfreeze()
         os.close(write)
         if fn is None:
             os.close(go_read)

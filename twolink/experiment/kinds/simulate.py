@@ -180,7 +180,12 @@ def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
         return None
     from ...outputs.background import ForkedCall, can_fork
 
-    return ForkedCall.waiting(_import_figures) if can_fork() else None
+    if not can_fork():
+        return None
+    try:
+        return ForkedCall.waiting(_import_figures)
+    except OSError:  # no process to spare: draw them here
+        return None
 
 
 def _submit_figures(worker: Any, dest: Path, traj: Trajectory, p: RobotParameters, spec: ExperimentSpec,
