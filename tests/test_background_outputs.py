@@ -108,11 +108,21 @@ elif sys.argv[3] == "slow":
     def slow(*args, **kwargs):
         time.sleep(60)
     figures.frames_figure = slow
+import twolink.experiment.kinds.simulate as simulate_kind
+parent = os.getpid()
+drawn_here = []
+draw = simulate_kind.simulate_figures
+def counted_figures(*args, **kwargs):
+    if os.getpid() == parent:
+        drawn_here.append(1)
+    return draw(*args, **kwargs)
+simulate_kind.simulate_figures = counted_figures
 from twolink.cli import main
 try:
     main(["run", sys.argv[1], "--out", sys.argv[2]])
 except SystemExit as stop:
     code = stop.code
+print("DRAWN_IN_PARENT", len(drawn_here), flush=True)
 print("FORKED", len(made), "EXIT", code, flush=True)
 """
 
@@ -130,6 +140,8 @@ def test_figures_drawn_in_the_fork_equal_those_drawn_in_process(tmp_path: Path) 
     serial = _probe(tmp_path, tmp_path / "serial", fork=False)
     assert forked.stdout.split()[-4:] == ["FORKED", "1", "EXIT", "0"], forked.stderr
     assert serial.stdout.split()[-4:] == ["FORKED", "0", "EXIT", "0"], serial.stderr
+    assert "DRAWN_IN_PARENT 0" in forked.stdout  # the child's figures were used, not drawn again
+    assert "DRAWN_IN_PARENT 1" in serial.stdout
     pngs = sorted(p.name for p in (tmp_path / "serial").glob("*.png"))
     assert pngs == ["configuration.png", "forces_time.png", "frames.png"]
     for name in pngs:
