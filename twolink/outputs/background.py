@@ -60,7 +60,8 @@ def can_fork() -> bool:
     """True when a `ForkedCall` may be made here (see the module docstring)."""
     if os.environ.get("TWOLINK_FORK", "1").strip() == "0":
         return False
-    if not sys.platform.startswith("linux") or not hasattr(os, "fork") or threading.active_count() != 1:
+    if (not sys.platform.startswith("linux") or not hasattr(os, "fork") or not hasattr(os, "memfd_create")
+            or threading.active_count() != 1):
         return False
     names = _thread_names()
     try:
