@@ -49,6 +49,21 @@ STATE_TOL = 1e-7  # [m, rad, m/s, rad/s]
 GAIT_STATE_TOL = {"rest": (2e-6, 1.0), "continuous": (2e-6, 2.0)}
 
 
+def test_the_compiled_tableau_is_scipys_rk45_bit_for_bit():
+    """The compiled integrator writes the Dormand-Prince tableau out (so a run does not import
+    scipy.integrate); it must be scipy's RK45's, double for double, or the two paths drift apart."""
+    from scipy.integrate import RK45
+
+    from twolink.sim import compiled
+
+    for name in ("A", "B", "C", "E", "P"):
+        ours, theirs = getattr(compiled, "_" + name), np.asarray(getattr(RK45, name), dtype=float)
+        assert ours.shape == theirs.shape, name
+        assert np.array_equal(ours, theirs), name
+    assert compiled._N_STAGES == RK45.n_stages
+    assert compiled._ESTIMATOR_ORDER_PLUS_1 == RK45.error_estimator_order + 1
+
+
 def test_ellipj_matches_scipy():
     rng = np.random.default_rng(1)
     ms = np.r_[0.0, 1e-12, 1e-9, 2e-9, 0.01, 0.5, 0.99, 0.9999999999, 1.0, rng.uniform(0, 1, 60)]

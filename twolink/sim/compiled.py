@@ -32,7 +32,6 @@ import math
 
 import numpy as np
 from numba import types
-from scipy.integrate import RK45
 
 from ..model.contact import mode_dynamics_kernel
 from ..model.jit import jit
@@ -53,14 +52,32 @@ _LAW = types.FunctionType(LAW_SIGNATURE)
 RUNNING, FINISHED, EVENT, BUDGET = 0, 1, 2, 3
 STEP_FAILED, LAW_FAILED = -1, -2
 
-# scipy's RK45 tableau, error estimator and dense-output matrix (the reference's own numbers).
-_A = np.ascontiguousarray(RK45.A, dtype=float)
-_B = np.ascontiguousarray(RK45.B, dtype=float)
-_C = np.ascontiguousarray(RK45.C, dtype=float)
-_E = np.ascontiguousarray(RK45.E, dtype=float)
-_P = np.ascontiguousarray(RK45.P, dtype=float)
-_N_STAGES = RK45.n_stages
-_ESTIMATOR_ORDER_PLUS_1 = RK45.error_estimator_order + 1
+# The Dormand-Prince 5(4) pair as scipy's RK45 has it (Dormand & Prince 1980; dense output with
+# Shampine's optimum c_6, 1986): the same expressions, so the same doubles, as
+# scipy/integrate/_ivp/rk.py (tests/test_compiled.py checks them bit for bit). Written out, not read
+# from scipy.integrate, so that a compiled run does not import it (~0.3 s).
+_C = np.array([0, 1/5, 3/10, 4/5, 8/9, 1], dtype=float)
+_A = np.array([
+    [0, 0, 0, 0, 0],
+    [1/5, 0, 0, 0, 0],
+    [3/40, 9/40, 0, 0, 0],
+    [44/45, -56/15, 32/9, 0, 0],
+    [19372/6561, -25360/2187, 64448/6561, -212/729, 0],
+    [9017/3168, -355/33, 46732/5247, 49/176, -5103/18656],
+], dtype=float)
+_B = np.array([35/384, 0, 500/1113, 125/192, -2187/6784, 11/84], dtype=float)
+_E = np.array([-71/57600, 0, 71/16695, -71/1920, 17253/339200, -22/525, 1/40], dtype=float)
+_P = np.array([
+    [1, -8048581381/2820520608, 8663915743/2820520608, -12715105075/11282082432],
+    [0, 0, 0, 0],
+    [0, 131558114200/32700410799, -68118460800/10900136933, 87487479700/32700410799],
+    [0, -1754552775/470086768, 14199869525/1410260304, -10690763975/1880347072],
+    [0, 127303824393/49829197408, -318862633887/49829197408, 701980252875 / 199316789632],
+    [0, -282668133/205662961, 2019193451/616988883, -1453857185/822651844],
+    [0, 40617522/29380423, -110615467/29380423, 69997945/29380423],
+], dtype=float)
+_N_STAGES = 6
+_ESTIMATOR_ORDER_PLUS_1 = 5  # the error estimator is of order 4
 _ERROR_EXPONENT = -1.0 / _ESTIMATOR_ORDER_PLUS_1
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _EPS = float(np.finfo(float).eps)

@@ -32,8 +32,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import DOP853, RK23, RK45
-from scipy.optimize import brentq
 
 from .controller import Controller, ControllerFailure
 from ..model.contact import consistent_ground_mode, mode_dynamics
@@ -47,8 +45,18 @@ from .trajectory import Event, Trajectory
 #: Height below which a foot counts as on the ground at the start of a run [m].
 GROUND_TOL = 1e-12
 #: The reference integrators (scipy's solver classes, as `solve_ivp` names them).
-REFERENCE_METHODS = {"RK45": RK45, "DOP853": DOP853, "RK23": RK23}
+REFERENCE_METHODS = ("RK45", "DOP853", "RK23")
 METHODS = ("compiled", *REFERENCE_METHODS)
+
+
+def _reference_solver(method: str) -> type:
+    """scipy's solver class of a reference method (``compiled`` falls back to ``RK45``).
+
+    Imported here, not at the top: a run on the compiled method never loads scipy.integrate.
+    """
+    import scipy.integrate
+
+    return getattr(scipy.integrate, method if method in REFERENCE_METHODS else "RK45")
 #: Steps of the compiled integrator between two returns to Python (progress, wall-time budget).
 COMPILED_CHUNK_STEPS = 4000
 _EPS = float(np.finfo(float).eps)
@@ -313,6 +321,8 @@ def _guard_root(g: Callable[[float], float], t_old: float, t: float) -> float:
     The guard changed sign between the step's end points; where, by rounding, it has the same sign
     at both ends on the dense output (brentq refuses), the event is at the step's end, t.
     """
+    from scipy.optimize import brentq  # the reference path only
+
     try:
         return brentq(g, t_old, t, xtol=4 * _EPS, rtol=4 * _EPS)
     except ValueError:
@@ -338,7 +348,7 @@ def _reference_phase(
     if start_row:
         rec.add(phase, np.array([t0]), state[:, None])
     rhs = phase.rhs if progress is None else _with_progress(phase.rhs, progress)
-    solver = REFERENCE_METHODS.get(options.method, RK45)(  # compiled falls back to its reference
+    solver = _reference_solver(options.method)(  # compiled falls back to its reference
         rhs, t0, state, options.t_final if t_stop is None else t_stop, max_step=options.max_step,
         rtol=max(options.rtol, 100 * _EPS), atol=options.atol,
     )
