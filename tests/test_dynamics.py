@@ -362,3 +362,20 @@ def test_ground_mode_pulling_foot_flies() -> None:
     assert consistent_ground_mode(P, s, u) == (Mode.FLIGHT, 0)
     ds, _ = flight_dynamics(P, s, u)
     assert ds[5] > 0  # and the free foot does accelerate upward
+
+
+@pytest.mark.parametrize("kw", [{}, {"m1": 0.01}, {"m3": 10.0, "l2": 0.3}, {"m2": 1e-3, "l1": 1.0, "l2": 1.0}])
+def test_geometric_phase_quadrature_is_the_closed_form_and_scipys_quad(kw):
+    """The planner's independent check of psi_g (trapezoidal rule on the periodic integrand, refined
+    until converged) against the closed form and against scipy's adaptive quad, on robots whose
+    integrand ranges from gentle to sharply peaked ((c2 + c3) / 2 c4 = 1.0003 in the last)."""
+    from scipy.integrate import quad
+
+    from twolink.model.dynamics import geometric_phase, geometric_phase_quadrature
+
+    p = RobotParameters(**kw)
+    q = geometric_phase_quadrature(p)
+    assert q == pytest.approx(geometric_phase(p), abs=1e-13)
+    ref = quad(lambda th: (p.c4 * math.cos(th) - p.c3) / (p.c2 + p.c3 - 2 * p.c4 * math.cos(th)),
+               0.0, 2 * math.pi, epsabs=1e-13, epsrel=1e-13, limit=500)[0]
+    assert q == pytest.approx(ref, abs=1e-11)

@@ -154,14 +154,29 @@ def geometric_phase(p: RobotParameters) -> float:
     return -math.pi + math.pi * (p.c2 - p.c3) / math.sqrt(a * a - b * b)
 
 
-def geometric_phase_quadrature(p: RobotParameters) -> float:
-    """psi_g by adaptive quadrature of the second term of Eq. 5 over theta2 in [0, 2 pi] [rad].
+def geometric_phase_quadrature(p: RobotParameters, tol: float = 1e-14, max_nodes: int = 1 << 20) -> float:
+    """psi_g by numerical quadrature of the second term of Eq. 5 over theta2 in [0, 2 pi] [rad].
 
-    An independent check of `geometric_phase` (the flight planner records both).
+    An independent check of `geometric_phase` (the flight planner records both). The
+    integrand is periodic and analytic in theta2, so the trapezoidal rule on N equal steps
+    converges geometrically (Trefethen & Weideman, SIAM Review 56, 2014); N is doubled from 64
+    until two estimates agree to ``tol`` (relative, at most ``max_nodes`` nodes).
     """
-    from scipy.integrate import quad
+    n = 64
+    theta2 = np.arange(n) * (2.0 * math.pi / n)
+    total = float(np.sum(_eq5_geometric_integrand(p, theta2)))
+    estimate = 2.0 * math.pi * total / n
+    while n < max_nodes:
+        theta2 = (np.arange(n) + 0.5) * (2.0 * math.pi / n)  # the midpoints: the nodes of 2n steps
+        total += float(np.sum(_eq5_geometric_integrand(p, theta2)))
+        n *= 2
+        previous, estimate = estimate, 2.0 * math.pi * total / n
+        if abs(estimate - previous) <= tol * max(1.0, abs(estimate)):
+            break
+    return estimate
 
-    def integrand(theta2: float) -> float:
-        return (p.c4 * math.cos(theta2) - p.c3) / (p.c2 + p.c3 - 2.0 * p.c4 * math.cos(theta2))
 
-    return float(quad(integrand, 0.0, 2.0 * math.pi, epsabs=1e-13, epsrel=1e-13)[0])
+def _eq5_geometric_integrand(p: RobotParameters, theta2: np.ndarray) -> np.ndarray:
+    """dtheta1/dtheta2 of Eq. 5's second term: (c4 cos theta2 - c3) / (c2 + c3 - 2 c4 cos theta2)."""
+    cos = np.cos(theta2)
+    return (p.c4 * cos - p.c3) / (p.c2 + p.c3 - 2.0 * p.c4 * cos)
