@@ -199,3 +199,34 @@ def test_more_bump_coefficients_never_need_more_effort():
         efforts.append(plan.effort)
     assert all(b <= a * (1 + 1e-9) for a, b in zip(efforts, efforts[1:]))
     assert efforts[-1] < efforts[0]
+
+
+def test_the_planners_brent_is_scipys_brentq_to_the_last_bit():
+    """The planner solves Eq. 6 with its own port of scipy's brentq (no scipy import on a run's
+    path): on many brackets of smooth and steep functions, and with roots on a bracket's end, its
+    roots and its refusal of a bracket without a sign change are scipy's."""
+    from scipy.optimize import brentq
+
+    from twolink.control.flight import _brentq
+
+    rng = np.random.default_rng(5)
+    functions = [
+        lambda c: math.cos(0.37 * c) * 40.0 - 0.3 * c + 1.7,
+        lambda c: math.tanh(50.0 * (c - 0.123)) + 1e-3 * c,
+        lambda c: (c - 1.0 / 3.0) ** 3,
+        lambda c: math.exp(c) - 2.0,
+    ]
+    checked = 0
+    for f in functions:
+        grid = np.sort(rng.uniform(-20.0, 20.0, 400))
+        for a, b in zip(grid[:-1], grid[1:]):
+            if f(a) * f(b) <= 0.0:
+                for xtol, rtol in ((1e-13, 1e-14), (1e-6, 1e-10), (2e-12, 4 * np.finfo(float).eps)):
+                    assert _brentq(f, a, b, xtol, rtol) == brentq(f, a, b, xtol=xtol, rtol=rtol, disp=False)
+                checked += 1
+    assert checked >= 6
+    g = lambda c: c - 3.0  # noqa: E731
+    assert _brentq(g, 3.0, 4.0, 1e-13, 1e-14) == brentq(g, 3.0, 4.0) == 3.0
+    assert _brentq(g, 2.0, 3.0, 1e-13, 1e-14) == 3.0
+    with pytest.raises(ValueError):
+        _brentq(g, 4.0, 5.0, 1e-13, 1e-14)

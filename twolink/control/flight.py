@@ -32,6 +32,7 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 
@@ -658,6 +659,53 @@ def _minimise_effort(
 _SCAN = np.linspace(-600.0, 600.0, 1201)
 
 
+def _brentq(f: Callable[[float], float], xa: float, xb: float, xtol: float, rtol: float, maxiter: int = 100) -> float:
+    """Root of ``f`` in [xa, xb] (f(xa) f(xb) <= 0) by Brent's method: scipy's ``brentq``, operation for operation.
+
+    The algorithm of scipy's C ``brentq`` (Brent 1973, as `twolink.sim.compiled` ports it for
+    the event search), here so that planning a flight does not import scipy.optimize (~0.3 s
+    of every run); tests/test_planner.py checks it gives scipy's roots to the last bit. After
+    ``maxiter`` iterations it returns its last iterate (scipy's ``disp=False``).
+    """
+    xpre, xcur = xa, xb
+    xblk = fblk = spre = scur = 0.0
+    fpre, fcur = f(xpre), f(xcur)
+    if fpre * fcur > 0.0:
+        raise ValueError("f(a) and f(b) must have different signs")
+    if fpre == 0.0:
+        return xpre
+    if fcur == 0.0:
+        return xcur
+    for _ in range(maxiter):
+        if fpre != 0.0 and fcur != 0.0 and (math.copysign(1.0, fpre) != math.copysign(1.0, fcur)):
+            xblk, fblk = xpre, fpre
+            spre = scur = xcur - xpre
+        if abs(fblk) < abs(fcur):
+            xpre, xcur, xblk = xcur, xblk, xcur
+            fpre, fcur, fblk = fcur, fblk, fcur
+        delta = (xtol + rtol * abs(xcur)) / 2.0
+        sbis = (xblk - xcur) / 2.0
+        if fcur == 0.0 or abs(sbis) < delta:
+            return xcur
+        if abs(spre) > delta and abs(fcur) < abs(fpre):
+            if xpre == xblk:  # interpolate
+                stry = -fcur * (xcur - xpre) / (fcur - fpre)
+            else:  # extrapolate
+                dpre = (fpre - fcur) / (xpre - xcur)
+                dblk = (fblk - fcur) / (xblk - xcur)
+                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
+                spre, scur = scur, stry  # good short step
+            else:
+                spre = scur = sbis  # bisect
+        else:
+            spre = scur = sbis  # bisect
+        xpre, fpre = xcur, fcur
+        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
+        fcur = f(xcur)
+    return xcur
+
+
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
     min_clearance: float = 0.01, ddtheta2_0: float | None = None, max_torque: float | None = None,
@@ -666,7 +714,7 @@ def plan_flight(
 
     For each solution (n, j) of Eq. 6, smallest |n| first, the bump coefficient c with
     D(c) = n psi_g + 2 pi j is found by scanning c and refining each sign change with
-    brentq. Of the roots whose predicted motion clears the ground by ``min_clearance`` [m]
+    Brent's method. Of the roots whose predicted motion clears the ground by ``min_clearance`` [m]
     (`clearance_margins`: the joint and tip always, the foot with a bound that tapers to
     take-off and landing), the one of least effort int theta2_d''^2 dt is taken: the
     gentlest leg motion that cancels the drift. With ``coefficients`` > 1 further bumps
@@ -706,8 +754,6 @@ def plan_flight(
         )
     th1_0, th2_0, w2_0 = float(state[2]), float(state[3]), float(state[7])
     com0 = (float(r.com[0]), float(r.com[1]))
-    from scipy.optimize import brentq  # here, not at the top: building a hop controller does not plan
-
     vcom0 = (float(v.com[0]), vy)
     extra = np.zeros(coefficients - 1)
     order0 = 2 if ddtheta2_0 is None else 3
@@ -731,7 +777,7 @@ def plan_flight(
 
         vals = scanned - target
         roots = [
-            np.r_[brentq(residual, _SCAN[i], _SCAN[i + 1], xtol=1e-13, rtol=1e-14), extra]
+            np.r_[_brentq(residual, _SCAN[i], _SCAN[i + 1], xtol=1e-13, rtol=1e-14), extra]
             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
         ]
         feasible = []  # (effort, clearance, c), least effort first
