@@ -55,3 +55,17 @@ def test_light_commands_load_no_heavy_module(args: list[str]) -> None:
 def test_api_load_spec_loads_no_heavy_module() -> None:
     call = "import twolink\nfor name in ('drop', 'hop', 'gait', 'forces'):\n    twolink.load_spec(f'experiments/{name}.yaml')"
     assert _loaded(call) == []
+
+
+def test_a_compiled_hop_loads_only_the_scipy_numba_needs() -> None:
+    """Simulating the hop on the compiled method (build, plan, simulate) needs neither
+    scipy.integrate nor scipy.optimize (~0.4 s of every run): the Dormand-Prince tableau is
+    written out, the planner has its own brentq, psi_g's check is a trapezoidal rule. numba
+    itself loads scipy.linalg (its LAPACK bindings)."""
+    call = ("import sys\nimport twolink\nr = twolink.run(twolink.load_spec('experiments/hop.yaml'))\n"
+            "assert r.outcome == 'hopped', r.outcome\n"
+            "print('LOADED', *sorted(m for m in sys.modules if m.startswith(('scipy.integrate', 'scipy.optimize', "
+            "'scipy.special', 'scipy.interpolate'))))")
+    out = subprocess.run([sys.executable, "-c", call], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1].split()[1:] == []
