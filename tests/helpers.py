@@ -44,6 +44,17 @@ expect:
 """
 
 
+#: The passive drop as a map (it flies, lands and falls within 0.35 s): a cheap point; add a ``grid``.
+DROP_MAP_BASE = {
+    "name": "dropmap",
+    "kind": "map",
+    "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
+    "controller": {"type": "zero"},
+    "simulation": {"t_final": 0.15},
+    "outputs": {"recording": False},
+}
+
+
 def point_kinematics(p: RobotParameters, s: np.ndarray):
     """Positions and velocities of foot, joint and tip (model-notes convention), written out by hand."""
     x, y, t1, t2, dx, dy, w1, w2 = s

@@ -30,6 +30,7 @@ from twolink.experiment.points import MAP_COLUMNS, code_version, evaluate_point,
 from twolink.experiment.runner import run_experiment
 from twolink.outputs.map_figures import metric_maps_figure, outcome_map_figure
 from twolink.outputs.map_table import read_map_rows
+from helpers import DROP_MAP_BASE
 
 HOP_BASE = {
     "name": "hopmap",
@@ -40,15 +41,7 @@ HOP_BASE = {
     "simulation": {"t_final": 1.0},
     "outputs": {"recording": False},
 }
-#: The passive drop (it flies, lands and falls within 0.35 s): a cheap point.
-DROP_BASE = {
-    "name": "dropmap",
-    "kind": "map",
-    "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
-    "controller": {"type": "zero"},
-    "simulation": {"t_final": 0.15},
-    "outputs": {"recording": False},
-}
+DROP_BASE = DROP_MAP_BASE
 
 
 def _map(base, grid, **extra):

@@ -14,17 +14,11 @@ from twolink.experiment.checks import check_expectation_names
 from twolink.experiment.loader import validate_mapping
 from twolink.experiment.map_run import run_map
 from twolink.experiment.metrics import MAP_POINT_OUTCOMES, SIMULATION_OUTCOMES
+from helpers import DROP_MAP_BASE
 
 #: Two masses m1, one of them not a valid spec (m1 must be > 0): one point is ``invalid``.
-DROP_MAP = {
-    "name": "dropmap",
-    "kind": "map",
-    "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
-    "controller": {"type": "zero"},
-    "simulation": {"t_final": 0.15},
-    "outputs": {"recording": False, "report": False},
-    "grid": {"robot.m1": [2.0, -1.0], "robot.m3": [7.0]},
-}
+DROP_MAP = {**DROP_MAP_BASE, "outputs": {"recording": False, "report": False},
+            "grid": {"robot.m1": [2.0, -1.0], "robot.m3": [7.0]}}
 
 
 def _spec(expect):

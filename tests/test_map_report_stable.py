@@ -11,16 +11,9 @@ import pytest
 from twolink.experiment import map_run, points
 from twolink.experiment.loader import validate_mapping
 from twolink.experiment.map_run import run_map
+from helpers import DROP_MAP_BASE
 
-DROP_MAP = {
-    "name": "dropmap",
-    "kind": "map",
-    "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
-    "controller": {"type": "zero"},
-    "simulation": {"t_final": 0.15},
-    "outputs": {"recording": False},
-    "grid": {"robot.m1": [1.0, 2.0], "robot.m3": [5.0, 7.0]},
-}
+DROP_MAP = {**DROP_MAP_BASE, "grid": {"robot.m1": [1.0, 2.0], "robot.m3": [5.0, 7.0]}}
 
 
 def test_report_is_the_same_for_another_code_version_and_a_warm_cache(tmp_path, monkeypatch):
