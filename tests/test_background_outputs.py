@@ -1,5 +1,5 @@
-"""Figures drawn in a forked process beside the other outputs (issue 9): same files, same
-errors, same warnings, and nothing left behind on an error or a signal.
+"""Figures and the recording written in forked processes beside the other outputs (issue 9):
+same files, same errors, same warnings, and nothing left behind on an error or a signal.
 
 `ForkedCall` is tested directly; the end-to-end tests run ``twolink run`` in a fresh
 interpreter, where forking is allowed (the pytest process has threads of its own), once with
@@ -9,10 +9,12 @@ the fork and once with ``TWOLINK_FORK=0``, and compare.
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+import uuid
 import warnings
 from pathlib import Path
 
@@ -110,7 +112,21 @@ elif sys.argv[3] == "slow":
     figures.frames_figure = slow
 import twolink.experiment.kinds.simulate as simulate_kind
 parent = os.getpid()
-drawn_here = []
+drawn_here, recorded_here = [], []
+write_recording = simulate_kind._write_recording  # (importing rerun here would start threads: no fork)
+def counted_recording(*args, **kwargs):
+    if os.getpid() == parent:
+        recorded_here.append(1)
+    if sys.argv[3] == "recfail":
+        import twolink.outputs.recording as recording
+        def broken(*args, **kwargs):
+            raise ValueError("the recording cannot be written")
+        recording.log_run = broken
+    elif sys.argv[3] == "recslow":
+        import time
+        time.sleep(60)
+    return write_recording(*args, **kwargs)
+simulate_kind._write_recording = counted_recording
 draw = simulate_kind.simulate_figures
 def counted_figures(*args, **kwargs):
     if os.getpid() == parent:
@@ -123,13 +139,20 @@ try:
 except SystemExit as stop:
     code = stop.code
 print("DRAWN_IN_PARENT", len(drawn_here), flush=True)
+print("RECORDED_IN_PARENT", len(recorded_here), flush=True)
 print("FORKED", len(made), "EXIT", code, flush=True)
 """
 
 
-def _probe(tmp_path: Path, out: Path, how: str = "", fork: bool = True) -> subprocess.CompletedProcess:
+#: The drop with its recording (DROP_SPEC writes none).
+RECORDED_DROP_SPEC = DROP_SPEC.replace("outputs: {recording: false}", "outputs: {recording: true}")
+assert RECORDED_DROP_SPEC != DROP_SPEC
+
+
+def _probe(tmp_path: Path, out: Path, how: str = "", fork: bool = True, text: str = DROP_SPEC
+           ) -> subprocess.CompletedProcess:
     spec = tmp_path / "drop.yaml"
-    spec.write_text(DROP_SPEC)
+    spec.write_text(text)
     env = {**os.environ, "TWOLINK_FORK": "1" if fork else "0"}
     return subprocess.run([sys.executable, "-c", PROBE, str(spec), str(out), how], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
@@ -203,3 +226,119 @@ def test_a_waiting_child_reports_its_preparations_error_and_leaves_if_never_give
     pid = idle._pid
     idle.cancel()
     assert _gone(pid)
+
+
+_IDS = re.compile(r"(container|view)/[0-9a-f-]{36}")
+
+
+def _nan_free(value: object) -> object:
+    """``value`` with each NaN (a gap in a reference series) as the string "NaN": NaN != NaN."""
+    if isinstance(value, list):
+        return [_nan_free(v) for v in value]
+    return "NaN" if isinstance(value, float) and value != value else value
+
+
+def _recording_content(path: Path) -> dict:
+    """Everything a ``.rrd`` holds but its ids and timestamps: the recording's chunks by entity
+    and static/temporal in the order written, and the blueprint as the tree of its viewport
+    (its containers and views are named by random UUIDs, replaced here by what they hold)."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    content: dict = {}
+    for chunk in reader.store().stream():
+        batch = chunk.to_record_batch()
+        columns = {name: _nan_free(batch.column(name).to_pylist()) for name in batch.schema.names
+                   if name not in ("rerun.controls.RowId", "RecordingInfo:start_time")}
+        content.setdefault((chunk.entity_path, chunk.is_static), []).append(columns)
+    (entry,) = reader.blueprints()
+    rows: dict[str, dict] = {}
+    for chunk in reader.store(store=entry).stream():
+        batch = chunk.to_record_batch()
+        rows.setdefault(chunk.entity_path, {}).update(
+            {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n})
+
+    def resolve(value: object) -> object:
+        if isinstance(value, str) and _IDS.fullmatch(value):
+            return tree("/" + value)
+        if isinstance(value, list):
+            return [resolve(v) for v in value]
+        return value
+
+    def tree(entity: str) -> dict:
+        node = {name: resolve(v) for name, v in rows.get(entity, {}).items()}
+        if "ViewportBlueprint:root_container" in node:
+            root = uuid.UUID(bytes=bytes(node.pop("ViewportBlueprint:root_container")[0]))
+            node["root"] = tree(f"/container/{root}")
+        for sub in rows:
+            if sub.startswith(entity + "/") and "/" not in sub[len(entity) + 1:]:
+                node[sub[len(entity) + 1:]] = tree(sub)
+        return node
+
+    assert all(_IDS.search(e) is None or e.startswith(("/container/", "/view/")) for e in rows)
+    blueprint = {e: tree(e) for e in rows if not e.startswith(("/container/", "/view/"))}
+    return {"recording": content, "blueprint": blueprint}
+
+
+def test_the_recording_written_in_the_fork_equals_the_one_written_in_process(tmp_path: Path) -> None:
+    forked = _probe(tmp_path, tmp_path / "forked", text=RECORDED_DROP_SPEC)
+    serial = _probe(tmp_path, tmp_path / "serial", fork=False, text=RECORDED_DROP_SPEC)
+    assert forked.stdout.split()[-4:] == ["FORKED", "2", "EXIT", "0"], forked.stderr  # figures, recording
+    assert serial.stdout.split()[-4:] == ["FORKED", "0", "EXIT", "0"], serial.stderr
+    assert "RECORDED_IN_PARENT 0" in forked.stdout and "RECORDED_IN_PARENT 1" in serial.stdout
+    content = _recording_content(tmp_path / "forked" / "recording.rrd")
+    assert content == _recording_content(tmp_path / "serial" / "recording.rrd")
+    assert ("/angles/theta1", False) in content["recording"]
+    views = re.findall(r"ViewBlueprint:display_name': \['([^']*)'", str(content["blueprint"]["/viewport"]))
+    assert len(set(views)) == 9 and "Phase" in views  # the whole layout
+    n = len((tmp_path / "serial" / "events.json").read_text())  # the same run otherwise
+    assert n and (tmp_path / "forked" / "events.json").read_text() == (tmp_path / "serial" / "events.json").read_text()
+
+
+def test_an_error_in_the_forked_recording_is_reported_as_in_process(tmp_path: Path) -> None:
+    forked = _probe(tmp_path, tmp_path / "forked", "recfail", text=RECORDED_DROP_SPEC)
+    serial = _probe(tmp_path, tmp_path / "serial", "recfail", fork=False, text=RECORDED_DROP_SPEC)
+    assert "FORKED 2 EXIT 1" in forked.stdout and "FORKED 0 EXIT 1" in serial.stdout
+    assert "ValueError: the recording cannot be written" in forked.stderr
+    assert forked.stderr == serial.stderr and "Traceback" not in forked.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]  # no run, no staging directory left
+
+
+def test_a_sigterm_while_the_fork_records_stops_all_and_leaves_nothing(tmp_path: Path) -> None:
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(RECORDED_DROP_SPEC)
+    proc = subprocess.Popen([sys.executable, "-c", PROBE, str(spec), str(tmp_path / "run"), "recslow"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    lines = [proc.stdout.readline(), proc.stdout.readline()]
+    assert all(line.startswith("CHILD") for line in lines), proc.stderr.read()
+    children = [int(line.split()[1]) for line in lines]
+    time.sleep(1.0)  # the figures drawn, the recording asleep
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert f"EXIT {128 + signal.SIGTERM}" in stdout, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    deadline = time.monotonic() + 10
+    while not all(_gone(child) for child in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert all(_gone(child) for child in children)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]
+
+
+def test_a_waiting_child_leaves_when_its_pipe_closes_even_with_a_sibling_forked_after_it() -> None:
+    first = ForkedCall.waiting()
+    second = ForkedCall.waiting()  # holds no copy of the first one's pipe
+    try:
+        os.close(first._go)  # what the parent's exit does to it
+        first._go = None
+        deadline, pid, status = time.monotonic() + 10, 0, 0
+        while pid == 0 and time.monotonic() < deadline:
+            pid, status = os.waitpid(first._pid, os.WNOHANG)
+            time.sleep(0.02)
+        assert pid == first._pid and os.waitstatus_to_exitcode(status) == 0
+        first._pid = None
+        child = second._pid
+        second.submit(_child_pid)  # and the sibling still works
+        assert second.result() == child
+    finally:
+        first.cancel()
+        second.cancel()

@@ -1,8 +1,9 @@
 """Write an output in a forked child process while the parent goes on with the others.
 
 A run's figures, recording and dataset are independent once the trajectory exists, and on
-a machine with two cores drawing the figures (matplotlib import included) beside the
-recording (rerun) halves the time the outputs take. `ForkedCall` runs one function in a
+a machine with two cores drawing the figures (matplotlib import included) and writing the
+recording (rerun import included) in children beside the parent's dataset and simulation
+shortens a run by the time those imports take. `ForkedCall` runs one function in a
 child made with ``os.fork`` (the child has the parent's data without pickling it) and hands
 back its return value, its exception or its warnings to the parent:
 
@@ -12,7 +13,9 @@ back its return value, its exception or its warnings to the parent:
 * `ForkedCall.cancel` kills and reaps the child (on any error or interrupt of the parent,
   before its staging directory is removed); the child also dies with the parent;
 * the child leaves with ``os._exit``: no atexit handler or buffered output of the parent's
-  runs twice.
+  runs twice;
+* a child closes its copies of the pipes of the calls made before it, so each waiting child
+  still sees its own pipe close when the parent closes it.
 
 `can_fork` says whether forking is safe here: on Linux, in a process whose only Python thread
 is the main one and whose other threads are the worker pools of the numeric libraries, which
@@ -30,6 +33,7 @@ import signal
 import sys
 import threading
 import warnings
+import weakref
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -93,6 +97,9 @@ class ForkedCall:
     See `waiting` for a child started before its work is known.
     """
 
+    #: The calls of this process whose child is running (a later child closes their pipes).
+    _live: weakref.WeakSet[ForkedCall] = weakref.WeakSet()
+
     def __init__(self, fn: Callable[..., Any] | None, *args: Any, _prepare: Callable[[], Any] | None = None,
                  **kwargs: Any) -> None:
         read, write = os.pipe()
@@ -119,6 +126,7 @@ class ForkedCall:
             raise
         if pid == 0:  # the child: never returns
             os.close(read)
+            self._close_siblings()
             if fn is None:
                 os.close(self._go)
                 self._child(write, _prepare, lambda: self._receive(go_read, self._job))
@@ -130,6 +138,19 @@ class ForkedCall:
             os.close(go_read)
         self._pid: int | None = pid
         self._read: int | None = read
+        ForkedCall._live.add(self)
+
+    @staticmethod
+    def _close_siblings() -> None:
+        """In a new child: close its copies of the pipes of the children forked before it, so
+        that each of those sees its parent's end close only when the parent closes it."""
+        for other in list(ForkedCall._live):
+            for name in ("_read", "_go", "_job"):
+                fd = getattr(other, name, None)
+                if fd is not None:
+                    os.close(fd)
+                    setattr(other, name, None)
+            other._pid = None  # not this child's to kill or reap
 
     @classmethod
     def waiting(cls, prepare: Callable[[], Any] | None = None) -> ForkedCall:

@@ -7,6 +7,9 @@ all drawn from the trajectory as saved, which is what ``twolink report`` reads b
 
 pyarrow, matplotlib, rerun and the simulator are imported where they are used, so that
 ``twolink validate`` and ``show`` (which ask this module about a spec) do not load them.
+Where forking is safe (`twolink.outputs.background.can_fork`) the figures and the recording
+are written by two forked children started before the simulation, which import matplotlib
+and rerun meanwhile; the run itself writes the dataset and collects both.
 """
 
 from __future__ import annotations
@@ -172,20 +175,49 @@ def _import_figures() -> None:
     from ...outputs import figures  # noqa: F401 - matplotlib, imported while the parent simulates
 
 
-def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
-    """A forked process that imports matplotlib now and draws this run's figures once they are
-    submitted (`_submit_figures`); None when the run draws none or forking is not safe here
-    (see `twolink.outputs.background.can_fork`)."""
-    if dest is None or not spec.outputs.report:
-        return None
+def _import_recording() -> None:
+    from ...outputs import recording
+
+    # Building the layout makes rerun's first pyarrow arrays, whose conversion imports pandas
+    # (when installed): all that the first write would load, loaded while the parent simulates.
+    recording.blueprint()
+
+
+def _write_recording(path: Path, traj: Trajectory, p: RobotParameters, name: str) -> None:
+    """`twolink.outputs.recording.write_recording`, named here so that handing it to a forked
+    child does not import rerun in the parent."""
+    from ...outputs.recording import write_recording
+
+    write_recording(path, traj, p, recording_name=name)
+
+
+def _worker(prepare: Any) -> Any:
+    """A forked process that runs ``prepare()`` now and its work once submitted; None when
+    forking is not safe here (see `twolink.outputs.background.can_fork`) or fails."""
     from ...outputs.background import ForkedCall, can_fork
 
     if not can_fork():
         return None
     try:
-        return ForkedCall.waiting(_import_figures)
-    except OSError:  # no process to spare: draw them here
+        return ForkedCall.waiting(prepare)
+    except OSError:  # no process to spare: write it here
         return None
+
+
+def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
+    """A forked process that imports matplotlib now and draws this run's figures once they are
+    submitted (`_submit_figures`); None when the run draws none or cannot fork (`_worker`)."""
+    if dest is None or not spec.outputs.report:
+        return None
+    return _worker(_import_figures)
+
+
+def _recording_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
+    """A forked process that imports rerun (and what its first write loads) now and writes
+    ``recording.rrd`` once submitted; None when the run writes none or cannot fork (`_worker`)."""
+    if dest is None or not spec.outputs.recording:
+        return None
+    return _worker(_import_recording)
 
 
 def _submit_figures(worker: Any, dest: Path, traj: Trajectory, p: RobotParameters, spec: ExperimentSpec,
@@ -221,8 +253,11 @@ class SimulateKind(BaseKind):
 
         from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
 
-        worker = _figure_worker(dest, spec)  # started first: matplotlib loads while we simulate
+        # Started first: matplotlib and rerun load in these children while we simulate.
+        worker = _figure_worker(dest, spec)
+        recorder = None
         try:
+            recorder = _recording_worker(dest, spec)
             setup = build(spec)
             progress = ctx.progress
             stream = getattr(ctx, "on_segment", None)
@@ -243,16 +278,19 @@ class SimulateKind(BaseKind):
             saved = SimulateData(trajectory_from_table(table, records), records, table)
             if worker is not None:  # drawn beside the dataset and the recording
                 saved.pending_figures = _submit_figures(worker, dest, saved.trajectory, p, spec, metrics, outcome)
+            if recorder is not None:  # written beside the dataset
+                recorder.submit(_write_recording, dest / "recording.rrd", traj, p, spec.name)
             if dest is not None and spec.outputs.dataset:
                 pq.write_table(table, str(dest / "trajectory.parquet"))
                 write_json(dest / "events.json", records)
-            if dest is not None and spec.outputs.recording:
-                from ...outputs.recording import write_recording
-
-                write_recording(dest / "recording.rrd", traj, p, recording_name=spec.name)
+            if recorder is not None:
+                recorder.result()  # its error, if any, is this run's (as written in process)
+            elif dest is not None and spec.outputs.recording:
+                _write_recording(dest / "recording.rrd", traj, p, spec.name)
         except BaseException:
-            if worker is not None:
-                worker.cancel()
+            for child in (recorder, worker):
+                if child is not None:
+                    child.cancel()
             raise
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
