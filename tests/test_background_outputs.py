@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import DROP_SPEC
+from helpers import DROP_SPEC, SWEEP_SPEC
 from twolink.experiment.warnings_capture import capture_warnings
 from twolink.outputs.background import ForkedCall, ForkedCallError
 
@@ -342,3 +342,17 @@ def test_a_waiting_child_leaves_when_its_pipe_closes_even_with_a_sibling_forked_
     finally:
         first.cancel()
         second.cancel()
+
+
+def test_only_a_processs_first_run_writes_in_children(tmp_path: Path) -> None:
+    """The points of a sweep with all their outputs: the first point's figures and recording are
+    written in children, the others' in process (importing matplotlib and rerun once, not in a
+    new child for each point)."""
+    full = SWEEP_SPEC.replace("outputs: {recording: false}", "outputs: {recording: true, points: full}")
+    assert full != SWEEP_SPEC
+    run = _probe(tmp_path, tmp_path / "sweep", text=full)
+    assert run.stdout.split()[-4:] == ["FORKED", "2", "EXIT", "0"], run.stderr
+    assert "DRAWN_IN_PARENT 1" in run.stdout and "RECORDED_IN_PARENT 1" in run.stdout
+    for point in ("0-2", "1-4"):
+        files = {p.name for p in (tmp_path / "sweep" / "points" / point).iterdir()}
+        assert {"recording.rrd", "configuration.png", "frames.png", "report.md"} <= files, point

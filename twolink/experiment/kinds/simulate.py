@@ -191,17 +191,26 @@ def _write_recording(path: Path, traj: Trajectory, p: RobotParameters, name: str
     write_recording(path, traj, p, recording_name=name)
 
 
+#: The preparations (imports) this process has had made in a forked child: later runs here (a
+#: sweep's points with all their outputs, a batch, a loop over `twolink.run`) write in process,
+#: importing those modules once, rather than in a new child that imports them again each time.
+_PREPARED_IN_A_CHILD: set[str] = set()
+
+
 def _worker(prepare: Any) -> Any:
     """A forked process that runs ``prepare()`` now and its work once submitted; None when
-    forking is not safe here (see `twolink.outputs.background.can_fork`) or fails."""
+    forking is not safe here (see `twolink.outputs.background.can_fork`), fails, or this
+    process already had ``prepare`` made in a child (`_PREPARED_IN_A_CHILD`)."""
     from ...outputs.background import ForkedCall, can_fork
 
-    if not can_fork():
+    if prepare.__name__ in _PREPARED_IN_A_CHILD or not can_fork():
         return None
     try:
-        return ForkedCall.waiting(prepare)
+        call = ForkedCall.waiting(prepare)
     except OSError:  # no process to spare: write it here
         return None
+    _PREPARED_IN_A_CHILD.add(prepare.__name__)
+    return call
 
 
 def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
