@@ -131,7 +131,6 @@ def test_numba_cache_pruning_policy(tmp_path: Path) -> None:
 def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: Path, monkeypatch) -> None:
     import shutil
 
-    from twolink.model import jit_cache
 
     current = "0123456789abcdef"
     _version_dir(tmp_path, current, 400)
@@ -171,3 +170,23 @@ def test_a_map_run_prunes_its_point_cache(tmp_path: Path, monkeypatch) -> None:
     ex = map_run.Execution(cache_dir=tmp_path)
     map_run.run_grid(type("M", (), {"name": "m", "axes": [], "keys": []})(), [], ex)
     assert calls == [(tmp_path, map_run.code_version())]
+
+
+def test_a_single_run_prunes_other_versions_numba_caches(tmp_path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`twolink run` (not only batch and map pools) prunes: the first run of new sources removes an
+    old version's cache directory that has been idle for a long time."""
+    import os
+
+    from twolink.experiment.loader import load_spec
+    from twolink.experiment.runner import run_experiment
+
+    current = tmp_path / "numba" / "0123456789abcdef"
+    old = tmp_path / "numba" / "fedcba9876543210"
+    old.mkdir(parents=True)
+    (old / "x.nbi").write_bytes(b"")
+    month_ago = 40 * 86400.0
+    for path in (old / "x.nbi", old):
+        os.utime(path, (os.path.getmtime(path) - month_ago,) * 2)
+    monkeypatch.setattr("twolink.model.jit.cache_dir", lambda: str(current))
+    run_experiment(load_spec("experiments/forces.yaml"), tmp_path / "out", quiet=True)
+    assert not old.exists()

@@ -62,6 +62,7 @@ from .rundir import (
     staging,
 )
 from .spec import ExperimentSpec
+from .warmup import prune_compiled_cache
 from .warnings_capture import capture_warnings, caught_warnings
 
 __all__ = [
@@ -372,6 +373,7 @@ def run_experiment(
     started = datetime.now(timezone.utc)
     t_start = time.perf_counter()
     kind = get_kind(spec.kind)
+    prune_compiled_cache()  # other source versions' numba caches, when this version's is new
     show = not quiet and sys.stderr.isatty()
     progress = Progress(spec.name, spec.simulation.t_final, show) if kind.shows_progress else None
     how = dict(progress=progress, spec_path=None if spec_path is None else str(spec_path),

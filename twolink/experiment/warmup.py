@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-__all__ = ["compiled_cache_is_warm", "warm_before_workers"]
+__all__ = ["compiled_cache_is_warm", "prune_compiled_cache", "warm_before_workers"]
 
 _log = logging.getLogger("twolink")
 
@@ -31,6 +31,18 @@ def compiled_cache_is_warm(directory: str | Path) -> bool:
         return False
 
 
+def prune_compiled_cache() -> None:
+    """Remove other source versions' numba caches when this version's is new (`twolink.model.jit_cache`).
+
+    Every run calls it before its first compile; where this version's cache directory
+    exists (every run but the first after an edit or an upgrade) it costs one ``stat``.
+    """
+    from ..model.jit import cache_dir
+    from ..model.jit_cache import prune_numba_cache
+
+    prune_numba_cache(cache_dir())
+
+
 def warm_before_workers(workers: int) -> None:
     """Compile (once, here) the code ``workers`` (> 1) worker processes will load, when the cache is cold.
 
@@ -40,9 +52,8 @@ def warm_before_workers(workers: int) -> None:
     if workers <= 1:
         return
     from ..model.jit import cache_dir
-    from ..model.jit_cache import prune_numba_cache
 
-    prune_numba_cache(cache_dir())  # other source versions' caches, when this one is new
+    prune_compiled_cache()
     if compiled_cache_is_warm(cache_dir()):
         return
     from ..control.laws import warm_up
