@@ -131,6 +131,7 @@ def test_numba_cache_pruning_policy(tmp_path: Path) -> None:
 def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: Path, monkeypatch) -> None:
     import shutil
 
+    from twolink.model import jit_cache
 
     current = "0123456789abcdef"
     _version_dir(tmp_path, current, 400)
