@@ -155,6 +155,37 @@ def _horner(reversed_coefficients: tuple[float, ...], s: float) -> float:
 
 
 @dataclass(frozen=True)
+class TrackedPolynomial:
+    """theta2_d(t) = sum_i a_i s^i, s = (t - t_takeoff) / T, for every t: what the tracker follows in one
+    phase of a flight (angles in rad, times in s).
+
+    A planned flight has two phases: the plan's polynomial up to the planned landing t_takeoff + T
+    (`FlightPlan.polynomial`) and, after it, its extension (`FlightPlan.extension`), the line with
+    the plan's end value and rate (a late touchdown is then tracked sensibly). theta2_d'' jumps
+    between them, so the switch is not a branch on s, which rounding would decide differently for
+    the integrator's stages at s = 1 (and in the compiled and the reference path): the hop
+    controller schedules it as a law change (`HopController.next_law_change`), and the integrator
+    ends its interval exactly there.
+    """
+
+    t_takeoff: float
+    T: float
+    power_coefficients: np.ndarray = field(repr=False, compare=False)
+
+    @cached_property
+    def _reversed(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        """theta2_d and its first two s-derivatives, highest power first."""
+        a = self.power_coefficients
+        return tuple(tuple(float(x) for x in d[::-1]) for d in (a, polyder(a), polyder(a, 2)))
+
+    def theta2_d(self, t: float) -> tuple[float, float, float]:
+        """(theta2_d [rad], dtheta2_d [rad/s], ddtheta2_d [rad/s^2]) at time t [s], for every t (no branch)."""
+        s = (t - self.t_takeoff) / self.T
+        c0, c1, c2 = self._reversed
+        return _horner(c0, s), _horner(c1, s) / self.T, _horner(c2, s) / self.T**2
+
+
+@dataclass(frozen=True)
 class FlightPlan:
     """The planned flight: when it started, how long it lasts and theta2_d(t).
 
@@ -205,7 +236,9 @@ class FlightPlan:
         """(theta2_d, dtheta2_d, ddtheta2_d) at time t.
 
         Outside [t_takeoff, t_landing] the plan continues with its end rate and zero
-        acceleration (a late touchdown is then tracked sensibly).
+        acceleration, for plotting and inspection. The tracker does not branch on t: it follows
+        `polynomial` until the planned landing and `extension` after it, switched by the hop
+        controller as a scheduled law change.
         """
         s = (t - self.t_takeoff) / self.T
         c0, c1, c2 = self._reversed
@@ -217,9 +250,24 @@ class FlightPlan:
 
     @cached_property
     def _reversed(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
-        """theta2_d and its first two s-derivatives, highest power first (theta2_d runs in the flight's hot path)."""
-        a = self.power_coefficients
-        return tuple(tuple(float(x) for x in d[::-1]) for d in (a, polyder(a), polyder(a, 2)))
+        """theta2_d and its first two s-derivatives, highest power first."""
+        return self.polynomial._reversed
+
+    @cached_property
+    def polynomial(self) -> TrackedPolynomial:
+        """The plan's polynomial for every t: what the tracker follows until the planned landing."""
+        return TrackedPolynomial(self.t_takeoff, self.T, np.asarray(self.power_coefficients, dtype=float))
+
+    @cached_property
+    def extension(self) -> TrackedPolynomial:
+        """The plan continued after the planned landing: theta2_d(1) + theta2_d'(1) (s - 1), a line in s.
+
+        Its power coefficients are (theta2_d(1) - theta2_d'(1), theta2_d'(1)) (' = d/ds): the plan's
+        end value and rate, zero acceleration. What the tracker follows after the switch.
+        """
+        c0, c1, _ = self._reversed
+        value, slope = _horner(c0, 1.0), _horner(c1, 1.0)
+        return TrackedPolynomial(self.t_takeoff, self.T, np.array([value - slope, slope]))
 
     @property
     def effort(self) -> float:
@@ -842,8 +890,11 @@ class ComputedTorque:
     alpha2: float = 25.0
     torque_limit: float | None = None
 
-    def torque(self, p: RobotParameters, plan: FlightPlan, t: float, state: np.ndarray) -> float:
-        """Joint torque [N m], saturated at ``torque_limit`` when one is set."""
+    def torque(self, p: RobotParameters, plan: FlightPlan | TrackedPolynomial, t: float, state: np.ndarray) -> float:
+        """Joint torque [N m] tracking ``plan.theta2_d(t)``, saturated at ``torque_limit`` when one is set.
+
+        The hop controller passes the phase in force (`FlightPlan.polynomial` or `FlightPlan.extension`).
+        """
         f, g = flight_joint_response(p, state)
         th, dth, ddth = plan.theta2_d(t)
         e, de = state[3] - th, state[7] - dth

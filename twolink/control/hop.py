@@ -2,9 +2,11 @@
 
 Phases (Section 3.2): before the first take-off the stance regulator follows an orbit of
 Eqs. 1-4; at every take-off a `FlightPlan` is made (Eqs. 5-6) and tracked by computed
-torque; after touchdown the regulator steers to the equilibrium (w = the equilibrium
-point, as in the paper's Figure 7) or, with ``recovery_time`` > 0, along an `Approach`
-that leaves the landing state smoothly.
+torque (its polynomial up to the planned landing, then its extension with the end rate: the
+switch, where the torque jumps, is a scheduled law change, `next_law_change`); after
+touchdown the regulator steers to the equilibrium (w = the equilibrium point, as in the
+paper's Figure 7) or, with ``recovery_time`` > 0, along an `Approach` that leaves the
+landing state smoothly.
 
 A gait (``hops`` > 1) repeats the cycle. The paper says that, since the final state equals
 the initial one except for x, "this can be repeated as needed for a hopping gait"; two
@@ -48,7 +50,7 @@ from ..model.kinematics import velocities
 from ..model.state import Mode
 from ..sim.events import Guard
 from ..sim.controller import ControllerFailure
-from .flight import ComputedTorque, FlightPlan, plan_flight
+from .flight import ComputedTorque, FlightPlan, TrackedPolynomial, plan_flight
 from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
 from .zero_dynamics import Equilibrium, Orbit
 
@@ -184,6 +186,7 @@ class HopController:
         #: Orbit phase [rad] rejoined after each landing of the ``continuous`` gait.
         self.rejoin_phases: list[float] = []
         self._plan: FlightPlan | None = None
+        self._plan_ended = False  # the planned landing time has passed: the plan's extension is tracked
         self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
         # the stance regulator in use (for a run starting at a landing: set from its first state)
         self._law: StanceRegulator | None = self.excite if self.start == "standing" else None
@@ -211,16 +214,35 @@ class HopController:
         return self._law
 
     def next_law_change(self) -> float | None:
-        """Time [s] of the scheduled change of the stance law (the end of the current rest), else None.
+        """Time [s] of the next scheduled change of the torque law, else None.
 
-        The simulator ends the integration interval there and calls `on_law_change`.
+        The end of the current rest, or, in a planned flight, the planned landing t_takeoff + T,
+        where the tracker switches from the plan's polynomial to its extension (theta2_d'' jumps
+        there; the real touchdown comes a little later). The simulator ends the integration
+        interval there and calls `on_law_change`.
         """
-        return None if self._next is None else self._next[0]
+        times = []
+        if self._next is not None:
+            times.append(self._next[0])
+        if self._plan is not None and not self._plan_ended:
+            times.append(self._plan.t_landing)
+        return min(times) if times else None
 
     def on_law_change(self, t: float, state: np.ndarray) -> None:
-        """The rest has ended at t [s]: the excitation becomes the stance law."""
+        """A scheduled change is due at t [s]: the rest has ended (the excitation becomes the stance law),
+        or the planned landing has passed (the tracker follows the plan's extension)."""
         if self._next is not None and t >= self._next[0]:
             self._law, self._next = self._next[1], None
+        if self._plan is not None and not self._plan_ended and t >= self._plan.t_landing:
+            self._plan_ended = True
+
+    @property
+    def flight_reference(self) -> TrackedPolynomial | None:
+        """What the tracker follows in the current planned flight, for every t: the plan's polynomial
+        until the planned landing, its extension after it (`FlightPlan.extension`); None without a plan."""
+        if self._plan is None:
+            return None
+        return self._plan.extension if self._plan_ended else self._plan.polynomial
 
     @property
     def law_changes(self) -> list[float]:
@@ -235,7 +257,7 @@ class HopController:
         if self._law is None:  # start="landed": the simulator asks for a torque before the run starts
             self._after_landing(t, state, counted=False)
         if mode is Mode.FLIGHT and self._plan is not None:
-            return self.tracker.torque(self.p, self._plan, t, state)
+            return self.tracker.torque(self.p, self.flight_reference, t, state)  # type: ignore[arg-type]
         if mode is Mode.FLIGHT and self._hold is not None:
             return self.tracker.torque(self.p, self._hold, t, state)  # type: ignore[arg-type]
         return self.stance_at(t)(t, state, mode)
@@ -269,6 +291,7 @@ class HopController:
             )
         except ControllerFailure as failure:
             raise self._in_gait(failure) from None
+        self._plan_ended = False
         if self._next is not None:  # a rest interrupted by a take-off does not excite afterwards
             self._rest_ends.discard(self._next[0])
             self.excitations.pop()
@@ -383,7 +406,7 @@ class HopController:
 
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:
         if mode is Mode.FLIGHT and self._plan is not None:
-            th2, dth2, _ = self._plan.theta2_d(t)
+            th2, dth2, _ = self.flight_reference.theta2_d(t)  # type: ignore[union-attr]
             return np.array([np.nan, th2, np.nan, dth2])
         if mode is Mode.FLIGHT and self._hold is not None:
             return np.array([np.nan, self._hold.theta2, np.nan, 0.0])
@@ -395,16 +418,16 @@ class HopController:
     def compiled_law(self, mode: Mode) -> tuple | None:
         """(kernel, parameters) of the law now in force in ``mode``, for the compiled integrator.
 
-        The tracker with the current plan (or the joint hold) in flight, else the stance
-        regulator in use; valid until the next ``on_transition`` / ``on_touchdown`` /
-        ``on_law_change``. While a rest lasts it is the recovery law: the simulator ends the
+        The tracker with the current plan's phase (`flight_reference`: its polynomial, or after the
+        planned landing its extension) or the joint hold in flight, else the stance regulator in
+        use; valid until the next ``on_transition`` / ``on_touchdown`` / ``on_law_change``. While a rest lasts it is the recovery law: the simulator ends the
         phase at the rest's end (`next_law_change`). None (the phase then runs on the reference
         integrator) before the first law is chosen.
         """
         from .laws import plan_law, tracker_law
 
         if mode is Mode.FLIGHT and self._plan is not None:
-            return plan_law(self.tracker, self._plan)
+            return plan_law(self.tracker, self.flight_reference)
         if mode is Mode.FLIGHT and self._hold is not None:
             t = self.tracker
             return tracker_law(t.alpha1, t.alpha2, t.torque_limit, 0.0, 1.0, np.array([self._hold.theta2]))

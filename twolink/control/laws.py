@@ -10,7 +10,9 @@ equations are the ones of their Python form:
   Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
   an `Approach`; saturation and the ``controller_singular`` guard |beta| - singular_tol;
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
-  theta2_d from the plan's power-basis coefficients in s = (t - t_takeoff) / T.
+  theta2_d from power-basis coefficients in s = (t - t_takeoff) / T, for every s: the plan's
+  polynomial before the planned landing, its extension (a line) after it
+  (`twolink.control.flight.TrackedPolynomial`; the hop controller switches at a law change).
 
 The Python controllers stay the reference: `tests/test_compiled.py` checks that both forms
 give the same torque and reference.
@@ -134,16 +136,10 @@ def _tracker(pa, lp, t, state, out):
     b2 = b1 + 1 + n1
     n2 = int(lp[b2])
     s = (t - t0) / T
-    if s < 0.0 or s > 1.0:  # FlightPlan.theta2_d: the plan continues with its end rate
-        edge = 0.0 if s < 0.0 else 1.0
-        rate = _polyval(lp, b1 + 1, n1, edge) / T
-        th = _polyval(lp, b0 + 1, n0, edge) + rate * (s - edge) * T
-        dth = rate
-        ddth = 0.0
-    else:
-        th = _polyval(lp, b0 + 1, n0, s)
-        dth = _polyval(lp, b1 + 1, n1, s) / T
-        ddth = _polyval(lp, b2 + 1, n2, s) / T**2
+    # the polynomial for every s: the switch to the plan's extension is a scheduled law change
+    th = _polyval(lp, b0 + 1, n0, s)
+    dth = _polyval(lp, b1 + 1, n1, s) / T
+    ddth = _polyval(lp, b2 + 1, n2, s) / T**2
     out[0] = np.nan
     out[1] = th
     out[2] = np.nan
@@ -227,7 +223,8 @@ def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_take
 
 
 def plan_power_coefficients(plan) -> np.ndarray:
-    """theta2_d of a `FlightPlan` as power-basis coefficients in s = (t - t_takeoff) / T (ascending).
+    """theta2_d of a `FlightPlan` (or a `TrackedPolynomial`) as power-basis coefficients in
+    s = (t - t_takeoff) / T (ascending).
 
     ``plan.power_coefficients``; from a plan that only has a numpy ``Polynomial``
     (``plan.poly``), its coefficients in the default domain.
@@ -239,7 +236,11 @@ def plan_power_coefficients(plan) -> np.ndarray:
 
 
 def plan_law(tracker, plan) -> tuple:
-    """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``plan``."""
+    """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``plan``'s polynomial for every s.
+
+    ``plan``: a `twolink.control.flight.TrackedPolynomial` (a flight's phase: `FlightPlan.polynomial` or
+    `FlightPlan.extension`), or anything with ``t_takeoff``, ``T`` and power coefficients.
+    """
     return tracker_law(tracker.alpha1, tracker.alpha2, tracker.torque_limit, plan.t_takeoff, plan.T,
                        plan_power_coefficients(plan))
 
