@@ -45,6 +45,11 @@ PHI = math.pi - 0.5
 EXPERIMENTS = Path(__file__).resolve().parent.parent / "experiments"
 EVENT_TIME_TOL = 1e-8  # [s]
 STATE_TOL = 1e-7  # [m, rad, m/s, rad/s]
+#: State tolerance at a touchdown [m, rad, m/s, rad/s]: the paths agree to ~4e-12 there. The planned landing,
+#: where the tracker's torque jumps (theta2_d'' of the plan to the extension's 0), comes ~1e-10 s before the
+#: touchdown; when the tracker branched on s = 1 inside a step, rounding of t chose the branch differently
+#: in the two paths and the touchdown states differed by 3e-10 to 3e-8 (now a law change, `test_flight_end`).
+TOUCHDOWN_STATE_TOL = 1e-10
 #: State tolerance of a gait's first cycle and the factor per further hop [m, rad, m/s, rad/s].
 GAIT_STATE_TOL = {"rest": (2e-6, 1.0), "continuous": (2e-6, 2.0)}
 
@@ -229,6 +234,9 @@ def test_compiled_reproduces_reference(name, spec, hop_runs):
         _assert_same_run(ref, fast, lambda t: gait_state_tolerance(spec.controller.gait.mode, landings, t))
     else:
         _assert_same_run(ref, fast)
+    for a, b in zip(ref.events, fast.events):
+        if a.kind == "touchdown":
+            np.testing.assert_allclose(b.state, a.state, rtol=0, atol=TOUCHDOWN_STATE_TOL, err_msg=f"touchdown at {a.t}")
 
 
 def test_reference_driver_is_solve_ivp():
