@@ -241,12 +241,13 @@ class FlightPlan:
         controller as a scheduled law change.
         """
         s = (t - self.t_takeoff) / self.T
-        c0, c1, c2 = self._reversed
-        if s < 0.0 or s > 1.0:
-            edge = 0.0 if s < 0.0 else 1.0
-            rate = _horner(c1, edge) / self.T
-            return _horner(c0, edge) + rate * (s - edge) * self.T, rate, 0.0
-        return _horner(c0, s), _horner(c1, s) / self.T, _horner(c2, s) / self.T**2
+        if s > 1.0:
+            return self.extension.theta2_d(t)
+        c0, c1, _ = self._reversed
+        if s < 0.0:
+            rate = _horner(c1, 0.0) / self.T
+            return _horner(c0, 0.0) + rate * s * self.T, rate, 0.0
+        return self.polynomial.theta2_d(t)
 
     @cached_property
     def _reversed(self) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:

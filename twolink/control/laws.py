@@ -222,27 +222,19 @@ def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_take
     return law_kernel(), np.array(arr)
 
 
-def plan_power_coefficients(plan) -> np.ndarray:
-    """theta2_d of a `FlightPlan` (or a `TrackedPolynomial`) as power-basis coefficients in
-    s = (t - t_takeoff) / T (ascending).
+def plan_law(tracker, phase) -> tuple:
+    """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``phase`` for every s.
 
-    ``plan.power_coefficients``; from a plan that only has a numpy ``Polynomial``
-    (``plan.poly``), its coefficients in the default domain.
+    ``phase``: a `twolink.control.flight.TrackedPolynomial`, one phase of a flight
+    (`FlightPlan.polynomial` or `FlightPlan.extension`), whose polynomial holds for every s, as
+    in its Python form. A `FlightPlan` itself is refused: its ``theta2_d`` switches to the
+    extension after s = 1, a branch the compiled law does not have.
     """
-    coefficients = getattr(plan, "power_coefficients", None)
-    if coefficients is not None:
-        return np.asarray(coefficients, dtype=float)
-    return np.asarray(plan.poly.convert().coef, dtype=float)
-
-
-def plan_law(tracker, plan) -> tuple:
-    """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``plan``'s polynomial for every s.
-
-    ``plan``: a `twolink.control.flight.TrackedPolynomial` (a flight's phase: `FlightPlan.polynomial` or
-    `FlightPlan.extension`), or anything with ``t_takeoff``, ``T`` and power coefficients.
-    """
-    return tracker_law(tracker.alpha1, tracker.alpha2, tracker.torque_limit, plan.t_takeoff, plan.T,
-                       plan_power_coefficients(plan))
+    if hasattr(phase, "extension"):
+        raise TypeError("plan_law takes one phase of a flight (FlightPlan.polynomial or .extension), "
+                        "not the FlightPlan")
+    return tracker_law(tracker.alpha1, tracker.alpha2, tracker.torque_limit, phase.t_takeoff, phase.T,
+                       np.asarray(phase.power_coefficients, dtype=float))
 
 
 def warm_up() -> None:
