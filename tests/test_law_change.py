@@ -148,3 +148,38 @@ def test_a_torque_jump_that_breaks_the_contact_is_the_guard_that_fires_there(met
     assert expected[0] is not Mode.STANCE  # the step does break the contact
     assert (at[0].mode_before, at[0].mode_after) == (Mode.STANCE, expected[0])
     assert traj.events[0].mode_after is Mode.STANCE and traj.t[0] == 0.0
+
+
+class _Flipping:
+    """A torque law changing every ``dt`` s between one the pinned foot's cone holds and one it does
+    not: each change switches stance <-> slide (no compiled law: the reference path)."""
+
+    def __init__(self, dt: float, strong: float):
+        self.dt, self.strong, self.k = dt, strong, 0
+
+    def __call__(self, t, state, mode):
+        return self.strong if self.k % 2 else 0.0
+
+    def next_law_change(self):
+        return (self.k + 1) * self.dt
+
+    def on_law_change(self, t, state):
+        self.k += 1
+
+
+def test_mode_changes_at_law_changes_count_towards_chattering() -> None:
+    """A law change that switches the contact mode is a mode change like an event's: many of them
+    within chatter_window end the run as chattering (they looped unchecked before), and a slide
+    that stops at a law change leaves the foot pinned (dx = 0, as a slip_stop event does)."""
+    from twolink.control.zero_dynamics import equilibrium
+    from twolink.model.parameters import RobotParameters
+    from twolink.sim.hybrid import SimulationOptions
+
+    p = RobotParameters()
+    state = equilibrium(p, np.pi - 0.5).state()
+    ctrl = _Flipping(1e-10, 400.0)  # quicker than the slide stops by itself: every switch is a law change
+    traj = simulate(p, ctrl, state, SimulationOptions(t_final=1e-6))
+    assert traj.outcome == "chattering", (traj.outcome, traj.message)
+    assert "at a law change" in traj.message
+    stops = [e for e in traj.events if e.kind == "slip_stop"]
+    assert stops and all(e.detail.get("law_change") and e.state[4] == 0.0 for e in stops)

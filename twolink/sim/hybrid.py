@@ -160,6 +160,12 @@ def _initial_mode(
     return mode, direction, state, events
 
 
+def _chattering(switch_times: list[float], t: float, options: SimulationOptions) -> int | None:
+    """The number of mode changes within ``chatter_window`` up to t [s] when it exceeds ``chatter_count``, else None."""
+    recent = sum(1 for s in switch_times if s >= t - options.chatter_window)
+    return recent if recent > options.chatter_count else None
+
+
 def _after_event(
     p: RobotParameters, controller: Controller, guard: Guard, t: float, state: np.ndarray,
     mode: Mode, direction: int,
@@ -614,11 +620,20 @@ def simulate(
                 if kind is None:  # the same contact mode: a new integration interval, not an event
                     start_row = False
                     continue
+                if mode is Mode.SLIDE and new_mode is Mode.STANCE:
+                    state = state.copy()
+                    state[DX] = 0.0  # as after a slip_stop event: the foot is pinned
                 events.append(Event(t, kind, mode, new_mode, state.copy(),
                                     {"law_change": True, **({"direction": new_dir} if new_mode is Mode.SLIDE else {})}))
                 pending = (t, state, new_mode)
                 if on_transition is not None:
                     on_transition(t, state, mode, new_mode)
+                switch_times.append(t)
+                if (many := _chattering(switch_times, t, options)) is not None:
+                    outcome = "chattering"
+                    message = (f"{many} mode changes within {options.chatter_window:g} s at t = {t:.9g} s "
+                               f"(last: {mode.value} -> {new_mode.value} on {kind} at a law change)")
+                    break
                 mode, direction = new_mode, new_dir
                 continue
             if end.status == "finished":
@@ -658,11 +673,10 @@ def simulate(
                 rec.add_unevaluated(t, state, mode)
             break
         switch_times.append(t_ev)
-        recent = [s for s in switch_times if s >= t_ev - options.chatter_window]
-        if len(recent) > options.chatter_count:
+        if (many := _chattering(switch_times, t_ev, options)) is not None:
             outcome = "chattering"
             message = (
-                f"{len(recent)} mode changes within {options.chatter_window:g} s at t = {t_ev:.9g} s "
+                f"{many} mode changes within {options.chatter_window:g} s at t = {t_ev:.9g} s "
                 f"(last: {mode.value} -> {new_mode.value} on {guard.kind})"
             )
             break
