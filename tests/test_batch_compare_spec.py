@@ -58,3 +58,16 @@ def test_compare_summaries_checks_the_hash_before_the_numbers() -> None:
                        "the reference's; results of different specs are not comparable: regenerate the reference)"]
     assert compare_summaries(ref, {k: v for k, v in ref.items() if k != "spec_hash"})[0].startswith(
         f"ref spec changed: {'a' * 12} vs none")
+
+
+def test_a_reference_summary_that_is_not_an_object_fails_the_compare_in_one_line(tmp_path: Path) -> None:
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    (specs / "a.yaml").write_text(SPEC.format(name="alpha", t_final=0.3))
+    ref = tmp_path / "ref" / "alpha"
+    ref.mkdir(parents=True)
+    (ref / "summary.json").write_text("[1, 2]")
+    result = invoke("batch", specs, "--out-root", tmp_path / "fresh", "--compare", tmp_path / "ref")
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output and result.exception is None or isinstance(result.exception, SystemExit)
+    assert "a summary is not a JSON object" in result.output

@@ -345,9 +345,10 @@ def compare_with(rows: Sequence[BatchRow], ref_root: str | os.PathLike[str], *, 
             lines = [f"compare: no reference {ref_file}"]
         else:
             try:
-                lines = [f"compare with {ref_file}: {d}" for d in
-                         compare_summaries(read_json(Path(row.out_dir) / "summary.json"), read_json(ref_file),
-                                           rtol=rtol, atol=atol)]
+                fresh, ref = read_json(Path(row.out_dir) / "summary.json"), read_json(ref_file)
+                if not isinstance(ref, dict) or not isinstance(fresh, dict):
+                    raise ValueError("a summary is not a JSON object")
+                lines = [f"compare with {ref_file}: {d}" for d in compare_summaries(fresh, ref, rtol=rtol, atol=atol)]
             except (OSError, ValueError) as err:
                 lines = [f"compare: cannot read {ref_file} or the fresh summary: {err}"]
         if len(lines) > _COMPARE_SHOWN:
