@@ -148,8 +148,8 @@ class ForkedCall:
             for name in ("_read", "_go", "_job"):
                 fd = getattr(other, name, None)
                 if fd is not None:
-                    os.close(fd)
                     setattr(other, name, None)
+                    os.close(fd)
             other._pid = None  # not this child's to kill or reap
 
     @classmethod
@@ -174,9 +174,9 @@ class ForkedCall:
             os.write(self._go, len(payload).to_bytes(8, "little"))
         except BrokenPipeError:
             pass  # the child is gone: `result` says so
-        os.close(self._go)
-        os.close(self._job)
-        self._go = self._job = None
+        go, job, self._go, self._job = self._go, self._job, None, None  # cleared first: a signal in
+        os.close(go)  # between must not leave a number that `cancel` would close a second time
+        os.close(job)
 
     @staticmethod
     def _receive(go: int, job: int) -> tuple:
@@ -272,8 +272,8 @@ class ForkedCall:
         for name in ("_read", "_go", "_job"):
             fd = getattr(self, name, None)
             if fd is not None:
+                setattr(self, name, None)  # first: see `submit`
                 os.close(fd)
-                setattr(self, name, None)
 
     def __del__(self) -> None:
         if any(getattr(self, name, None) is not None for name in ("_pid", "_read", "_go", "_job")):

@@ -297,9 +297,12 @@ class SimulateKind(BaseKind):
             elif dest is not None and spec.outputs.recording:
                 _write_recording(dest / "recording.rrd", traj, p, spec.name)
         except BaseException:
-            for child in (recorder, worker):
-                if child is not None:
-                    child.cancel()
+            try:
+                if recorder is not None:
+                    recorder.cancel()
+            finally:  # an interrupt while the first is cancelled must not leave the second running
+                if worker is not None:
+                    worker.cancel()
             raise
         return KindResult(outcome, traj.message, metrics, p.as_dict(), data=saved, events=records)
 
