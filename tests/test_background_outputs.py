@@ -356,3 +356,19 @@ def test_only_a_processs_first_run_writes_in_children(tmp_path: Path) -> None:
     for point in ("0-2", "1-4"):
         files = {p.name for p in (tmp_path / "sweep" / "points" / point).iterdir()}
         assert {"recording.rrd", "configuration.png", "frames.png", "report.md"} <= files, point
+
+
+def test_a_run_without_report_forks_no_figure_process(tmp_path: Path) -> None:
+    """``execute(..., report=False)`` (a point of a run made of many) draws nothing, so it starts
+    no figure child (one used to be forked, killed unused, and the process's one fork spent)."""
+    code = (
+        "import sys\nfrom pathlib import Path\n"
+        "from twolink.experiment.loader import load_spec\nfrom twolink.experiment.runner import execute\n"
+        "from twolink.experiment.kinds import simulate\n"
+        f"dest = Path({str(tmp_path / 'run')!r}); dest.mkdir()\n"
+        "execute(load_spec('experiments/hop.yaml', ['outputs.recording=false']), dest, report=False)\n"
+        "print('PREPARED', sorted(simulate._PREPARED_IN_A_CHILD), sorted(p.name for p in dest.iterdir()))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip().splitlines()[-1] == "PREPARED [] ['events.json', 'spec.yaml', 'summary.json', 'trajectory.parquet']"

@@ -273,7 +273,7 @@ def execute_result(
             return execute(child, child_dest, progress=progress, spec_path=spec_path, overrides=list(child_overrides),
                            started=started, t_start=time.perf_counter(), report=report)[0]
 
-    ctx = RunContext(spec_path, list(overrides), started, progress, run_child, on_segment)
+    ctx = RunContext(spec_path, list(overrides), started, progress, run_child, on_segment, report)
     result = kind.run(spec, dest, ctx)
     try:
         summary = _summary(spec, result.outcome, result.message, result.metrics, result.robot, spec_path,

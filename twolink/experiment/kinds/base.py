@@ -127,6 +127,9 @@ class RunContext:
         ``on_segment(piece, params)``: a simulating kind hands it each piece of the
         trajectory as it is computed (``twolink.sim.hybrid.simulate``'s ``on_segment``) with
         the run's `RobotParameters`, e.g. to stream into a live Rerun viewer. None: no one listens.
+    report : bool
+        False when the runner writes no report for this run even if ``outputs.report`` asks
+        for one (a point of a kind made of many runs): nothing need be drawn.
     """
 
     spec_path: str | None
@@ -135,6 +138,7 @@ class RunContext:
     progress: Progress | None
     run_child: Callable[..., dict[str, Any]]
     on_segment: Callable[..., None] | None = None
+    report: bool = True
 
 
 class Kind:

@@ -213,10 +213,11 @@ def _worker(prepare: Any) -> Any:
     return call
 
 
-def _figure_worker(dest: Path | None, spec: ExperimentSpec) -> Any:
+def _figure_worker(dest: Path | None, spec: ExperimentSpec, report: bool = True) -> Any:
     """A forked process that imports matplotlib now and draws this run's figures once they are
-    submitted (`_submit_figures`); None when the run draws none or cannot fork (`_worker`)."""
-    if dest is None or not spec.outputs.report:
+    submitted (`_submit_figures`); None when the run draws none (no ``outputs.report``, or the
+    runner's ``report`` false) or cannot fork (`_worker`)."""
+    if dest is None or not spec.outputs.report or not report:
         return None
     return _worker(_import_figures)
 
@@ -263,7 +264,7 @@ class SimulateKind(BaseKind):
         from ...outputs.dataset import events_records, trajectory_from_table, trajectory_table, write_json
 
         # Started first: matplotlib and rerun load in these children while we simulate.
-        worker = _figure_worker(dest, spec)
+        worker = _figure_worker(dest, spec, ctx.report)
         recorder = None
         try:
             recorder = _recording_worker(dest, spec)
