@@ -379,3 +379,10 @@ def test_geometric_phase_quadrature_is_the_closed_form_and_scipys_quad(kw):
     ref = quad(lambda th: (p.c4 * math.cos(th) - p.c3) / (p.c2 + p.c3 - 2 * p.c4 * math.cos(th)),
                0.0, 2 * math.pi, epsabs=1e-13, epsrel=1e-13, limit=500)[0]
     assert q == pytest.approx(ref, abs=1e-11)
+
+
+def test_geometric_phase_quadrature_warns_when_it_cannot_converge():
+    from twolink.model.dynamics import geometric_phase_quadrature
+
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        geometric_phase_quadrature(RobotParameters(), tol=0.0, max_nodes=256)

@@ -16,6 +16,7 @@ References
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -160,7 +161,9 @@ def geometric_phase_quadrature(p: RobotParameters, tol: float = 1e-14, max_nodes
     An independent check of `geometric_phase` (the flight planner records both). The
     integrand is periodic and analytic in theta2, so the trapezoidal rule on N equal steps
     converges geometrically (Trefethen & Weideman, SIAM Review 56, 2014); N is doubled from 64
-    until two estimates agree to ``tol`` (relative, at most ``max_nodes`` nodes).
+    until two estimates agree to ``tol`` (relative). Where ``max_nodes`` nodes do not get there
+    (a nearly singular robot, c2 + c3 close to 2 c4) the last estimate is returned with a
+    `RuntimeWarning`.
     """
     n = 64
     theta2 = np.arange(n) * (2.0 * math.pi / n)
@@ -172,7 +175,9 @@ def geometric_phase_quadrature(p: RobotParameters, tol: float = 1e-14, max_nodes
         n *= 2
         previous, estimate = estimate, 2.0 * math.pi * total / n
         if abs(estimate - previous) <= tol * max(1.0, abs(estimate)):
-            break
+            return estimate
+    warnings.warn(f"geometric_phase_quadrature did not converge to {tol:g} with {n} nodes", RuntimeWarning,
+                  stacklevel=2)
     return estimate
 
 

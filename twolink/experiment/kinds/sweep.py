@@ -36,7 +36,7 @@ from ...outputs.report import (
 )
 from ..build import BuildError
 from ..loader import Problem, SpecError, sweep_points
-from ..metrics import SIMULATION_OUTCOMES, SWEEP_METRICS
+from ..metrics import SWEEP_METRICS, SWEEP_POINT_OUTCOMES
 from ..rundir import raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext, normalize
@@ -204,7 +204,7 @@ class SweepKind(BaseKind):
             "n_points": len(rows),
             "point_columns": shown,
             "outcome_counts": {o: counts.get(o, 0)
-                               for o in sorted(SIMULATION_OUTCOMES | {"build_error"} | set(counts))},
+                               for o in sorted(SWEEP_POINT_OUTCOMES | set(counts))},
             "values_by_outcome": {o: [row["value"] for row in rows if row["outcome"] == o] for o in sorted(counts)},
             "points": [{k: r.get(k) for k in ("index", "value", "outcome", *shown, "dir")} for r in rows],
         }
