@@ -385,4 +385,4 @@ def test_geometric_phase_quadrature_warns_when_it_cannot_converge():
     from twolink.model.dynamics import geometric_phase_quadrature
 
     with pytest.warns(RuntimeWarning, match="did not converge"):
-        geometric_phase_quadrature(RobotParameters(), tol=0.0, max_nodes=256)
+        geometric_phase_quadrature(RobotParameters(m2=1e-6, l1=1.0, l2=1.001), max_nodes=256)  # sharply peaked
