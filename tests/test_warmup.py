@@ -114,7 +114,7 @@ def _version_dir(parent: Path, name: str, age_days: float, files=("a/f.py311.nbi
 
 
 def test_numba_cache_pruning_policy(tmp_path: Path) -> None:
-    from twolink.model.jit_cache import prune_numba_cache
+    from twolink.experiment.caches import prune_numba_cache
 
     current = tmp_path / "0123456789abcdef"
     old = _version_dir(tmp_path, "1111111111111111", 45)
@@ -131,12 +131,12 @@ def test_numba_cache_pruning_policy(tmp_path: Path) -> None:
 def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: Path, monkeypatch) -> None:
     import shutil
 
-    from twolink.model import jit_cache
+    from twolink.experiment import caches
 
     current = "0123456789abcdef"
     _version_dir(tmp_path, current, 400)
     _version_dir(tmp_path, "1111111111111111", 400)
-    assert jit_cache.prune_versions(tmp_path, current, pattern=jit_cache._NUMBA_VERSION,
+    assert caches.prune_versions(tmp_path, current, pattern=caches._NUMBA_VERSION,
                                     suffixes=(".nbi", ".nbc")) == [tmp_path / "1111111111111111"]
     assert (tmp_path / current).exists()
     _version_dir(tmp_path, "3333333333333333", 400)
@@ -145,8 +145,8 @@ def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: P
         raise PermissionError(f"read-only: {path}")
 
     monkeypatch.setattr(shutil, "rmtree", refuse)
-    assert jit_cache.prune_numba_cache(tmp_path / "4444444444444444") == []
-    assert jit_cache.prune_numba_cache(tmp_path / "missing" / "4444444444444444") == []
+    assert caches.prune_numba_cache(tmp_path / "4444444444444444") == []
+    assert caches.prune_numba_cache(tmp_path / "missing" / "4444444444444444") == []
 
 
 def test_point_cache_pruning_when_a_new_code_version_runs(tmp_path: Path) -> None:

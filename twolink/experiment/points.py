@@ -168,10 +168,10 @@ def prune_point_cache(root: str | os.PathLike[str], version: str) -> list[Path]:
     """Prune the map point cache ``root`` when ``version``'s directory does not exist yet.
 
     Other code versions' entries are never reused; their directories go by the policy of
-    `twolink.model.jit_cache.prune_versions` (not written to for 30 days, or beyond the 4 most
+    `twolink.experiment.caches.prune_versions` (not written to for 30 days, or beyond the 4 most
     recently written and not written to for a day). Returns the directories removed; never fails.
     """
-    from ..model.jit_cache import prune_versions
+    from .caches import prune_versions
 
     current = Path(root) / version
     try:

@@ -32,13 +32,13 @@ def compiled_cache_is_warm(directory: str | Path) -> bool:
 
 
 def prune_compiled_cache() -> None:
-    """Remove other source versions' numba caches when this version's is new (`twolink.model.jit_cache`).
+    """Remove other source versions' numba caches when this version's is new (`twolink.experiment.caches`).
 
     Every run calls it before its first compile; where this version's cache directory
     exists (every run but the first after an edit or an upgrade) it costs one ``stat``.
     """
     from ..model.jit import cache_dir
-    from ..model.jit_cache import prune_numba_cache
+    from .caches import prune_numba_cache
 
     prune_numba_cache(cache_dir())
 

@@ -97,7 +97,7 @@ def prune_numba_cache(directory: str | os.PathLike[str] | None = None) -> list[P
     Call it before the first compile of a process: where ``directory`` exists, nothing is done.
     """
     if directory is None:
-        from .jit import cache_dir
+        from ..model.jit import cache_dir
 
         directory = cache_dir()
     current = Path(directory)
