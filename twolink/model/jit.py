@@ -49,10 +49,14 @@ _BUILD_LOCK = threading.RLock()
 
 @lru_cache(maxsize=None)
 def cache_dir() -> str:
-    """Directory of twolink's numba cache for the present sources."""
-    import numba
+    """Directory of twolink's numba cache for the present sources (and numba's version).
 
-    digest = hashlib.sha256(numba.__version__.encode())
+    numba's version is read from its installed metadata, not by importing it, so that asking
+    for the directory (e.g. to prune other versions' caches before a run forks) loads no numba.
+    """
+    from importlib.metadata import version
+
+    digest = hashlib.sha256(version("numba").encode())
     for sub in _COMPILED_PACKAGES:
         for path in sorted((_PACKAGE / sub).glob("*.py")):
             digest.update(path.name.encode())
