@@ -231,7 +231,7 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     if jobs is not None and scheduler is not None:
         raise click.UsageError("use at most one of --jobs and --scheduler")
     try:
-        loaded = _load_checked(spec, overrides)
+        loaded = _load_checked(spec, overrides, interpreted=True)  # compiled kernels load in the run, after it forks
         if map_options and loaded.kind != "map":
             raise click.UsageError(f"{', '.join(map_options)}: only for kind: map (this spec is kind: {loaded.kind})")
         name, run_overrides = loaded.name, tuple(overrides)
