@@ -420,9 +420,10 @@ class HopController:
 
         The tracker with the current plan's phase (`flight_reference`: its polynomial, or after the
         planned landing its extension) or the joint hold in flight, else the stance regulator in
-        use; valid until the next ``on_transition`` / ``on_touchdown`` / ``on_law_change``. While a rest lasts it is the recovery law: the simulator ends the
-        phase at the rest's end (`next_law_change`). None (the phase then runs on the reference
-        integrator) before the first law is chosen.
+        use; valid until the next ``on_transition`` / ``on_touchdown`` / ``on_law_change``. While
+        a rest lasts it is the recovery law: the simulator ends the phase at the rest's end
+        (`next_law_change`). None (the phase then runs on the reference integrator) before the
+        first law is chosen.
         """
         from .laws import plan_law, tracker_law
 
