@@ -37,6 +37,15 @@ simulation: {t_final: 0.3}
 outputs: {recording: false}
 """
 
+#: A short drop that writes only spec, summary and dataset (input-handling tests that need a run).
+QUICK_DROP_SPEC = """\
+name: drop
+initial: {y: 0.1, theta1: 0.81, theta2: 1.02}
+controller: {type: zero}
+simulation: {t_final: 0.2}
+outputs: {recording: false, report: false}
+"""
+
 #: The drop with an expectation that holds (it falls at t = 0.3986 s).
 DROP_SPEC_EXPECTING = DROP_SPEC + """\
 expect:

@@ -18,14 +18,9 @@ from click.testing import CliRunner
 from twolink.cli import main
 from twolink.experiment.loader import MAX_DEPTH, MAX_VALUES, load_spec
 from twolink.experiment.spec import MAX_SAMPLES_LIMIT, MIN_RTOL
+from helpers import QUICK_DROP_SPEC
 
-DROP = """\
-name: drop
-initial: {y: 0.1, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.2}
-outputs: {recording: false, report: false}
-"""
+DROP = QUICK_DROP_SPEC
 
 
 def invoke(*args: object):

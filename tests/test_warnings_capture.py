@@ -14,14 +14,9 @@ from scipy.integrate import solve_ivp
 import twolink.experiment.kinds.simulate as simulate_kind
 from twolink.cli import main
 from twolink.experiment.warnings_capture import capture_warnings, caught_warnings, warning_source
+from helpers import QUICK_DROP_SPEC
 
-DROP = """\
-name: drop
-initial: {y: 0.1, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.2}
-outputs: {recording: false, report: false}
-"""
+DROP = QUICK_DROP_SPEC
 SCIPY_RTOL = "At least one element of `rtol` is too small."
 
 
