@@ -85,13 +85,22 @@ def _sweep_point(spec) -> str:
     return simulate_metrics(spec, setup, traj)[1]
 
 
+def _warm_worker(points: list) -> None:
+    """Run every point once in a new worker: imports, and the compiled code of every path the
+    sweep takes (kernels load on first use, so one point would leave a hop's plan and tracker cold)."""
+    for spec in points:
+        _sweep_point(spec)
+
+
 def sweep_throughput(workers: int, rounds: int) -> float:
     """Points per second of the hop-amplitudes sweep, metrics only, on warm spawned workers."""
     from twolink.experiment.loader import load_spec, sweep_points
 
-    points = sweep_points(load_spec(SWEEP), str(SWEEP)) * rounds
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        list(pool.map(_sweep_point, points[:workers]))  # import and warm each worker
+    one_round = sweep_points(load_spec(SWEEP), str(SWEEP))
+    points = one_round * rounds
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"), initializer=_warm_worker,
+                             initargs=(one_round,)) as pool:
+        list(pool.map(_sweep_point, points[:workers]))  # every worker started (and warmed) before timing
         t0 = time.perf_counter()
         list(pool.map(_sweep_point, points))
         return len(points) / (time.perf_counter() - t0)
