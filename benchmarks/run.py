@@ -113,10 +113,12 @@ def cli_time(args: list[str], repeat: int) -> float:
     return median_time(lambda: subprocess.run(cmd + args, check=True, capture_output=True, cwd=ROOT), repeat)[0]
 
 
-#: The console script ``twolink`` (``twolink.cli:main``), with numba's compile events summed and
+#: The console script ``twolink`` (``twolink.cli:console``), with numba's compile events summed and
 #: written to the file named by argv[1] (outermost compiles only: a callee compiles inside its caller).
 _FRESH_MAIN = """
-import json, sys, time
+import json, os, sys, time
+from twolink.cli import console, single_threaded_blas
+single_threaded_blas(os.environ)  # as the console script does, before numba imports numpy
 from numba.core import event
 
 compiling = [0, 0.0, 0.0]  # depth, start of the outermost compile, total [s of this process's CPU time]
@@ -137,8 +139,7 @@ class Compiles(event.Listener):
 event.register("numba:compile", Compiles())
 report, sys.argv = sys.argv[1], ["twolink", *sys.argv[2:]]
 try:
-    from twolink.cli import main
-    code = main()
+    code = console()
 finally:
     with open(report, "w") as f:
         json.dump({"compile": compiling[2], "package": getattr(sys.modules.get("twolink"), "__file__", "")}, f)

@@ -6,7 +6,9 @@ User mistakes are reported as one line per problem, never as a traceback.
 
 from __future__ import annotations
 
+import gc
 import logging
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -389,5 +391,37 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     ctx.exit(code)
 
 
+#: Environment variables that set how many threads OpenBLAS (numpy's and scipy's BLAS) starts.
+BLAS_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def single_threaded_blas(environ: dict[str, str]) -> None:
+    """Have OpenBLAS start one thread, unless ``environ`` already says how many.
+
+    The robot's matrices are 2x2 to 4x4: BLAS threads never help them, and OpenBLAS's pool
+    (started when numpy is imported, busy-waiting after each call) cost a `twolink run` about
+    0.2 s of CPU on a 2-core machine, where the run, its output children and a map's workers
+    need both cores. Must run before numpy is imported.
+    """
+    if not any(name in environ for name in BLAS_THREAD_VARIABLES):
+        environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
+def console() -> None:
+    """The ``twolink`` console script: `main` in a process of its own.
+
+    Sets single-threaded BLAS (`single_threaded_blas`) and, on the way out, moves every object
+    left to the permanent generation of the garbage collector (``gc.freeze``): the interpreter's
+    exit then frees them without first searching them for cycles, which took about 0.15 s after
+    a run (numba's, pydantic's and numpy's objects). atexit handlers and buffered output are
+    flushed as usual.
+    """
+    single_threaded_blas(os.environ)
+    try:
+        main()
+    finally:
+        gc.freeze()
+
+
 if __name__ == "__main__":  # pragma: no cover
-    main()
+    console()
