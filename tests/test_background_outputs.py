@@ -372,3 +372,23 @@ def test_a_run_without_report_forks_no_figure_process(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "PREPARED [] ['events.json', 'spec.yaml', 'summary.json', 'trajectory.parquet']"
+
+
+def test_the_recording_child_yields_the_cores_to_the_simulation_and_the_figures(tmp_path: Path) -> None:
+    """The recording's child runs RECORDING_NICENESS steps nicer than the run (the figure child
+    and the run itself keep theirs), so on a busy machine it does not slow what the run waits for."""
+    code = (
+        "import os\nfrom pathlib import Path\n"
+        "from twolink.experiment.loader import load_spec\nfrom twolink.experiment.kinds import simulate\n"
+        "spec = load_spec('experiments/hop.yaml')\n"
+        f"dest = Path({str(tmp_path)!r})\n"
+        "recorder, figures = simulate._recording_worker(dest, spec), simulate._figure_worker(dest, spec)\n"
+        "recorder.submit(os.nice, 0)\nfigures.submit(os.nice, 0)\n"
+        "print('NICE', os.nice(0), recorder.result(), figures.result(), simulate.RECORDING_NICENESS)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    word, run, recorder, figures, step = out.stdout.split()[-5:]
+    assert word == "NICE" and int(step) > 0
+    assert int(recorder) == min(int(run) + int(step), 19)
+    assert int(figures) == int(run)

@@ -14,6 +14,7 @@ and rerun meanwhile; the run itself writes the dataset and collects both.
 
 from __future__ import annotations
 
+import os
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -175,7 +176,14 @@ def _import_figures() -> None:
     from ...outputs import figures  # noqa: F401 - matplotlib, imported while the parent simulates
 
 
+#: Niceness added to the recording's child: it has time to spare (it writes in about a tenth of
+#: the time the figures take), so on a busy machine the simulation, which both children wait
+#: for, and then the figures get the cores first.
+RECORDING_NICENESS = 10
+
+
 def _import_recording() -> None:
+    os.nice(RECORDING_NICENESS)
     from ...outputs import recording
 
     # Building the layout makes rerun's first pyarrow arrays, whose conversion imports pandas
