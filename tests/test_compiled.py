@@ -112,6 +112,7 @@ def test_regulator_law_matches_python(target):
         reg = StanceRegulator(P, design, ref, torque_limit=limit, t_ref0=0.2)
         for i, s in enumerate(_random_states(20, 3)):
             t = 0.37 * i
+            reg.take_over(t - 0.1, s)  # the turns taken off the errors, fixed at each state's own branch
             u, out = _law_value(reg, Mode.STANCE, t, s)
             assert u == pytest.approx(reg(t, s, Mode.STANCE), rel=1e-12, abs=1e-9)
             np.testing.assert_allclose(out[:4], reg.reference(t, Mode.STANCE), rtol=0, atol=1e-12)
@@ -121,6 +122,7 @@ def test_regulator_law_matches_python(target):
 def test_regulator_law_fails_where_python_raises():
     eq = equilibrium(P, PHI)
     reg = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), eq, singular_tol=1e9)
+    reg.take_over(0.0, eq.state())
     u, out = _law_value(reg, Mode.STANCE, 0.0, eq.state())
     assert out[5] != 0.0 and math.isnan(u) and out[4] < 0
 
@@ -295,6 +297,7 @@ def test_a_law_failure_mid_phase_leaves_the_work_done_in_the_workspace():
     eq = equilibrium(P, PHI)
     reg = StanceRegulator(P, design_regulator(P, eq, [-5.0] * 4), make_orbit(P, PHI, 0.3, allow_under_ground=True),
                           singular_tol=0.0734)
+    reg.take_over(0.0, eq.state())
     kernel, lp = reg.compiled_law(Mode.STANCE)
     codes, dirs = np.zeros(0, dtype=np.int64), np.zeros(0)
 

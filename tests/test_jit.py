@@ -75,7 +75,8 @@ def _law_parameters(rng: np.random.Generator, which: str) -> np.ndarray:
         goal = equilibrium(p, PHI)
     else:
         goal = ("approach", [*rng.uniform(-1, 1, 2), rng.uniform(0, 1), *rng.uniform(-1, 1, 4), rng.uniform(0.1, 1)])
-    return regulator_law(k, rng.choice([None, 30.0]), 1e-3, rng.uniform(0, 1), goal)[1]
+    turns = 2 * math.pi * rng.integers(-1, 2, 2).astype(float)
+    return regulator_law(k, rng.choice([None, 30.0]), 1e-3, rng.uniform(0, 1), goal, turns)[1]
 
 
 #: Inputs by argument name: rng -> value (the kernel's name picks among layouts where it matters).

@@ -139,9 +139,9 @@ class HopController:
     start : str
         ``standing``: the run starts with the excitation (or, in the air, with a held drop);
         ``landed``: the run starts at the landing of a hop of the gait (the state is the pre- or
-        post-impact landing state), so it goes on as after a landing. The return map uses it;
-        call `reset` before reusing such a controller for another run (the simulator asks for the
-        first torque before it reports the start of the run).
+        post-impact landing state), so it goes on as after a landing. The return map uses it.
+        A controller may be reused for another run: it forgets the last one at the start
+        (``on_start``).
     stop_after_hops : bool
         End the run at the touchdown that completes the last hop, before its impact, with
         outcome ``hops_completed`` (the return map's one-cycle simulations); otherwise the robot
@@ -177,7 +177,7 @@ class HopController:
         self.reset()
 
     def reset(self) -> None:
-        """Forget earlier runs (the simulator calls this through ``on_transition`` at the start)."""
+        """Forget earlier runs (the simulator calls this through ``on_start`` and ``on_transition`` at the start)."""
         self.plans: list[FlightPlan] = []
         #: Touchdown times [s] of the planned flights that landed (the hops completed).
         self.landings: list[float] = []
@@ -188,6 +188,8 @@ class HopController:
         self._plan: FlightPlan | None = None
         self._plan_ended = False  # the planned landing time has passed: the plan's extension is tracked
         self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
+        self.excite.release()  # each law fixes its turns when it takes over (StanceRegulator.take_over)
+        self.recover.release()
         # the stance regulator in use (for a run starting at a landing: set from its first state)
         self._law: StanceRegulator | None = self.excite if self.start == "standing" else None
         self._next: tuple[float, StanceRegulator] | None = None  # the law taking over at a time
@@ -232,7 +234,7 @@ class HopController:
         """A scheduled change is due at t [s]: the rest has ended (the excitation becomes the stance law),
         or the planned landing has passed (the tracker follows the plan's extension)."""
         if self._next is not None and t >= self._next[0]:
-            self._law, self._next = self._next[1], None
+            self._act(self._next[1], t, state)
         if self._plan is not None and not self._plan_ended and t >= self._plan.t_landing:
             self._plan_ended = True
 
@@ -264,6 +266,10 @@ class HopController:
 
     # ------------------------------------------------------------------ transitions
 
+    def on_start(self, t: float, state: np.ndarray) -> None:
+        """Forget earlier runs before the simulator asks for this run's first torque (`reset`)."""
+        self.reset()
+
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
         if before is None:  # the start of a run
             self.reset()
@@ -272,10 +278,11 @@ class HopController:
             elif after is Mode.FLIGHT:
                 self._start_in_flight(t, state)
             else:
+                self._act(self.excite, t, state)
                 self.excitations.append((t, self.excite.t_ref0))
             return
         if self._next is not None and t >= self._next[0]:  # a scheduled rest has ended
-            self._law, self._next = self._next[1], None
+            self._act(self._next[1], t, state)
         if before is not Mode.FLIGHT and after is Mode.FLIGHT:  # a take-off from the ground
             acc0 = None
             if self.match_takeoff_acceleration:
@@ -353,16 +360,21 @@ class HopController:
             phase = self._rejoin_phase(state)
             orbit: Orbit = self.excite.target  # type: ignore[assignment]
             t_ref0 = t - (phase - orbit.phase) / (2.0 * math.pi) * orbit.period
-            self._law, self._next = self._excitation(t_ref0), None
+            self._act(self._excitation(t_ref0), t, state)
             self.excitations.append((t, t_ref0))
             self.rejoin_phases.append(phase)
         elif more:
             self._rest_then_excite(t, state)
         else:
-            self._law, self._next = self._recovery_law(t, state), None
+            self._act(self._recovery_law(t, state), t, state)
+
+    def _act(self, law: StanceRegulator, t: float, state: np.ndarray) -> None:
+        """``law`` takes over at (t, state) as the stance law in force, none scheduled after it."""
+        law.take_over(t, state)
+        self._law, self._next = law, None
 
     def _rest_then_excite(self, t: float, state: np.ndarray) -> None:
-        self._law = self._recovery_law(t, state)
+        self._act(self._recovery_law(t, state), t, state)
         t_go = t + self.rest_time
         self._next = (t_go, self._excitation(t_go))
         self.excitations.append((t_go, t_go))

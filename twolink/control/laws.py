@@ -6,7 +6,8 @@ array whose first entry names the law; the controllers build that array
 equations are the ones of their Python form:
 
 * constant torque: u = torque (`twolink.control.base`);
-* stance regulator (Section 2.1): u = alpha(x) + k (x - w(t)), with w(t) an orbit of
+* stance regulator (Section 2.1): u = alpha(x) + k (x - w(t) - 2 pi m), m the whole turns
+  fixed when the law took over (`twolink.control.stance.StanceRegulator`), w(t) an orbit of
   Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
   an `Approach`; saturation and the ``controller_singular`` guard |beta| - singular_tol;
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
@@ -38,8 +39,8 @@ TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH = 0, 1, 2
 #: The stance regulator gives no torque where |beta| < SINGULAR_FLOOR singular_tol (both forms); its
 #: guard |beta| - singular_tol ends the run first, on an accepted step.
 SINGULAR_FLOOR = 0.5
-#: Start of the target parameters in a regulator's array.
-REGULATOR_TARGET = 9
+#: Start of the angle offsets 2 pi (m1, m2) in a regulator's array, and of its target parameters.
+REGULATOR_OFFSET, REGULATOR_TARGET = 9, 11
 #: Start of the polynomial blocks in a tracker's array.
 TRACKER_POLY = 6
 
@@ -105,11 +106,6 @@ def _regulator_reference(lp, t, out):
 
 
 @jit
-def _wrap(a):
-    return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-@jit
 def _regulator(pa, lp, t, state, out):
     beta, a = decoupling_and_alpha_kernel(pa, state)
     out[4] = abs(beta) - lp[7]
@@ -117,8 +113,8 @@ def _regulator(pa, lp, t, state, out):
     if abs(beta) < SINGULAR_FLOOR * lp[7]:  # StanceRegulator.__call__ refuses here; the guard is at lp[7]
         out[5] = 1.0
         return np.nan
-    e0 = _wrap(state[2] - out[0])
-    e1 = _wrap(state[3] - out[1])
+    e0 = state[2] - out[0] - lp[REGULATOR_OFFSET]
+    e1 = state[3] - out[1] - lp[REGULATOR_OFFSET + 1]
     e2 = state[6] - out[2]
     e3 = state[7] - out[3]
     u = a + (lp[2] * e0 + lp[3] * e1 + lp[4] * e2 + lp[5] * e3)
@@ -186,13 +182,16 @@ def constant_law(torque: float) -> tuple:
     return law_kernel(), np.array([CONSTANT, float(torque)])
 
 
-def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float, t_ref0: float, target) -> tuple:
-    """(kernel, parameters) of the stance regulator with gain k and reference ``target``.
+def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float, t_ref0: float, target,
+                  angle_offset: np.ndarray) -> tuple:
+    """(kernel, parameters) of the stance regulator with gain k, reference ``target`` and angle
+    offsets ``angle_offset`` = 2 pi (m1, m2) [rad] taken off the angle errors.
 
     ``target``: an `Orbit`, an `Equilibrium`, or ``("approach", [theta1_e, theta2_e, t0,
     theta1_0, theta2_0, dtheta1_0, dtheta2_0, tau])`` for a `twolink.control.stance.Approach`.
     """
-    head = [REGULATOR, 0.0, *np.asarray(k, dtype=float), _limit(torque_limit), float(singular_tol), float(t_ref0)]
+    head = [REGULATOR, 0.0, *np.asarray(k, dtype=float), _limit(torque_limit), float(singular_tol), float(t_ref0),
+            *np.asarray(angle_offset, dtype=float)]
     if isinstance(target, Orbit):
         eq = target.equilibrium
         head[1] = TARGET_ORBIT

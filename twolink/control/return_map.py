@@ -132,8 +132,7 @@ class LandingReturnMap:
         s = np.asarray(s, dtype=float)
         if not s[3] < 0.0:
             raise CycleFailure("not_a_landing", f"dy = {s[3]:.4g} m/s: the foot must be moving down", s)
-        ctrl = self._controller
-        ctrl.reset()
+        ctrl = self._controller  # (it forgets the previous cycle at the start: HopController.on_start)
         from ..sim.hybrid import simulate
 
         traj = simulate(self.p, ctrl, section_state(s), self.options)

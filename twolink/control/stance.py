@@ -161,7 +161,15 @@ def pinned_state(state: np.ndarray) -> np.ndarray:
 
 
 class StanceRegulator:
-    """u = alpha(x) + k (x - w(t)), evaluated on the pinned model in every mode (Section 2.1).
+    """u = alpha(x) + k (x - w(t) - 2 pi m), evaluated on the pinned model in every mode (Section 2.1).
+
+    The angle errors are followed continuously while the law acts. When it takes over
+    (`take_over`: the start of a run, a landing, the end of a rest) the whole turns
+    m = (m1, m2, 0, 0) are fixed so that both angle errors start in [-pi, pi), e.g. m2 = -n
+    after a flight that turned theta2 by -2 pi n; they stay fixed until the law is replaced.
+    (An error wrapped to [-pi, pi) at every instant would jump by 2 pi where it passes +-pi,
+    and the torque with it by 2 pi |k|, about 2000 N m with the paper's poles: a kick that
+    throws the foot off the ground.)
 
     Parameters
     ----------
@@ -193,6 +201,27 @@ class StanceRegulator:
         self.p, self.design, self.target = p, design, target
         self.torque_limit, self.singular_tol, self.t_ref0 = torque_limit, singular_tol, t_ref0
         self._k = design.k
+        #: 2 pi (m1, m2) [rad] taken off the angle errors; None until the law takes over.
+        self.angle_offset: np.ndarray | None = None
+
+    def take_over(self, t: float, state: np.ndarray) -> None:
+        """Start acting at time t [s] from the full 8-``state``: fix the whole turns taken off the
+        angle errors so that they start in [-pi, pi) (see the class docstring)."""
+        e = pinned_state(np.asarray(state, dtype=float))[0:2] - self.w(t)[0:2]
+        self.angle_offset = 2.0 * math.pi * np.floor((e + math.pi) / (2.0 * math.pi))
+
+    def release(self) -> None:
+        """Forget the turns fixed by `take_over` (the next call takes over at its own state)."""
+        self.angle_offset = None
+
+    def on_start(self, t: float, state: np.ndarray) -> None:
+        """As a controller of its own: forget an earlier run's turns (the first torque takes over)."""
+        self.release()
+
+    def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
+        """As a controller of its own: take over at the start of a run (``before`` None)."""
+        if before is None:
+            self.take_over(t, state)
 
     def w(self, t: float) -> np.ndarray:
         """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
@@ -213,8 +242,10 @@ class StanceRegulator:
                 f"theta1 = {x[0]:.4f}, theta2 = {x[1]:.4f} rad",
                 "decoupling_near_zero",
             )
+        if self.angle_offset is None:  # the first torque of a run is asked before its start is reported
+            self.take_over(t, state)
         e = x - self.w(t)
-        e[0:2] = wrap_angle(e[0:2])
+        e[0:2] -= self.angle_offset
         u = a + float(self._k @ e)
         if self.torque_limit is not None:
             u = min(max(u, -self.torque_limit), self.torque_limit)
@@ -224,13 +255,16 @@ class StanceRegulator:
         return self.w(t)
 
     def compiled_law(self, mode: Mode) -> tuple | None:
-        """(kernel, parameters) of this law for the compiled integrator (`twolink.control.laws`)."""
+        """(kernel, parameters) of this law for the compiled integrator (`twolink.control.laws`),
+        with the turns fixed when it took over (`take_over` must have been called)."""
+        if self.angle_offset is None:
+            raise RuntimeError("StanceRegulator.compiled_law before take_over: its angle errors have no branch yet")
         if isinstance(self.target, Approach):
             a = self.target
             target = ("approach", [a.equilibrium.theta1, a.equilibrium.theta2, a.t0, *a.start, a.tau])
         else:
             target = self.target
-        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, target)
+        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, target, self.angle_offset)
 
     def guards(self, mode: Mode) -> list[Guard]:
         """Located event: |beta| falling to singular_tol ends the run as ``controller_singular``."""

@@ -573,6 +573,9 @@ def simulate(
 
     mode = Mode.FLIGHT
     try:
+        on_start = getattr(controller, "on_start", None)
+        if on_start is not None:
+            on_start(t, state.copy())
         mode, direction, state, start_events = _initial_mode(p, controller, t, state)
         events.extend(start_events)
         first_mode = Mode.FLIGHT if start_events else mode  # an impact at t0 follows the start
