@@ -55,3 +55,16 @@ def test_the_counts_hold_in_a_run(tmp_path) -> None:
     assert set(counts) == MAP_POINT_OUTCOMES and sum(counts.values()) == 2
     assert [e["passed"] for e in result.summary["expectations"]] == [True] * 4, result.summary["expectations"]
     assert result.failures == []
+
+
+def test_the_map_metrics_themselves_count_every_outcome() -> None:
+    """The zeros are filled where the counts are made (`map_analysis.map_metrics`), so every
+    caller of it (a run, a re-rendered report) has them."""
+    from twolink.experiment.map_analysis import map_metrics
+
+    rows = [{"index": 0, "outcome": "fell", "reason": "", "robot.m1": 2.0},
+            {"index": 1, "outcome": "invalid", "reason": "robot.m1", "robot.m1": -1.0}]
+    counts = map_metrics(rows, ["robot.m1"], "simulate", "zero")["outcome_counts"]
+    assert set(counts) == set(MAP_POINT_OUTCOMES)
+    assert counts["fell"] == 1 and counts["invalid"] == 1 and sum(counts.values()) == 2
+    assert list(counts) == sorted(counts)

@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from ..outputs.report import AGREES, PAPER_CRITERIA, paper_comparison
+from .metrics import MAP_POINT_OUTCOMES
 
 __all__ = ["BEST_CRITERIA", "HOPPED", "category", "best_points", "hop_band", "hop_extent", "map_metrics", "paper_like"]
 
@@ -132,11 +133,16 @@ def paper_like(rows: Sequence[Mapping[str, Any]], keys: Sequence[str]) -> dict[s
 
 def map_metrics(rows: Sequence[Mapping[str, Any]], keys: Sequence[str], point_kind: str,
                 controller: str) -> dict[str, Any]:
-    """The map's summary metrics (what its ``expect`` checks and its report shows)."""
+    """The map's summary metrics (what its ``expect`` checks and its report shows).
+
+    ``outcome_counts`` has every outcome a point can have (`MAP_POINT_OUTCOMES`), zero when no
+    point had it (as a sweep's), so that ``expect`` can name any of them.
+    """
+    counts = _counts(rows, "outcome")
     metrics: dict[str, Any] = {
         "n_points": len(rows),
         "keys": list(keys),
-        "outcome_counts": _counts(rows, "outcome"),
+        "outcome_counts": {o: counts.get(o, 0) for o in sorted(MAP_POINT_OUTCOMES | set(counts))},
         "reason_counts": _counts(rows, "reason"),
         "hop_count": sum(1 for r in rows if r["outcome"] == HOPPED),
         "hop_extent": hop_extent(rows, keys),

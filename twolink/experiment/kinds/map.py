@@ -21,7 +21,6 @@ from typing import Any
 from ...model.parameters import RobotParameters
 from ...outputs.report import ReportParts, controller_rows, robot_rows, simulation_rows
 from ..grid import map_of
-from ..metrics import MAP_POINT_OUTCOMES
 from ..rundir import read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext
@@ -64,9 +63,6 @@ class MapKind(BaseKind):
         saved, _ = read_map_rows(dest / "map.parquet")  # metrics, figures and report from the rows as saved
         metrics, extra = map_parts(m, saved, computed=computed, cached=cached, executor=executor,
                                    overrides=ctx.overrides)
-        # every outcome a point can have, zero when none had it (as a sweep's), so that expect can name it
-        counts = metrics["outcome_counts"]
-        metrics["outcome_counts"] = {o: counts.get(o, 0) for o in sorted(MAP_POINT_OUTCOMES | set(counts))}
         return KindResult("completed", f"{len(saved)} points, {metrics['hop_count']} hopped", metrics,
                           spec.robot.to_parameters().as_dict(), data={"rows": saved, "map": m},
                           summary_extra=extra)
