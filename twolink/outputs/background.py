@@ -18,10 +18,16 @@ back its return value, its exception or its warnings to the parent:
   still sees its own pipe close when the parent closes it.
 
 `can_fork` says whether forking is safe here: on Linux, in a process whose only Python thread
-is the main one and whose other threads are the worker pools of the numeric libraries, which
-prepare for a fork (``pthread_atfork``) and which the child does not need: OpenBLAS (numpy,
-scipy), Arrow's pools and jemalloc's background thread. A thread of anything else (a Rerun
-stream, a notebook kernel, a Dask worker) rules it out. ``TWOLINK_FORK=0`` turns it off.
+is the main one and whose native threads are unnamed (they carry the process's own name, as
+the worker pools of OpenBLAS and Arrow do; those prepare for a fork with ``pthread_atfork`` and
+the child does not need them) or jemalloc's background thread. A second Python thread (a
+notebook kernel, a Dask worker) or a named native thread (a Rerun stream's) rules it out. An
+unnamed thread of some other library is taken for such a pool: that is the check's assumption,
+not something it can verify. ``TWOLINK_FORK=0`` turns forking off.
+
+`ForkedCall.result` waits as long as the child works (drawing a long run's figures may take
+a while), with no timeout: a child stopped on a lock that a foreign thread held at the fork
+would make the run wait for ever (interrupt it; nothing half-written is left).
 """
 
 from __future__ import annotations
