@@ -176,9 +176,9 @@ def _import_figures() -> None:
     from ...outputs import figures  # noqa: F401 - matplotlib, imported while the parent simulates
 
 
-#: Niceness added to the recording's child: it has time to spare (it writes in about a tenth of
-#: the time the figures take), so on a busy machine the simulation, which both children wait
-#: for, and then the figures get the cores first.
+#: Niceness added to the recording's child: it has time to spare (with rerun imported, it writes
+#: hop.yaml's recording in a tenth of the time the figures take to draw), so on a busy machine
+#: the simulation, which both children wait for, and then the figures get the cores first.
 RECORDING_NICENESS = 10
 
 
