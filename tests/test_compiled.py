@@ -99,17 +99,24 @@ def _random_states(n: int, seed: int) -> list[np.ndarray]:
     return out
 
 
-@pytest.mark.parametrize("target", ["orbit", "equilibrium", "approach"])
+@pytest.mark.parametrize("target", ["orbit", "equilibrium", "approach", "orbit_approach", "orbit_entry",
+                                    "equilibrium_entry"])
 def test_regulator_law_matches_python(target):
     eq = equilibrium(P, PHI)
     design = design_regulator(P, eq, [-5.0] * 4)
+    orbit = make_orbit(P, PHI, 0.4, 1.3)
+    start = np.array([eq.theta1 + 0.2, eq.theta2 - 0.3, 0.5, -0.4])
     ref = {
-        "orbit": make_orbit(P, PHI, 0.4, 1.3),
+        "orbit": orbit,
         "equilibrium": eq,
-        "approach": Approach(eq, 0.7, np.array([eq.theta1 + 0.2, eq.theta2 - 0.3, 0.5, -0.4]), 0.25),
+        "approach": Approach(eq, 0.7, start, 0.25),
+        "orbit_approach": Approach(orbit, 0.7, start, 0.25, t_ref0=0.2),
+        "orbit_entry": orbit,  # an Approach to the orbit from each state where it takes over (entry_time)
+        "equilibrium_entry": eq,
     }[target]
+    entry_time = 0.3 if target.endswith("_entry") else 0.0
     for limit in (None, 40.0):
-        reg = StanceRegulator(P, design, ref, torque_limit=limit, t_ref0=0.2)
+        reg = StanceRegulator(P, design, ref, torque_limit=limit, t_ref0=0.2, entry_time=entry_time)
         for i, s in enumerate(_random_states(20, 3)):
             t = 0.37 * i
             reg.take_over(t - 0.1, s)  # the turns taken off the errors, fixed at each state's own branch

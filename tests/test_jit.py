@@ -68,9 +68,11 @@ def _law_parameters(rng: np.random.Generator, which: str) -> np.ndarray:
                            rng.uniform(0.2, 0.6), rng.uniform(-3, 3, 6))[1]
     if which == "constant":
         return constant_law(rng.uniform(-5, 5))[1]
-    target = rng.choice(["orbit", "equilibrium", "approach"])
-    if target == "orbit":
+    target = rng.choice(["orbit", "equilibrium", "approach", "orbit_approach"])
+    if target in ("orbit", "orbit_approach"):
         goal = make_orbit(p, PHI, rng.uniform(0.05, 0.6), rng.uniform(0, 2 * math.pi), allow_under_ground=True)
+        if target == "orbit_approach":
+            goal = ("orbit_approach", goal, [rng.uniform(0, 1), *rng.uniform(-1, 1, 4), rng.uniform(0.1, 1)])
     elif target == "equilibrium":
         goal = equilibrium(p, PHI)
     else:
@@ -113,7 +115,11 @@ def _argument(kernel: Kernel, name: str, rng: np.random.Generator, pa: np.ndarra
         return float(rng.choice([0.0, 5e-10, 1.0, 0.99999999995, rng.uniform(0, 1), rng.uniform(0, 1)]))
     if name in ("l1", "l2"):
         return float(rng.uniform(0.3, 1.2))
-    if name in ("u", "t", "x", "y", "theta1", "theta2") or (len(name) == 1 and name in "abcdefghi") or name in (
+    if name == "tau":  # a time constant [s]
+        return float(rng.uniform(0.05, 1.0))
+    if name == "r":  # a time since t0 [s], >= 0
+        return float(rng.uniform(0.0, 2.0))
+    if name in ("u", "t", "x", "y", "theta1", "theta2", "e0", "de0") or (len(name) == 1 and name in "abcdefghi") or name in (
             "r0", "r1", "r2"):
         return float(rng.uniform(-3, 3))
     raise KeyError(name)

@@ -8,6 +8,14 @@ touchdown the regulator steers to the equilibrium (w = the equilibrium point, as
 paper's Figure 7) or, with ``recovery_time`` > 0, along an `Approach` that leaves the
 landing state smoothly.
 
+Every excitation (the start from standing, the end of each rest, the ``continuous`` gait's
+rejoin at a landing) begins where the regulator takes over, away from the orbit: at the
+equilibrium, or at the landing state. With ``excitation_time`` = 0 (the paper) its reference
+is the orbit at once, so the error term k (x - w) makes the torque jump there by up to
+hundreds of N m, which mid-run can throw the foot off; with ``excitation_time`` > 0 the
+reference is the orbit plus the state's offset from it, decaying critically damped with that
+time constant (`Approach`, `StanceRegulator` ``entry_time``), so the torque is continuous.
+
 A gait (``hops`` > 1) repeats the cycle. The paper says that, since the final state equals
 the initial one except for x, "this can be repeated as needed for a hopping gait"; two
 ways of repeating it:
@@ -125,6 +133,12 @@ class HopController:
         0 (the paper): after landing the regulator steers straight to the equilibrium. > 0: its
         reference starts at the landing state and settles on the equilibrium with this time
         constant [s] (`Approach`), which avoids the torque jump that can throw the foot off.
+    excitation_time : float
+        0 (the paper): an excitation's reference is the orbit from the moment it takes over.
+        > 0: it starts at the state where the excitation takes over (the run's standing start,
+        a rest's end, the ``continuous`` gait's rejoin right after a landing) and settles on
+        the orbit with this time constant [s]: w = orbit + d, d critically damped from the
+        state's offset (see the module docstring), so the torque does not jump there.
     hops : int
         Number of excited hops (1: the paper's single hop, the default).
     gait : str
@@ -152,7 +166,7 @@ class HopController:
         self, excite: StanceRegulator, recover: StanceRegulator, tracker: ComputedTorque,
         n_max: int = 3, coefficients: int = 1, min_clearance: float = 0.01,
         match_takeoff_acceleration: bool = True, recovery_time: float = 0.0,
-        hops: int = 1, gait: str = "rest", rest_time: float = 2.0,
+        excitation_time: float = 0.0, hops: int = 1, gait: str = "rest", rest_time: float = 2.0,
         rejoin: str | float = "nearest", start: str = "standing", stop_after_hops: bool = False,
     ):
         if int(hops) != hops or hops < 1:
@@ -167,11 +181,16 @@ class HopController:
             raise ValueError(f"start must be 'standing' or 'landed', got {start!r}")
         if not isinstance(excite.target, Orbit):
             raise ValueError("the excite regulator must follow an Orbit")
+        if not (excitation_time >= 0.0 and math.isfinite(excitation_time)):
+            raise ValueError(f"excitation_time must be a finite number >= 0 [s], got {excitation_time!r}")
         self.p = excite.p
         self.excite, self.recover, self.tracker, self.n_max = excite, recover, tracker, n_max
         self.coefficients, self.min_clearance = coefficients, min_clearance
         self.match_takeoff_acceleration = match_takeoff_acceleration
         self.recovery_time = recovery_time
+        self.excitation_time = float(excitation_time)
+        # the first excitation from standing: ``excite`` itself, or its copy entering the orbit smoothly
+        self._first = excite if self.excitation_time == 0.0 else self._excitation(excite.t_ref0)
         self.hops, self.gait, self.rest_time, self.rejoin = int(hops), gait, float(rest_time), rejoin
         self.start, self.stop_after_hops = start, stop_after_hops
         self.reset()
@@ -189,9 +208,10 @@ class HopController:
         self._plan_ended = False  # the planned landing time has passed: the plan's extension is tracked
         self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
         self.excite.release()  # each law fixes its turns when it takes over (StanceRegulator.take_over)
+        self._first.release()
         self.recover.release()
         # the stance regulator in use (for a run starting at a landing: set from its first state)
-        self._law: StanceRegulator | None = self.excite if self.start == "standing" else None
+        self._law: StanceRegulator | None = self._first if self.start == "standing" else None
         self._next: tuple[float, StanceRegulator] | None = None  # the law taking over at a time
         self._hold: _Hold | None = None  # joint held in a flight that did not start with a take-off
         self._rest_ends: set[float] = set()
@@ -250,8 +270,9 @@ class HopController:
     def law_changes(self) -> list[float]:
         """Times [s] at which the stance law changed between events: the ends of the rests.
 
-        The torque jumps there (the excitation's reference starts away from the robot), so an
-        integral of it over time is best split there (`twolink.control.gait.segment_integral`).
+        The torque jumps there unless ``excitation_time`` > 0 (the excitation's reference then
+        starts away from the robot), so an integral of it over time is best split there
+        (`twolink.control.gait.segment_integral`).
         """
         return sorted(self._rest_ends)
 
@@ -278,7 +299,7 @@ class HopController:
             elif after is Mode.FLIGHT:
                 self._start_in_flight(t, state)
             else:
-                self._act(self.excite, t, state)
+                self._act(self._first, t, state)
                 self.excitations.append((t, self.excite.t_ref0))
             return
         if self._next is not None and t >= self._next[0]:  # a scheduled rest has ended
@@ -389,7 +410,7 @@ class HopController:
     def _excitation(self, t_ref0: float) -> StanceRegulator:
         base = self.excite
         return StanceRegulator(base.p, base.design, base.target, torque_limit=base.torque_limit,
-                               singular_tol=base.singular_tol, t_ref0=t_ref0)
+                               singular_tol=base.singular_tol, t_ref0=t_ref0, entry_time=self.excitation_time)
 
     def _rejoin_phase(self, state: np.ndarray) -> float:
         if self.rejoin == "nearest":

@@ -9,7 +9,7 @@ equations are the ones of their Python form:
 * stance regulator (Section 2.1): u = alpha(x) + k (x - w(t) - 2 pi m), m the whole turns
   fixed when the law took over (`twolink.control.stance.StanceRegulator`), w(t) an orbit of
   Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
-  an `Approach`; saturation and the ``controller_singular`` guard |beta| - singular_tol;
+  an `Approach` to either (critically damped offsets, `_critically_damped`); saturation and the ``controller_singular`` guard |beta| - singular_tol;
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
   theta2_d from power-basis coefficients in s = (t - t_takeoff) / T, for every s: the plan's
   polynomial before the planned landing, its extension (a line) after it
@@ -35,7 +35,7 @@ from .zero_dynamics import Equilibrium, Orbit
 # Law ids (lp[0]).
 CONSTANT, REGULATOR, TRACKER = 0, 1, 2
 # Regulator targets (lp[1]).
-TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH = 0, 1, 2
+TARGET_EQUILIBRIUM, TARGET_ORBIT, TARGET_APPROACH, TARGET_ORBIT_APPROACH = 0, 1, 2, 3
 #: The stance regulator gives no torque where |beta| < SINGULAR_FLOOR singular_tol (both forms); its
 #: guard |beta| - singular_tol ends the run first, on an accepted step.
 SINGULAR_FLOOR = 0.5
@@ -70,8 +70,26 @@ def _polyval(lp, start, n, x):
 
 
 @jit
+def _critically_damped(e0, de0, r, tau):
+    """`twolink.control.stance.critically_damped` for one offset: (e, de) = (e0 + (de0 + e0/tau) r) exp(-r/tau)
+    and its rate, after r [s] >= 0 (compiled)."""
+    decay = math.exp(-r / tau)
+    b = de0 + e0 / tau
+    e = (e0 + b * r) * decay
+    de = (b - (e0 + b * r) / tau) * decay
+    return e, de
+
+
+@jit
 def _regulator_reference(lp, t, out):
-    """w(t) into out[0:4]."""
+    """w(t) into out[0:4].
+
+    Target parameters from lp[REGULATOR_TARGET] on, by kind: equilibrium (theta1_e, theta2_e);
+    orbit (theta1_e, phi, k, k^2, omega0, K, phase), on the clock t - lp[8]; approach to the
+    equilibrium (theta1_e, theta2_e, t0, theta1_0, theta2_0, dtheta1_0, dtheta2_0, tau);
+    approach to an orbit (the orbit's seven, then t0, d0 (2), dd0 (2), tau): the orbit plus the
+    offsets d0, dd0 it had at t0, decaying.
+    """
     kind = int(lp[1])
     b = REGULATOR_TARGET
     if kind == TARGET_EQUILIBRIUM:
@@ -79,7 +97,16 @@ def _regulator_reference(lp, t, out):
         out[1] = lp[b + 1]
         out[2] = 0.0
         out[3] = 0.0
-    elif kind == TARGET_ORBIT:
+    elif kind == TARGET_APPROACH:
+        # Approach.state: critically damped offsets from the equilibrium
+        th1e, th2e, t0, tau = lp[b], lp[b + 1], lp[b + 2], lp[b + 7]
+        r = max(t - t0, 0.0)
+        for i in range(2):
+            eq = th1e if i == 0 else th2e
+            e, de = _critically_damped(lp[b + 3 + i] - eq, lp[b + 5 + i], r, tau)
+            out[i] = eq + e
+            out[2 + i] = de
+    else:
         # Orbit.state: theta1 = theta1_e + 2 asin(k sn(u | k^2)), dtheta1 = 2 k omega0 cn(u | k^2)
         th1e, phi, k, m, omega0, K, phase = lp[b], lp[b + 1], lp[b + 2], lp[b + 3], lp[b + 4], lp[b + 5], lp[b + 6]
         u = omega0 * (t - lp[8]) + K + phase / (2 * math.pi) * 4 * K
@@ -90,19 +117,14 @@ def _regulator_reference(lp, t, out):
         out[1] = phi - 2.0 * th1
         out[2] = w1
         out[3] = -2.0 * w1
-    else:
-        # Approach.state: critically damped offsets from the equilibrium
-        th1e, th2e, t0, tau = lp[b], lp[b + 1], lp[b + 2], lp[b + 7]
-        r = max(t - t0, 0.0)
-        decay = math.exp(-r / tau)
-        for i in range(2):
-            e0 = lp[b + 3 + i] - (th1e if i == 0 else th2e)
-            de0 = lp[b + 5 + i]
-            bb = de0 + e0 / tau
-            e = (e0 + bb * r) * decay
-            de = (bb - (e0 + bb * r) / tau) * decay
-            out[i] = (th1e if i == 0 else th2e) + e
-            out[2 + i] = de
+        if kind == TARGET_ORBIT_APPROACH:
+            # Approach.state of an orbit: the orbit plus its offsets at t0, critically damped
+            t0, tau = lp[b + 7], lp[b + 12]
+            r = max(t - t0, 0.0)
+            for i in range(2):
+                e, de = _critically_damped(lp[b + 8 + i], lp[b + 10 + i], r, tau)
+                out[i] = out[i] + e
+                out[2 + i] = out[2 + i] + de
 
 
 @jit
@@ -187,15 +209,19 @@ def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float
     """(kernel, parameters) of the stance regulator with gain k, reference ``target`` and angle
     offsets ``angle_offset`` = 2 pi (m1, m2) [rad] taken off the angle errors.
 
-    ``target``: an `Orbit`, an `Equilibrium`, or ``("approach", [theta1_e, theta2_e, t0,
-    theta1_0, theta2_0, dtheta1_0, dtheta2_0, tau])`` for a `twolink.control.stance.Approach`.
+    ``target``: an `Orbit`, an `Equilibrium`, ``("approach", [theta1_e, theta2_e, t0,
+    theta1_0, theta2_0, dtheta1_0, dtheta2_0, tau])`` for a `twolink.control.stance.Approach`
+    to the equilibrium, or ``("orbit_approach", orbit, [t0, d0_1, d0_2, dd0_1, dd0_2, tau])``
+    for one to an orbit (its clock t - t_ref0; d0, dd0 the offsets from it at t0).
     """
     head = [REGULATOR, 0.0, *np.asarray(k, dtype=float), _limit(torque_limit), float(singular_tol), float(t_ref0),
             *np.asarray(angle_offset, dtype=float)]
     if isinstance(target, Orbit):
-        eq = target.equilibrium
         head[1] = TARGET_ORBIT
-        tail = [eq.theta1, target.phi, target.k, target.k**2, eq.omega0, target.quarter, target.phase]
+        tail = _orbit_parameters(target)
+    elif isinstance(target, tuple) and target[0] == "orbit_approach":
+        head[1] = TARGET_ORBIT_APPROACH
+        tail = _orbit_parameters(target[1]) + list(target[2])
     elif isinstance(target, tuple) and target[0] == "approach":
         head[1] = TARGET_APPROACH
         tail = list(target[1])
@@ -205,6 +231,12 @@ def regulator_law(k: np.ndarray, torque_limit: float | None, singular_tol: float
     else:
         return None
     return law_kernel(), np.array(head + [float(v) for v in tail])
+
+
+def _orbit_parameters(orbit: Orbit) -> list[float]:
+    """(theta1_e, phi, k, k^2, omega0, K, phase) of an orbit, as `_regulator_reference` reads them."""
+    eq = orbit.equilibrium
+    return [eq.theta1, orbit.phi, orbit.k, orbit.k**2, eq.omega0, orbit.quarter, orbit.phase]
 
 
 def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_takeoff: float, T: float,

@@ -99,7 +99,8 @@ def one_cycle_controller(gait: HopController) -> HopController:
     """A copy of a gait controller that starts at a landing and stops at the next landing."""
     return HopController(
         gait.excite, gait.recover, gait.tracker, gait.n_max, gait.coefficients, gait.min_clearance,
-        gait.match_takeoff_acceleration, gait.recovery_time, hops=1, gait=gait.gait,
+        gait.match_takeoff_acceleration, gait.recovery_time, excitation_time=gait.excitation_time, hops=1,
+        gait=gait.gait,
         rest_time=gait.rest_time, rejoin=gait.rejoin, start="landed", stop_after_hops=True,
     )
 

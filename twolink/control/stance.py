@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -171,13 +172,19 @@ class StanceRegulator:
     and the torque with it by 2 pi |k|, about 2000 N m with the paper's poles: a kick that
     throws the foot off the ground.)
 
+    With ``entry_time`` > 0 the reference itself also starts where the law takes over: at
+    (t0, x0) it becomes the `Approach` from x0 (angles less the turns 2 pi m) to the target,
+    w(t) = target(t) + d(t) with d decaying critically damped with time constant
+    ``entry_time``, so the error x - w - 2 pi m starts at 0 and the torque at alpha(x0): no
+    jump of k (x - w) when the law takes over away from its target.
+
     Parameters
     ----------
     p : RobotParameters
     design : RegulatorDesign
         Gain k and the equilibrium it was designed about.
     target : Orbit, Equilibrium or Approach
-        w(t): an orbit of Eqs. 1-4, the equilibrium itself, or an `Approach` to it.
+        w(t): an orbit of Eqs. 1-4, the equilibrium itself, or an `Approach` to either.
     torque_limit : float or None
         Saturation |u| <= torque_limit [N m].
     singular_tol : float
@@ -187,6 +194,10 @@ class StanceRegulator:
         located on an accepted step.
     t_ref0 : float
         Time [s] at which the reference's own clock is zero.
+    entry_time : float
+        0: w(t) is the target from the moment the law takes over. > 0 (an Orbit or Equilibrium
+        target): w(t) starts at the state where it takes over and settles on the target with
+        this time constant [s] (see above).
     """
 
     def __init__(
@@ -197,22 +208,38 @@ class StanceRegulator:
         torque_limit: float | None = None,
         singular_tol: float = 1e-6,
         t_ref0: float = 0.0,
+        entry_time: float = 0.0,
     ) -> None:
+        if not (entry_time >= 0.0 and math.isfinite(entry_time)):
+            raise ValueError(f"entry_time must be a finite number >= 0 [s], got {entry_time!r}")
+        if entry_time > 0.0 and isinstance(target, Approach):
+            raise ValueError("entry_time needs an Orbit or Equilibrium target, not an Approach")
         self.p, self.design, self.target = p, design, target
         self.torque_limit, self.singular_tol, self.t_ref0 = torque_limit, singular_tol, t_ref0
+        self.entry_time = float(entry_time)
         self._k = design.k
         #: 2 pi (m1, m2) [rad] taken off the angle errors; None until the law takes over.
         self.angle_offset: np.ndarray | None = None
+        #: The reference from the state where the law took over (``entry_time`` > 0), else None.
+        self.entry: Approach | None = None
 
     def take_over(self, t: float, state: np.ndarray) -> None:
         """Start acting at time t [s] from the full 8-``state``: fix the whole turns taken off the
-        angle errors so that they start in [-pi, pi) (see the class docstring)."""
-        e = pinned_state(np.asarray(state, dtype=float))[0:2] - self.w(t)[0:2]
+        angle errors so that they start in [-pi, pi), and with ``entry_time`` > 0 start the
+        reference at the state (see the class docstring)."""
+        self.entry = None
+        x = pinned_state(np.asarray(state, dtype=float))
+        e = x[0:2] - self.w(t)[0:2]
         self.angle_offset = 2.0 * math.pi * np.floor((e + math.pi) / (2.0 * math.pi))
+        if self.entry_time > 0.0:
+            start = x.copy()
+            start[0:2] -= self.angle_offset
+            self.entry = Approach(self.target, t, start, self.entry_time, self.t_ref0)  # type: ignore[arg-type]
 
     def release(self) -> None:
         """Forget the turns fixed by `take_over` (the next call takes over at its own state)."""
         self.angle_offset = None
+        self.entry = None
 
     def on_start(self, t: float, state: np.ndarray) -> None:
         """As a controller of its own: forget an earlier run's turns (the first torque takes over)."""
@@ -225,6 +252,8 @@ class StanceRegulator:
 
     def w(self, t: float) -> np.ndarray:
         """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
+        if self.entry is not None:
+            return self.entry.state(t)
         if isinstance(self.target, Orbit):
             return self.target.state(t - self.t_ref0)
         if isinstance(self.target, Approach):
@@ -259,12 +288,16 @@ class StanceRegulator:
         with the turns fixed when it took over (`take_over` must have been called)."""
         if self.angle_offset is None:
             raise RuntimeError("StanceRegulator.compiled_law before take_over: its angle errors have no branch yet")
-        if isinstance(self.target, Approach):
-            a = self.target
+        t_ref0 = self.t_ref0
+        a = self.entry if self.entry is not None else self.target
+        if isinstance(a, Approach) and isinstance(a.target, Orbit):
+            target = ("orbit_approach", a.target, [a.t0, *a.offset0, a.tau])
+            t_ref0 = a.t_ref0
+        elif isinstance(a, Approach):
             target = ("approach", [a.equilibrium.theta1, a.equilibrium.theta2, a.t0, *a.start, a.tau])
         else:
-            target = self.target
-        return regulator_law(self._k, self.torque_limit, self.singular_tol, self.t_ref0, target, self.angle_offset)
+            target = a
+        return regulator_law(self._k, self.torque_limit, self.singular_tol, t_ref0, target, self.angle_offset)
 
     def guards(self, mode: Mode) -> list[Guard]:
         """Located event: |beta| falling to singular_tol ends the run as ``controller_singular``."""
@@ -282,31 +315,59 @@ class StanceRegulator:
         return [Guard("controller_singular", g, -1.0, code=GUARD_LAW, explain=explain)]
 
 
+def critically_damped(e0: np.ndarray, de0: np.ndarray, r: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
+    """Free response (e, de/dt) of e'' + (2 / tau) e' + e / tau^2 = 0 from (e0, de0) after r [s] >= 0.
+
+    e(r) = (e0 + (de0 + e0 / tau) r) exp(-r / tau): critically damped with time constant tau [s].
+    """
+    decay = math.exp(-r / tau)
+    b = de0 + e0 / tau
+    e = (e0 + b * r) * decay
+    de = (b - (e0 + b * r) / tau) * decay
+    return e, de
+
+
 @dataclass(frozen=True)
 class Approach:
-    """A reference that leaves a given state and settles on the equilibrium.
+    """A reference that leaves a given state and settles on a target: the equilibrium or an orbit.
 
-    Each angle's offset from the equilibrium follows the critically damped free response
-    e(t) = (e0 + (de0 + e0 / tau) t) exp(-t / tau) from the state at ``t0``, so the
-    reference starts exactly at that state (no torque jump from the regulator's error
-    term) and reaches the equilibrium after a few ``tau``.
+    w(t) = target(t) + d(t): the offset d = (d_theta1, d_theta2, its rates) of the state at
+    ``t0`` from the target there follows the critically damped free response
+    d(t) = (d0 + (dd0 + d0 / tau) r) exp(-r / tau), r = t - t0 (`critically_damped`), so the
+    reference starts exactly at that state (no torque jump from the regulator's error term)
+    and reaches the target after a few ``tau``. The target is the equilibrium point (the
+    soft recovery after a landing, ``recovery_time``) or an orbit of Eqs. 1-4 on its own clock
+    t - ``t_ref0`` (the smooth start of an excitation, ``excitation_time``).
     """
 
-    equilibrium: Equilibrium
+    target: Equilibrium | Orbit
     t0: float
-    start: np.ndarray  # (theta1, theta2, dtheta1, dtheta2) at t0, angles unwrapped near the equilibrium
+    start: np.ndarray  # (theta1, theta2, dtheta1, dtheta2) at t0 [rad, rad/s], angles within pi of the target
     tau: float
+    t_ref0: float = 0.0  # the orbit's clock zero [s] (an Orbit target only)
+
+    @property
+    def equilibrium(self) -> Equilibrium:
+        """The equilibrium of the target."""
+        return self.target if isinstance(self.target, Equilibrium) else self.target.equilibrium
+
+    def target_state(self, t: float) -> np.ndarray:
+        """The target's (theta1, theta2, dtheta1, dtheta2) at time t [s]."""
+        if isinstance(self.target, Orbit):
+            return self.target.state(t - self.t_ref0)
+        eq = self.target
+        return np.array([eq.theta1, eq.theta2, 0.0, 0.0])
+
+    @cached_property
+    def offset0(self) -> np.ndarray:
+        """(d0, dd0): the start's offset from the target at t0 (angles [rad], rates [rad/s])."""
+        return np.asarray(self.start, dtype=float) - self.target_state(self.t0)
 
     def state(self, t: float) -> np.ndarray:
-        eq = self.equilibrium
-        e0 = self.start[0:2] - np.array([eq.theta1, eq.theta2])
-        de0 = self.start[2:4]
-        r = max(t - self.t0, 0.0)
-        decay = math.exp(-r / self.tau)
-        b = de0 + e0 / self.tau
-        e = (e0 + b * r) * decay
-        de = (b - (e0 + b * r) / self.tau) * decay
-        return np.array([eq.theta1 + e[0], eq.theta2 + e[1], de[0], de[1]])
+        d0 = self.offset0
+        e, de = critically_damped(d0[0:2], d0[2:4], max(t - self.t0, 0.0), self.tau)
+        w = self.target_state(t)
+        return np.array([w[0] + e[0], w[1] + e[1], w[2] + de[0], w[3] + de[1]])
 
 
 def orbit_ground_force(p: RobotParameters, orbit: Orbit, samples: int = 400) -> tuple[np.ndarray, np.ndarray]:

@@ -117,7 +117,7 @@ def build_controller(
                                               rejoin=c.gait.rejoin)
         return HopController(
             excite, recover, tracker, c.flight.n_max, c.flight.coefficients, c.flight.min_clearance,
-            recovery_time=c.recovery_time, **gait,
+            recovery_time=c.recovery_time, excitation_time=c.excitation_time, **gait,
         ), eq, orbit, design
     return excite, eq, orbit, design
 

@@ -69,7 +69,7 @@ _FORBIDDEN_ROOTS = ("name", "description", "kind", "sweep", "grid", "expect", "o
 _KEY_UNITS = {
     "m1": "kg", "m2": "kg", "m3": "kg", "l1": "m", "l2": "m", "g": "m/s^2", "mu_s": "", "mu_d": "",
     "amplitude": "rad", "phase": "rad", "phi": "rad", "poles": "1/s", "torque_limit": "N m",
-    "torque": "N m", "recovery_time": "s", "min_clearance": "m", "alpha1": "1/s", "alpha2": "1/s^2",
+    "torque": "N m", "recovery_time": "s", "excitation_time": "s", "min_clearance": "m", "alpha1": "1/s", "alpha2": "1/s^2",
     "t_final": "s", "max_step": "s", "sample_rate": "Hz", "x": "m", "y": "m", "theta1": "rad",
     "theta2": "rad", "dx": "m/s", "dy": "m/s", "dtheta1": "rad/s", "dtheta2": "rad/s",
 }

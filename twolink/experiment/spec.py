@@ -379,7 +379,14 @@ class HopControllerSpec(RegulatorControllerSpec):
     type: Literal["hop"]  # type: ignore[assignment]
     flight: FlightSpec = Field(default_factory=FlightSpec)
     recovery_time: NonNegative = 0.0
+    excitation_time: NonNegative = 0.0
     gait: GaitSpec | None = None
+
+
+#: Keys added to the spec after results were committed, with the default that reproduces the earlier
+#: behaviour: a spec leaving one at that default has the spec_hash it had before the key existed (so
+#: the committed reports, ``batch --compare``, still match it); any other value is hashed.
+HASH_NEUTRAL_DEFAULTS: dict[str, Any] = {"controller.excitation_time": 0.0}
 
 
 ControllerSpec = Annotated[
@@ -782,9 +789,18 @@ class ExperimentSpec(_Spec):
         return self.model_dump(mode="json")
 
     def spec_hash(self) -> str:
-        """SHA-256 (hex) of the canonical JSON of `resolved_dict`."""
+        """SHA-256 (hex) of the canonical JSON of `resolved_dict`, less the keys of `HASH_NEUTRAL_DEFAULTS`
+        that hold their default."""
+        resolved = self.resolved_dict()
+        for path, default in HASH_NEUTRAL_DEFAULTS.items():
+            *parents, last = path.split(".")
+            node: Any = resolved
+            for key in parents:
+                node = node.get(key) if isinstance(node, dict) else None
+            if isinstance(node, dict) and last in node and node[last] == default:
+                del node[last]
         canonical = json.dumps(
-            self.resolved_dict(), sort_keys=True, separators=(",", ":"), ensure_ascii=False,
+            resolved, sort_keys=True, separators=(",", ":"), ensure_ascii=False,
             allow_nan=False,
         )
         return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
