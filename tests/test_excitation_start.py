@@ -247,3 +247,14 @@ def test_a_bad_excitation_time_is_one_line(value: str, problem: str):
     assert result.exit_code == 2 and "Traceback" not in result.output
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "controller.excitation_time" in lines[0] and problem in lines[0], lines
+
+
+def test_the_drop_experiment_is_thrown_off_with_the_paper_excitation():
+    """experiments/hop-drop.yaml hops (its expectations, checked by batch); with excitation_time 0 the
+    foot leaves the ground at the rest's end itself."""
+    spec = twolink.load_spec(ROOT / "experiments" / "hop-drop.yaml", ["controller.excitation_time=0"])
+    setup = build(spec)
+    tr = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    t_go = setup.controller.law_changes[0]
+    assert [e.kind for e in tr.events if e.t >= t_go] == ["liftoff"] and tr.events[-1].t == t_go
+    assert tr.outcome == "no_drift_cancellation" and not setup.controller.landings
