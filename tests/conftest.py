@@ -1,11 +1,25 @@
 """Fixtures shared by the output tests."""
 
+import signal
+
 import pytest
 
 from twolink.control.base import ZeroTorque
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import make_state
 from twolink.sim.hybrid import SimulationOptions, simulate
+
+
+def pytest_configure(config):
+    """Let SIGINT interrupt again where the suite was started with it ignored.
+
+    Tests send SIGINT to this process and to the runs they start, and check that it stops them
+    cleanly. A shell that starts a command in the background without job control (``cmd &`` in
+    a script, some CI runners) has SIGINT ignored, and an ignored signal stays ignored in every
+    process started from it; a handled one is reset to the default in them.
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session", autouse=True)
