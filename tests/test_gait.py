@@ -172,7 +172,9 @@ def test_a_failing_hop_ends_the_gait_with_its_outcome_and_the_hops_completed():
     (t_start, t_ref0), phase = ctrl.excitations[1], ctrl.rejoin_phases[0]
     assert t_start == tr.t[i]
     orbit = ctrl.excite.target
-    assert np.allclose(tr.reference[i], orbit.state((phase - orbit.phase) / TWO_PI * orbit.period), atol=1e-12)
+    # (the reference a turn on in theta1 and back in theta2: the branch of the landed robot after n = 1)
+    turned = orbit.state((phase - orbit.phase) / TWO_PI * orbit.period) + [TWO_PI, -TWO_PI, 0.0, 0.0]
+    assert np.allclose(tr.reference[i], turned, atol=1e-12)
     assert phase == pytest.approx(nearest_orbit_phase(orbit, pinned_state(tr.state[i])), abs=1e-9)
     # no second excitation from rest: the regulator went straight on from the landing
     assert t_ref0 != t_start and len(ctrl.excitations) == 2

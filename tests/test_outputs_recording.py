@@ -24,7 +24,6 @@ from twolink.outputs.recording import (
     MODE_CODES,
     TIMELINE,
     RunLogger,
-    angle_reference_on_branch,
     dash_colors,
     log_run,
     mass_radii,
@@ -290,18 +289,13 @@ def test_reference_series_are_dashed_and_complete(ref_rrd, ref_traj):
     paths = set(RrdReader(ref_rrd).store().schema().entity_paths())
     assert set(REFERENCES) <= paths
     ref, state = ref_traj.reference, ref_traj.state
-    for entity, i in zip(REFERENCES[2:], (2, 3)):  # rates: the reference itself, NaN (a gap) where none
+    # the reference itself, NaN (a gap) where none; angles too, a turn away where the controller
+    # said so (the regulator's reference is on the branch it acts on: no shift is drawn)
+    for entity, i in zip(REFERENCES, (0, 1, 2, 3)):
         t, v = series(ref_rrd, entity)
         np.testing.assert_allclose(t, ref_traj.t, atol=1e-9)
         np.testing.assert_array_equal(v, ref[:, i])
-    for entity, i in zip(REFERENCES[:2], (0, 1)):  # angles: whole turns onto the state's branch
-        _, v = series(ref_rrd, entity)
-        ok = ~np.isnan(ref[:, i])
-        np.testing.assert_array_equal(np.isnan(v), ~ok)
-        turns = (v[ok] - ref[ok, i]) / (2 * np.pi)
-        np.testing.assert_allclose(turns, np.round(turns), atol=1e-9)
-        assert np.all(np.abs(v[ok] - state[ok, 2 + i]) < np.pi)
-        assert np.any(np.round(turns) != 0)  # the second stretch was moved a turn
+    assert np.nanmax(np.abs(ref[:, 0] - state[:, 2])) > np.pi
     (batch,) = chunks_of(ref_rrd, "/angles/theta1_ref")
     alpha = np.array([c[0] for c in batch.column("SeriesLines:colors").to_pylist()]) & 0xFF
     assert set(np.unique(alpha)) == {0, 255}
@@ -320,14 +314,6 @@ def test_dash_colors():
     on = (c & 0xFF) == 255
     assert on[0] and not on[np.searchsorted(t, 0.07)] and on[np.searchsorted(t, 0.105)]
     assert abs(on.mean() - DASH_ON) < 0.01
-
-
-def test_angle_reference_on_branch():
-    angles = np.array([[2 * np.pi + 0.1, -2 * np.pi - 0.1], [0.3, 4 * np.pi]])
-    ref = np.array([[0.05, -0.05], [np.nan, 0.1]])
-    got = angle_reference_on_branch(angles, ref)
-    np.testing.assert_allclose(got[0], [2 * np.pi + 0.05, -2 * np.pi - 0.05])
-    assert np.isnan(got[1, 0]) and got[1, 1] == pytest.approx(4 * np.pi + 0.1)
 
 
 def test_mode_changes():

@@ -136,9 +136,44 @@ def test_a_regulator_reused_for_a_second_run_takes_over_at_its_start() -> None:
     options = SimulationOptions(t_final=0.2, max_step=0.01)
     start = equilibrium(P, PHI).state()
     turned = start.copy()
-    turned[3] -= TURN
+    turned[3] += TURN  # (with this turn left over, the second run's first torque would be -1835 N m: a lift-off)
     first = simulate(P, reg, turned, options)
-    assert reg.angle_offset[1] == pytest.approx(-TURN)
+    assert reg.angle_offset[1] == pytest.approx(TURN)
     second = simulate(P, reg, start, options)
     assert reg.angle_offset[1] == 0.0
-    np.testing.assert_allclose(first.state[:, 3] + TURN, second.state[:, 3], rtol=0, atol=1e-9)
+    assert [e.kind for e in first.events] == [e.kind for e in second.events]
+    np.testing.assert_allclose(first.state[:, 3] - TURN, second.state[:, 3], rtol=0, atol=1e-9)
+
+
+def test_a_hop_controller_reused_for_a_second_run_hops_again() -> None:
+    """hop.yaml twice with one controller: the second run starts from the excitation, not from
+    the last run's recovery law and its turns (it was thrown off at t = 0)."""
+    from twolink.experiment.build import build
+    from twolink.experiment.loader import load_spec
+    from twolink.sim.hybrid import simulate
+
+    setup = build(load_spec("experiments/hop.yaml"))
+    runs = [simulate(setup.params, setup.controller, setup.initial_state, setup.options) for _ in range(2)]
+    assert [e.kind for e in runs[0].events] == [e.kind for e in runs[1].events]
+    np.testing.assert_array_equal(runs[0].state, runs[1].state)
+    assert len(setup.controller.landings) == 1
+
+
+def test_a_standalone_regulator_takes_over_again_at_a_landing() -> None:
+    """controller.type regulator from a start in the air with the leg spinning: the flight turns
+    the leg (theta1 by -1, theta2 by +3 turns); at the landing the regulator takes its angle errors
+    on the new branch (they were -2 pi and 19 rad before it did). Its torque there is still large,
+    from the rate errors of the spinning leg (the robot then falls)."""
+    r = twolink.run("experiments/slide.yaml", overrides=[
+        "controller.orbit={amplitude: 0.54, phase: 2.7, allow_under_ground: true}",
+        "initial={y: 1.0, theta1: 0.8, theta2: 1.0, dtheta2: 12}", "simulation.t_final=3"])
+    td = next(e for e in r.events if e["kind"] == "touchdown")
+    t = np.asarray(r.trajectory.column("t"))
+    i = int(np.searchsorted(t, td["t"], side="right")) - 1  # the post-impact row
+    assert r.trajectory.column("mode")[i].as_py() != "flight"
+    e = np.array([np.asarray(r.trajectory.column(f"theta{k}"))[i] - np.asarray(r.trajectory.column(f"theta{k}_ref"))[i]
+                  for k in (1, 2)])
+    assert np.all(np.abs(e) < math.pi)
+    before = np.array([np.asarray(r.trajectory.column(f"theta{k}"))[i - 1]
+                       - np.asarray(r.trajectory.column(f"theta{k}_ref"))[i - 1] for k in (1, 2)])
+    assert np.abs(before).max() > 3 * math.pi  # the flight's error, on the start's branch

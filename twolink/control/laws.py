@@ -7,7 +7,8 @@ equations are the ones of their Python form:
 
 * constant torque: u = torque (`twolink.control.base`);
 * stance regulator (Section 2.1): u = alpha(x) + k (x - w(t) - 2 pi m), m the whole turns
-  fixed when the law took over (`twolink.control.stance.StanceRegulator`), w(t) an orbit of
+  fixed when the law took over (`twolink.control.stance.StanceRegulator`; its reference is
+  w(t) + 2 pi m), w(t) an orbit of
   Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
   an `Approach`; saturation and the ``controller_singular`` guard |beta| - singular_tol;
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
@@ -110,11 +111,13 @@ def _regulator(pa, lp, t, state, out):
     beta, a = decoupling_and_alpha_kernel(pa, state)
     out[4] = abs(beta) - lp[7]
     _regulator_reference(lp, t, out)
+    out[0] += lp[REGULATOR_OFFSET]  # the reference on the branch the law took over on
+    out[1] += lp[REGULATOR_OFFSET + 1]
     if abs(beta) < SINGULAR_FLOOR * lp[7]:  # StanceRegulator.__call__ refuses here; the guard is at lp[7]
         out[5] = 1.0
         return np.nan
-    e0 = state[2] - out[0] - lp[REGULATOR_OFFSET]
-    e1 = state[3] - out[1] - lp[REGULATOR_OFFSET + 1]
+    e0 = state[2] - out[0]
+    e1 = state[3] - out[1]
     e2 = state[6] - out[2]
     e3 = state[7] - out[3]
     u = a + (lp[2] * e0 + lp[3] * e1 + lp[4] * e2 + lp[5] * e3)

@@ -166,10 +166,11 @@ class StanceRegulator:
     The angle errors are followed continuously while the law acts. When it takes over
     (`take_over`: the start of a run, a landing, the end of a rest) the whole turns
     m = (m1, m2, 0, 0) are fixed so that both angle errors start in [-pi, pi), e.g. m2 = -n
-    after a flight that turned theta2 by -2 pi n; they stay fixed until the law is replaced.
-    (An error wrapped to [-pi, pi) at every instant would jump by 2 pi where it passes +-pi,
-    and the torque with it by 2 pi |k|, about 2000 N m with the paper's poles: a kick that
-    throws the foot off the ground.)
+    after a flight that turned theta2 by -2 pi n; they stay fixed until the law takes over
+    again or is replaced. Its `reference` is w(t) + 2 pi m, so the state minus the reference
+    is the error it acts on. (An error wrapped to [-pi, pi) at every instant would jump by
+    2 pi where it passes +-pi, and the torque with it by 2 pi |k|, about 2000 N m with the
+    paper's poles: a kick that throws the foot off the ground.)
 
     Parameters
     ----------
@@ -223,6 +224,11 @@ class StanceRegulator:
         if before is None:
             self.take_over(t, state)
 
+    def on_touchdown(self, t: float, state: np.ndarray) -> None:
+        """As a controller of its own: take over again at a landing, from the post-impact ``state``
+        (the flight may have turned the leg)."""
+        self.take_over(t, state)
+
     def w(self, t: float) -> np.ndarray:
         """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
         if isinstance(self.target, Orbit):
@@ -244,15 +250,18 @@ class StanceRegulator:
             )
         if self.angle_offset is None:  # the first torque of a run is asked before its start is reported
             self.take_over(t, state)
-        e = x - self.w(t)
-        e[0:2] -= self.angle_offset
-        u = a + float(self._k @ e)
+        u = a + float(self._k @ (x - self.reference(t, mode)))
         if self.torque_limit is not None:
             u = min(max(u, -self.torque_limit), self.torque_limit)
         return u
 
     def reference(self, t: float, mode: Mode) -> np.ndarray:
-        return self.w(t)
+        """w(t) + 2 pi m: the (theta1, theta2, dtheta1, dtheta2) the law drives the state to
+        (w(t) itself before it has taken over)."""
+        w = self.w(t)
+        if self.angle_offset is not None:
+            w[0:2] += self.angle_offset
+        return w
 
     def compiled_law(self, mode: Mode) -> tuple | None:
         """(kernel, parameters) of this law for the compiled integrator (`twolink.control.laws`),

@@ -76,12 +76,13 @@ def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
 
 
 def tracking_metrics(traj: Trajectory, settle: float) -> dict[str, Any]:
-    """Max and RMS tracking error of theta1, theta2 against the reference after ``settle`` seconds."""
+    """Max and RMS tracking error of theta1, theta2 against the reference after ``settle`` seconds
+    (theta - theta_ref: the regulator's own error, its reference being on the branch it acts on)."""
     ref = traj.reference
     mask = (traj.t >= settle) & ~np.isnan(ref[:, 0]) & np.array([m is not Mode.FLIGHT for m in traj.mode])
     out: dict[str, Any] = {"tracking_window_start": settle}
     for i, name in ((0, "theta1"), (1, "theta2")):
-        e = wrap_angle(traj.state[mask, 2 + i] - ref[mask, i]) if mask.any() else np.array([np.nan])
+        e = traj.state[mask, 2 + i] - ref[mask, i] if mask.any() else np.array([np.nan])
         out[f"max_tracking_error_{name}"] = _f(np.max(np.abs(e)))
         out[f"rms_tracking_error_{name}"] = _f(np.sqrt(np.mean(np.square(e))))
     return out
@@ -281,7 +282,7 @@ def simulate_metrics(spec: ExperimentSpec, setup: BuiltRun, traj: Trajectory) ->
             metrics["slides_before_takeoff"] = sum(1 for t in _slide_starts(traj) if t < takeoff)
             if end > 0:
                 ref = traj.reference[end - 1, :2]
-                err = wrap_angle(traj.state[end - 1, 2:4] - ref)
+                err = traj.state[end - 1, 2:4] - ref
                 metrics["takeoff_tracking_error"] = (
                     float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else None
                 )

@@ -19,8 +19,8 @@ Entities (SI units)
 (the contact mode as a label at the foot), ``world/ground`` (static line y = 0);
 ``angles/{theta1,theta2}`` [rad], ``rates/{dtheta1,dtheta2}`` [rad/s], each with a
 dashed ``<name>_ref`` beside it when the controller supplied a reference (NaN, a gap,
-where it supplied none; angle references are shifted by whole turns onto the state's
-branch, see `angle_reference_on_branch`); ``position/{x,y}`` (the foot) and
+where it supplied none; the regulator's angle references are on the branch it acts on,
+so the gap between a curve and its reference is the error it acts on); ``position/{x,y}`` (the foot) and
 ``position/{com_x,com_y}`` [m]; ``velocity/{dx,dy}`` [m/s]; ``forces/{Fx,Fy}`` [N] and ``forces/cone_margin``
 (mu_s Fy - |Fx| [N], ground samples only); ``control/u`` [N m]; ``mode`` (0 stance,
 1 slide, 2 flight, a step series); ``phase`` (a `rerun.StateChange` at each mode
@@ -238,17 +238,6 @@ def _state_pair(
             )
 
 
-def angle_reference_on_branch(angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """``reference`` [rad] shifted by whole turns onto the branch of ``angles`` (within pi of it).
-
-    The regulator tracks the angle error wrapped to [-pi, pi) (`control.stance.wrap_angle`),
-    so after a hop that turned the leg (theta1 + 2 pi, theta2 - 2 pi) the equilibrium it
-    returns to is drawn beside the state rather than a turn away.
-    """
-    turns = np.round((angles - reference) / (2.0 * np.pi))
-    return reference + 2.0 * np.pi * np.nan_to_num(turns)
-
-
 def log_angles(
     rec: rr.RecordingStream,
     t: np.ndarray,
@@ -257,10 +246,9 @@ def log_angles(
     dash_period: float,
     with_reference: Sequence[bool] | None = None,
 ) -> None:
-    """``angles/theta1``, ``angles/theta2`` [rad] and their dashed references (on the state's branch)."""
-    angles = state[:, 2:4]
-    shown = angle_reference_on_branch(angles, reference[:, 0:2])
-    _state_pair(rec, "angles", t, angles, shown, ("theta1", "theta2"), "rad", dash_period, with_reference)
+    """``angles/theta1``, ``angles/theta2`` [rad] and their dashed references."""
+    _state_pair(rec, "angles", t, state[:, 2:4], reference[:, 0:2], ("theta1", "theta2"), "rad", dash_period,
+                with_reference)
 
 
 def log_rates(
@@ -654,7 +642,6 @@ __all__ = [
     "log_com_path",
     "log_contact_force",
     "log_phase_label",
-    "angle_reference_on_branch",
     "log_angles",
     "log_rates",
     "log_position",
