@@ -45,6 +45,7 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  excitation_time: 0.0
   gait:
     mode: rest
     hops: 8

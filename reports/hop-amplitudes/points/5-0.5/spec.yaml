@@ -44,6 +44,7 @@ controller:
     coefficients: 1
     min_clearance: 0.01
   recovery_time: 0.0
+  excitation_time: 0.0
   gait: null
 simulation:
   t_final: 4.0
