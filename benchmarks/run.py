@@ -109,7 +109,7 @@ def sweep_throughput(workers: int, rounds: int) -> float:
 def cli_time(args: list[str], repeat: int) -> float:
     """Median wall time [s] of ``twolink ARGS`` in a fresh process (after one warm-up run)."""
     exe = Path(sys.executable).with_name("twolink")
-    cmd = [str(exe)] if exe.exists() else [sys.executable, "-c", "from twolink.cli import main; main()"]
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-c", "from twolink.cli import console; console()"]
     return median_time(lambda: subprocess.run(cmd + args, check=True, capture_output=True, cwd=ROOT), repeat)[0]
 
 

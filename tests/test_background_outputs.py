@@ -386,7 +386,8 @@ def test_the_recording_child_yields_the_cores_to_the_simulation_and_the_figures(
         "recorder.submit(os.nice, 0)\nfigures.submit(os.nice, 0)\n"
         "print('NICE', os.nice(0), recorder.result(), figures.result(), simulate.RECORDING_NICENESS)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    env = {**os.environ, "TWOLINK_FORK": "1"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     word, run, recorder, figures, step = out.stdout.split()[-5:]
     assert word == "NICE" and int(step) > 0

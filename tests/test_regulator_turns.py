@@ -177,3 +177,21 @@ def test_a_standalone_regulator_takes_over_again_at_a_landing() -> None:
     before = np.array([np.asarray(r.trajectory.column(f"theta{k}"))[i - 1]
                        - np.asarray(r.trajectory.column(f"theta{k}_ref"))[i - 1] for k in (1, 2)])
     assert np.abs(before).max() > 3 * math.pi  # the flight's error, on the start's branch
+
+
+def test_on_start_comes_before_a_start_below_the_ground_ends_the_run() -> None:
+    from twolink.sim.hybrid import SimulationOptions, simulate
+
+    calls = []
+
+    class Probe:
+        def on_start(self, t, state):
+            calls.append("on_start")
+
+        def __call__(self, t, state, mode):
+            return 0.0
+
+    sunk = equilibrium(P, PHI).state()
+    sunk[3] = 5.0  # the tip 0.32 m under the ground
+    tr = simulate(P, Probe(), sunk, SimulationOptions(t_final=0.1))
+    assert tr.outcome == "fell" and calls == ["on_start"]

@@ -4,7 +4,7 @@ A controller is a callable ``u = controller(t, state, mode)`` returning the join
 torque [N m]. It may also provide
 
 * ``on_start(t, state)`` — called first at the start of a run, before any torque is asked
-  (a controller used for an earlier run forgets it here);
+  (a controller used for an earlier run forgets it here); it should not fail;
 * ``on_transition(t, state, mode_before, mode_after)`` — called by the simulator at
   each mode change (the flight planner plans here); it may raise `ControllerFailure`;
 * ``on_touchdown(t, state)`` — called at a touchdown with the post-impact state, before the

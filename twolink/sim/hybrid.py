@@ -566,6 +566,9 @@ def simulate(
     t = float(t0)
     events: list[Event] = [Event(t, "start", None, None, state.copy())]
     rec = _Recorder(controller, on_segment)
+    on_start = getattr(controller, "on_start", None)
+    if on_start is not None:  # first, so that a controller used before forgets that run in any case
+        on_start(t, state.copy())
     _, y_joint, y_tip = heights(p, state)
     if min(y_joint, y_tip) < 0.0:
         return rec.trajectory(events, "fell", "a mass starts below the ground")
@@ -573,9 +576,6 @@ def simulate(
 
     mode = Mode.FLIGHT
     try:
-        on_start = getattr(controller, "on_start", None)
-        if on_start is not None:
-            on_start(t, state.copy())
         mode, direction, state, start_events = _initial_mode(p, controller, t, state)
         events.extend(start_events)
         first_mode = Mode.FLIGHT if start_events else mode  # an impact at t0 follows the start
