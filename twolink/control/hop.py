@@ -270,8 +270,8 @@ class HopController:
     def law_changes(self) -> list[float]:
         """Times [s] at which the stance law changed between events: the ends of the rests.
 
-        The torque jumps there unless ``excitation_time`` > 0 (the excitation's reference then
-        starts away from the robot), so an integral of it over time is best split there
+        With ``excitation_time`` 0 the torque jumps there (the excitation's reference starts away
+        from the robot), so an integral of it over time is best split there
         (`twolink.control.gait.segment_integral`).
         """
         return sorted(self._rest_ends)

@@ -10,7 +10,8 @@ equations are the ones of their Python form:
   fixed when the law took over (`twolink.control.stance.StanceRegulator`; its reference is
   w(t) + 2 pi m), w(t) an orbit of
   Eqs. 1-4 in Jacobi elliptic functions (`twolink.control.elliptic`), the equilibrium, or
-  an `Approach` to either (critically damped offsets, `_critically_damped`); saturation and the ``controller_singular`` guard |beta| - singular_tol;
+  an `Approach` to either (critically damped offsets, `_critically_damped`); saturation and
+  the ``controller_singular`` guard |beta| - singular_tol;
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
   theta2_d from power-basis coefficients in s = (t - t_takeoff) / T, for every s: the plan's
   polynomial before the planned landing, its extension (a line) after it
