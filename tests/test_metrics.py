@@ -104,3 +104,16 @@ def test_gait_and_start_outcomes_are_known_outcomes():
     from twolink.experiment.metrics import SIMULATION_OUTCOMES
 
     assert {"thrown_off", HOPS_COMPLETED} <= SIMULATION_OUTCOMES
+
+
+def test_a_hop_that_starts_in_the_air_has_its_tracking_metrics_up_to_its_take_off() -> None:
+    """experiments/hop-drop.yaml drops first: the metrics of the excitation's tracking run up to
+    the take-off from the ground, not to the first flight row (the drop), where they were empty."""
+    import twolink
+
+    r = twolink.run("experiments/hop-drop.yaml")
+    m = r.metrics
+    assert r.events[1]["kind"] == "touchdown" and m["takeoff_time"] > 2.0
+    assert m["tracking_window_end"] == m["takeoff_time"]  # the ground row at the take-off
+    assert m["takeoff_tracking_error"] is not None and 0.0 <= m["takeoff_tracking_error"] < 1.0
+    assert m["max_tracking_error_theta1"] is not None

@@ -195,3 +195,4 @@ def test_on_start_comes_before_a_start_below_the_ground_ends_the_run() -> None:
     sunk[3] = 5.0  # the tip 0.32 m under the ground
     tr = simulate(P, Probe(), sunk, SimulationOptions(t_final=0.1))
     assert tr.outcome == "fell" and calls == ["on_start"]
+

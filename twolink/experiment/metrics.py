@@ -271,13 +271,13 @@ def simulate_metrics(spec: ExperimentSpec, setup: BuiltRun, traj: Trajectory) ->
         hop = hop_metrics(traj, p, setup.controller, setup.equilibrium)
         outcome = hop.pop("outcome")
         metrics.update(hop)
-        flight_rows = [i for i, m in enumerate(traj.mode) if m is Mode.FLIGHT]
-        end = flight_rows[0] if flight_rows else len(traj.t)
+        takeoff = metrics.get("takeoff_time")
+        # up to the take-off from the ground (a run that starts in the air flies before it); ground rows only
+        end = _row(traj, takeoff, after=True) if takeoff is not None else len(traj.t)
         if end > 0:
             t_pre = float(traj.t[end - 1])
             metrics.update(tracking_metrics(_head(traj, end), min(2.0, t_pre / 2.0)))
             metrics["tracking_window_end"] = t_pre
-        takeoff = metrics.get("takeoff_time")
         if takeoff is not None:
             metrics["slides_before_takeoff"] = sum(1 for t in _slide_starts(traj) if t < takeoff)
             if end > 0:
