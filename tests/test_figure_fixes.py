@@ -106,3 +106,27 @@ def test_sweep_report_does_not_show_the_swept_value_as_fixed() -> None:
     assert rows["sweep"].startswith("controller.orbit.amplitude over [0.4, ") and rows["sweep"].endswith("] rad")
     robot = {**spec_dict, "sweep": {"parameter": "robot.m1", "values": [2.0, 4.0]}}
     assert "m1 = swept (see the sweep row), m2 = 7 kg" in dict(SWEEP.report_parts(summary, robot, None).run_rows)["robot"]
+
+
+def test_a_drops_rest_is_drawn_as_the_equilibrium_reference_not_the_orbit():
+    """hop-drop.yaml: before its first excitation the regulator steers to the equilibrium; the
+    configuration figure draws that stretch of the reference as the equilibrium, the orbit only
+    from the excitation's start to the landing."""
+    spec = load_spec(ROOT / "experiments" / "hop-drop.yaml")
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    metrics, _ = simulate_metrics(spec, setup, traj)
+    start, landing = metrics["excitation_start"], metrics["landing_time"]
+    assert start > 2.0
+    fig = configuration_figure(traj, wrap=True, reference_after="equilibrium", orbit_from=start)
+    ax = fig.axes[0]
+    spans = {}
+    for line in ax.get_lines():
+        x = np.asarray(line.get_xdata(), dtype=float)
+        y = np.asarray(line.get_ydata(), dtype=float)
+        x = x[np.isfinite(y)]
+        if line.get_label() in ("desired orbit", "equilibrium") and x.size:
+            lo, hi = spans.get(line.get_label(), (np.inf, -np.inf))
+            spans[line.get_label()] = (min(lo, x.min()), max(hi, x.max()))
+    assert spans["desired orbit"][0] >= start - 1e-9 and spans["desired orbit"][1] <= landing + 1e-9
+    assert spans["equilibrium"][0] < start

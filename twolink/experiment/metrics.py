@@ -146,7 +146,8 @@ def hop_metrics(
     traj: Trajectory, p: RobotParameters, controller: HopController, eq: Equilibrium
 ) -> dict[str, Any]:
     """Take-off, plan, flight, landing and recovery facts of the hop experiment (Section 3.2)."""
-    out: dict[str, Any] = {"hops": len(controller.plans), "landings": len(controller.landings)}
+    out: dict[str, Any] = {"hops": len(controller.plans), "landings": len(controller.landings),
+                           "excitation_start": _f(controller.excitations[0][0]) if controller.excitations else None}
     # a take-off leaves the ground: the start of a run in the air (mode_before None) is none
     takeoffs = [e for e in traj.events
                 if e.mode_after is Mode.FLIGHT and e.mode_before in (Mode.STANCE, Mode.SLIDE)]
@@ -312,6 +313,7 @@ HOP_METRICS = frozenset({
     "time_of_flight", "delta_theta1", "delta_theta2", "landing_error_theta1", "landing_error_theta2",
     "landing_mode", "landing_impulse", "advance", "bounces_after_landing", "flight_time_after_landing",
     "final_distance_from_equilibrium", "final_rate_norm", "slides_before_takeoff", "takeoff_tracking_error",
+    "excitation_start",
 })
 ORBIT_FORCE_METRICS = frozenset({
     "orbits", "cone_exit_amplitude", "negative_fy_amplitude", "largest_valid_amplitude",

@@ -299,6 +299,7 @@ def configuration_figure(
     title: str | None = None,
     reference_label: str = "desired orbit",
     reference_after: str | None = None,
+    orbit_from: float | None = None,
 ) -> Figure:
     """theta1, theta2 [rad] and foot x [m] versus t [s] (the paper's Figures 5 and 7).
 
@@ -310,6 +311,8 @@ def configuration_figure(
     ``reference_after``: when given, the reference after the landing (first touchdown after a
     liftoff) is drawn in another colour with this legend label, e.g. ``"equilibrium"``; the
     paper's Figure 7 shows the orbit before take-off and the equilibrium after landing.
+    ``orbit_from`` [s]: with ``reference_after``, the reference before this time (the rest of a
+    run that starts with a drop, before its first excitation) is drawn as the one after landing.
     """
     fig = _new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -335,7 +338,7 @@ def configuration_figure(
             r = ref[:, row]
             parts = [(reference_label, np.ones(len(t), bool), "C0")]
             if t_split is not None:
-                after = t >= t_split
+                after = (t >= t_split) | (t < (orbit_from if orbit_from is not None else -np.inf))
                 parts = [(reference_label, ~after, "C0"), (reference_after, after, "C3")]
             for label, mask, colour in parts:
                 rr = np.where(mask, r, np.nan)

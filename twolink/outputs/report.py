@@ -70,7 +70,7 @@ METRIC_UNITS: dict[str, str] = {
     "min_clearance_tip": "m", "L_com_drift": "kg m^2/s", "landing_time": "s", "time_of_flight": "s",
     "delta_theta1": "rad", "delta_theta2": "rad", "landing_error_theta1": "rad",
     "landing_error_theta2": "rad", "advance": "m", "final_distance_from_equilibrium": "rad",
-    "final_rate_norm": "rad/s", "takeoff_tracking_error": "rad", "leg_rotation": "rad",
+    "final_rate_norm": "rad/s", "takeoff_tracking_error": "rad", "leg_rotation": "rad", "excitation_start": "s",
     "t_takeoff": "s", "t_landing": "s", "p_theta1": "kg m^2/s", "geometric_phase": "rad",
     "geometric_phase_quadrature": "rad", "predicted_max_torque": "N m",
     "predicted_clearance": "m", "max_torque_flight": "N m", "flight_time_after_landing": "s",

@@ -117,10 +117,14 @@ def _simulate_figures(
     figures: list[tuple[str, str, Any]] = []
 
     if ctype == "hop":
-        fig = configuration_figure(traj, wrap=True, reference_after="equilibrium",
+        excited = m.get("excitation_start")
+        rests_first = excited is not None and excited > t0
+        fig = configuration_figure(traj, wrap=True, reference_after="equilibrium", orbit_from=excited,
                                    title="Configuration variables, hopping gait (cf. paper Fig. 7)")
         caption = ("θ1 and θ2 (mod 2π) and foot x versus t; dashed: the orbit the regulator follows before "
-                   "take-off and the equilibrium it steers to after landing (cf. paper Fig. 7)")
+                   "take-off and the equilibrium it steers to after landing"
+                   + (f" and before the excitation starts at t = {excited:.3f} s" if rests_first else "")
+                   + " (cf. paper Fig. 7)")
     elif ctype == "regulator":
         fig = configuration_figure(traj, title="Configuration variables, sliding gait (cf. paper Fig. 5)")
         caption = "θ1, θ2 and foot x versus t; dashed: the desired orbit (cf. paper Fig. 5)"
