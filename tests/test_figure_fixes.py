@@ -130,3 +130,18 @@ def test_a_drops_rest_is_drawn_as_the_equilibrium_reference_not_the_orbit():
             spans[line.get_label()] = (min(lo, x.min()), max(hi, x.max()))
     assert spans["desired orbit"][0] >= start - 1e-9 and spans["desired orbit"][1] <= landing + 1e-9
     assert spans["equilibrium"][0] < start
+
+
+def test_the_flight_plan_is_drawn_apart_from_the_orbit():
+    """hop.yaml: the dashed theta2 in flight is the planned theta2_d, labelled as such."""
+    spec = load_spec(ROOT / "experiments" / "hop.yaml")
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    fig = configuration_figure(traj, reference_after="equilibrium")
+    flight = np.array([m.value == "flight" for m in traj.mode])
+    (plan,) = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "flight plan"]
+    y = np.asarray(plan.get_ydata(), dtype=float)
+    np.testing.assert_array_equal(y[np.isfinite(y)], traj.reference[flight & np.isfinite(traj.reference[:, 1]), 1])
+    orbit = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "desired orbit"]
+    t_orbit = np.concatenate([np.asarray(ln.get_xdata(), dtype=float)[np.isfinite(ln.get_ydata())] for ln in orbit])
+    assert t_orbit.max() <= traj.t[flight].min()

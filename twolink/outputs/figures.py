@@ -313,6 +313,8 @@ def configuration_figure(
     paper's Figure 7 shows the orbit before take-off and the equilibrium after landing.
     ``orbit_from`` [s]: with ``reference_after``, the reference before this time (the rest of a
     run that starts with a drop, before its first excitation) is drawn as the one after landing.
+    With ``reference_after`` the reference in flight (the planned theta2_d) is drawn apart too,
+    labelled "flight plan".
     """
     fig = _new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -339,7 +341,9 @@ def configuration_figure(
             parts = [(reference_label, np.ones(len(t), bool), "C0")]
             if t_split is not None:
                 after = (t >= t_split) | (t < (orbit_from if orbit_from is not None else -np.inf))
-                parts = [(reference_label, ~after, "C0"), (reference_after, after, "C3")]
+                flight = np.array([m is Mode.FLIGHT for m in traj.mode])
+                parts = [(reference_label, ~after & ~flight, "C0"), (reference_after, after & ~flight, "C3"),
+                         ("flight plan", flight, "C2")]
             for label, mask, colour in parts:
                 rr = np.where(mask, r, np.nan)
                 if not np.isfinite(rr).any():

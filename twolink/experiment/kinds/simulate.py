@@ -124,7 +124,7 @@ def _simulate_figures(
         caption = ("θ1 and θ2 (mod 2π) and foot x versus t; dashed: the orbit the regulator follows before "
                    "take-off and the equilibrium it steers to after landing"
                    + (f" and before the excitation starts at t = {excited:.3f} s" if rests_first else "")
-                   + " (cf. paper Fig. 7)")
+                   + "; in flight, the planned θ2_d (cf. paper Fig. 7)")
     elif ctype == "regulator":
         fig = configuration_figure(traj, title="Configuration variables, sliding gait (cf. paper Fig. 5)")
         caption = "θ1, θ2 and foot x versus t; dashed: the desired orbit (cf. paper Fig. 5)"
