@@ -182,3 +182,18 @@ def test_render_report_is_deterministic_and_hides_wall_time() -> None:
 def test_flatten_metrics() -> None:
     flat = dict(flatten_metrics({"a": {"b": 1, "c": {"d": 2}}, "l": [1, 2], "o": [{"x": 1}], "e": {}}))
     assert flat == {"a.b": 1, "a.c.d": 2, "l": [1, 2], "o.0.x": 1, "e": {}}
+
+
+def test_what_was_run_shows_a_drop_and_the_smooth_references() -> None:
+    from twolink.experiment.loader import load_spec
+    from twolink.outputs.report import controller_rows, simulation_rows
+
+    drop = load_spec("experiments/hop-drop.yaml").resolved_dict()
+    assert dict(simulation_rows(drop))["initial state"] == (
+        "the equilibrium pose at x = 0 m, the foot 0.02 m above the ground (a drop)")
+    assert dict(controller_rows({}, drop))["smooth references"] == (
+        "recovery_time 0.1 s (from the landing state to the equilibrium); "
+        "excitation_time 0.1 s (from where an excitation starts onto the orbit)")
+    paper = load_spec("experiments/hop.yaml").resolved_dict()
+    assert "smooth references" not in dict(controller_rows({}, paper))
+    assert dict(simulation_rows(paper))["initial state"] == "standing equilibrium at x = 0 m"

@@ -378,6 +378,12 @@ def controller_rows(summary: Mapping[str, Any], spec: Mapping[str, Any], orbit: 
         f = c.get("flight") or {}
         rows.append(("flight", f"n_max {format_value(f.get('n_max'))}, tracker alpha1 "
                                f"{format_value(f.get('alpha1'))}, alpha2 {format_value(f.get('alpha2'))}"))
+        smooth = [f"{name} {_with_unit(c.get(name), 's')} ({what})"
+                  for name, what in (("recovery_time", "from the landing state to the equilibrium"),
+                                     ("excitation_time", "from where an excitation starts onto the orbit"))
+                  if c.get(name)]
+        if smooth:
+            rows.append(("smooth references", "; ".join(smooth)))
     return rows
 
 
@@ -391,7 +397,10 @@ def robot_rows(summary: Mapping[str, Any], spec: Mapping[str, Any]) -> list[tupl
 def simulation_rows(spec: Mapping[str, Any]) -> list[tuple[str, str]]:
     """The "initial state" and "simulation" (integrator settings) rows."""
     init = spec.get("initial") or {}
-    if init.get("equilibrium"):
+    if init.get("equilibrium") and init.get("y"):
+        start = (f"the equilibrium pose at x = {format_value(init.get('x'))} m, the foot "
+                 f"{_with_unit(init.get('y'), 'm')} above the ground (a drop)")
+    elif init.get("equilibrium"):
         start = f"standing equilibrium at x = {format_value(init.get('x'))} m"
     elif init.get("on_orbit"):
         start = f"on the reference orbit at t = 0, foot at rest at x = {format_value(init.get('x'))} m"
