@@ -231,9 +231,7 @@ def test_excitation_time_reaches_the_controller_and_the_return_map():
 
 def test_the_default_keeps_the_committed_spec_hash():
     """Specs that leave excitation_time at 0 hash as before the key existed: the committed reports match."""
-    import json
-
-    ref = json.loads((ROOT / "reports" / "hop" / "summary.json").read_text())["spec_hash"]
+    ref = "228c0c80faf4cc8b710f4e17c95ee2133d67b8b4bb421c9f68c64a12dab5fe2e"  # hop.yaml's before the key existed
     spec = twolink.load_spec(HOP)
     assert spec.controller.excitation_time == 0.0 and "excitation_time" in spec.resolved_dict()["controller"]
     assert spec.spec_hash() == twolink.load_spec(HOP, ["controller.excitation_time=0"]).spec_hash() == ref

@@ -141,7 +141,23 @@ def test_the_flight_plan_is_drawn_apart_from_the_orbit():
     flight = np.array([m.value == "flight" for m in traj.mode])
     (plan,) = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "flight plan"]
     y = np.asarray(plan.get_ydata(), dtype=float)
-    np.testing.assert_array_equal(y[np.isfinite(y)], traj.reference[flight & np.isfinite(traj.reference[:, 1]), 1])
+    planned = flight & np.isnan(traj.reference[:, 0]) & np.isfinite(traj.reference[:, 1])
+    np.testing.assert_array_equal(y[np.isfinite(y)], traj.reference[planned, 1])
     orbit = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "desired orbit"]
     t_orbit = np.concatenate([np.asarray(ln.get_xdata(), dtype=float)[np.isfinite(ln.get_ydata())] for ln in orbit])
     assert t_orbit.max() <= traj.t[flight].min()
+
+
+def test_a_bounce_after_landing_is_not_drawn_as_the_flight_plan():
+    """hop.yaml bounces for 12 ms after its touchdown under the recovery law: that flight's
+    reference is the equilibrium's, not the plan's."""
+    spec = load_spec(ROOT / "experiments" / "hop.yaml")
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    landing = setup.controller.landings[0]
+    bounce = [i for i, m in enumerate(traj.mode) if m.value == "flight" and traj.t[i] > landing]
+    assert bounce  # the bounce exists
+    fig = configuration_figure(traj, reference_after="equilibrium")
+    (plan,) = [ln for ln in fig.axes[1].get_lines() if ln.get_label() == "flight plan"]
+    x = np.asarray(plan.get_xdata(), dtype=float)[np.isfinite(np.asarray(plan.get_ydata(), dtype=float))]
+    assert x.max() <= landing

@@ -117,3 +117,41 @@ def test_a_hop_that_starts_in_the_air_has_its_tracking_metrics_up_to_its_take_of
     assert m["tracking_window_end"] == m["takeoff_time"]  # the ground row at the take-off
     assert m["takeoff_tracking_error"] is not None and 0.0 <= m["takeoff_tracking_error"] < 1.0
     assert m["max_tracking_error_theta1"] is not None
+
+
+def _hop_metrics(spec_file: str, overrides: list[str]) -> dict:
+    from twolink.experiment.build import build
+    from twolink.experiment.loader import load_spec
+    from twolink.experiment.metrics import simulate_metrics
+    from twolink.sim.hybrid import simulate
+
+    spec = load_spec(spec_file, overrides)
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    return simulate_metrics(spec, setup, traj)[0]
+
+
+def test_an_excitation_scheduled_after_the_end_of_the_run_did_not_start() -> None:
+    m = _hop_metrics("experiments/hop-drop.yaml", ["simulation.t_final=1.5"])
+    assert m["excitation_start"] is None and m.get("takeoff_time") is None
+    assert _hop_metrics("experiments/hop.yaml", [])["excitation_start"] == 0.0
+
+
+def test_a_run_that_takes_off_at_its_start_has_no_tracking_window() -> None:
+    """Started at hop.yaml's own take-off state (in the air, rising): nothing was excited on the
+    ground before that take-off, so there are no tracking metrics (not the recovery's)."""
+    s = _hop_metrics("experiments/hop.yaml", [])["takeoff_state"]
+    start = dict(zip(("x", "y", "theta1", "theta2", "dx", "dy", "dtheta1", "dtheta2"), s))
+    start["y"], start["dy"] = 0.0, 0.01  # at ground level, rising: in flight
+    m = _hop_metrics("experiments/hop.yaml", ["initial={" + ", ".join(f"{k}: {v!r}" for k, v in start.items()) + "}"])
+    assert m["hops"] == 1 and m.get("takeoff_time") is None
+    assert "tracking_window_end" not in m and m.get("max_tracking_error_theta1") is None
+
+
+def test_a_take_off_at_a_rests_end_has_no_take_off_tracking_error() -> None:
+    """hop-drop with the paper's excitation: the foot is thrown off at the rest's end, a law change
+    with no ground-side row at the take-off; the row before it is the rest law's, whose small error
+    said the take-off state was close to the desired one."""
+    m = _hop_metrics("experiments/hop-drop.yaml", ["controller.excitation_time=0"])
+    assert m["takeoff_time"] == pytest.approx(m["excitation_start"], abs=1e-9)
+    assert m["takeoff_tracking_error"] is None

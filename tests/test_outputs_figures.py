@@ -146,8 +146,7 @@ def test_configuration_figure_reference_dashed_and_split():
         assert ln.get_linestyle() == "--"
     yb, ya = np.asarray(before.get_ydata()), np.asarray(after.get_ydata())
     np.testing.assert_array_equal(yb[np.isfinite(yb)], tr.reference[tr.t < 1.0, 0])
-    flight = np.array([m is Mode.FLIGHT for m in tr.mode])  # (the touchdown's flight-side sample: the plan's)
-    np.testing.assert_array_equal(ya[np.isfinite(ya)], tr.reference[(tr.t >= 1.5) & ~flight, 0])
+    np.testing.assert_array_equal(ya[np.isfinite(ya)], tr.reference[tr.t >= 1.5, 0])
     assert {"liftoff", "touchdown", "stance (foot pinned)", "slide", "flight"} <= set(legend_texts(fig))
 
 

@@ -146,8 +146,9 @@ def hop_metrics(
     traj: Trajectory, p: RobotParameters, controller: HopController, eq: Equilibrium
 ) -> dict[str, Any]:
     """Take-off, plan, flight, landing and recovery facts of the hop experiment (Section 3.2)."""
+    started = [t for t, _ in controller.excitations if t <= traj.t[-1]]  # (a rest's end is listed when scheduled)
     out: dict[str, Any] = {"hops": len(controller.plans), "landings": len(controller.landings),
-                           "excitation_start": _f(controller.excitations[0][0]) if controller.excitations else None}
+                           "excitation_start": _f(started[0]) if started else None}
     # a take-off leaves the ground: the start of a run in the air (mode_before None) is none
     takeoffs = [e for e in traj.events
                 if e.mode_after is Mode.FLIGHT and e.mode_before in (Mode.STANCE, Mode.SLIDE)]
@@ -274,19 +275,28 @@ def simulate_metrics(spec: ExperimentSpec, setup: BuiltRun, traj: Trajectory) ->
         metrics.update(hop)
         takeoff = metrics.get("takeoff_time")
         # up to the take-off from the ground (a run that starts in the air flies before it); ground rows only
-        end = _row(traj, takeoff, after=True) if takeoff is not None else len(traj.t)
+        if takeoff is not None:
+            end = _row(traj, takeoff, after=True)
+        elif setup.controller.plans:  # its one take-off was the start in the air: nothing was excited before it
+            end = 0
+        else:
+            end = len(traj.t)
         if end > 0:
             t_pre = float(traj.t[end - 1])
             metrics.update(tracking_metrics(_head(traj, end), min(2.0, t_pre / 2.0)))
             metrics["tracking_window_end"] = t_pre
         if takeoff is not None:
             metrics["slides_before_takeoff"] = sum(1 for t in _slide_starts(traj) if t < takeoff)
-            if end > 0:
+            # on the ground-side row at the take-off; a take-off at a law change (a rest's end) has none,
+            # and the row before it belongs to the law that was replaced
+            if end > 0 and traj.t[end - 1] == takeoff:
                 ref = traj.reference[end - 1, :2]
                 err = traj.state[end - 1, 2:4] - ref
                 metrics["takeoff_tracking_error"] = (
                     float(np.max(np.abs(err))) if np.all(np.isfinite(err)) else None
                 )
+            else:
+                metrics["takeoff_tracking_error"] = None
     return metrics, outcome
 
 

@@ -313,8 +313,8 @@ def configuration_figure(
     paper's Figure 7 shows the orbit before take-off and the equilibrium after landing.
     ``orbit_from`` [s]: with ``reference_after``, the reference before this time (the rest of a
     run that starts with a drop, before its first excitation) is drawn as the one after landing.
-    With ``reference_after`` the reference in flight (the planned theta2_d) is drawn apart too,
-    labelled "flight plan".
+    With ``reference_after`` the hop controller's references in flight, theta2's only, are drawn
+    apart too: "flight plan" (the planned theta2_d after a take-off) and "joint held (drop)".
     """
     fig = _new_figure((7.5, 7.0))
     axes = fig.subplots(3, 1, sharex=True)
@@ -341,9 +341,12 @@ def configuration_figure(
             parts = [(reference_label, np.ones(len(t), bool), "C0")]
             if t_split is not None:
                 after = (t >= t_split) | (t < (orbit_from if orbit_from is not None else -np.inf))
-                flight = np.array([m is Mode.FLIGHT for m in traj.mode])
+                # in flight the hop controller gives theta2's reference only: the plan after a take-off
+                # from the ground, the held joint of a drop before it (a bounce keeps the stance law's)
+                flight = np.array([m is Mode.FLIGHT for m in traj.mode]) & np.isnan(ref[:, 0])
+                lifted = t >= min((e.t for e in traj.events if e.kind == "liftoff"), default=np.inf)
                 parts = [(reference_label, ~after & ~flight, "C0"), (reference_after, after & ~flight, "C3"),
-                         ("flight plan", flight, "C2")]
+                         ("flight plan", flight & lifted, "C2"), ("joint held (drop)", flight & ~lifted, "C7")]
             for label, mask, colour in parts:
                 rr = np.where(mask, r, np.nan)
                 if not np.isfinite(rr).any():

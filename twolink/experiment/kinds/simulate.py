@@ -121,8 +121,11 @@ def _simulate_figures(
         rests_first = excited is not None and excited > t0
         fig = configuration_figure(traj, wrap=True, reference_after="equilibrium", orbit_from=excited,
                                    title="Configuration variables, hopping gait (cf. paper Fig. 7)")
+        entry = float(spec["controller"].get("excitation_time") or 0.0)
         caption = ("θ1 and θ2 (mod 2π) and foot x versus t; dashed: the orbit the regulator follows before "
-                   "take-off and the equilibrium it steers to after landing"
+                   + (f"take-off (joined over excitation_time = {entry:g} s from where the excitation starts) "
+                      if entry > 0 else "take-off ")
+                   + "and the equilibrium it steers to after landing"
                    + (f" and before the excitation starts at t = {excited:.3f} s" if rests_first else "")
                    + "; in flight, the planned θ2_d (cf. paper Fig. 7)")
     elif ctype == "regulator":
