@@ -155,7 +155,7 @@ def drop_runs():
 
 
 def test_the_torque_is_continuous_where_a_smooth_excitation_takes_over(drop_runs):
-    (setup0, _, paper), (setup, _, smooth) = drop_runs[0.0], drop_runs[0.2]
+    (_, _, paper), (setup, _, smooth) = drop_runs[0.0], drop_runs[0.2]
     t_go = setup.controller.law_changes[0]
     assert paper["t"] == smooth["t"] == t_go == pytest.approx(2.0639, abs=1e-4)  # landing + rest_time
     assert abs(paper["after"] - paper["before"]) > 100.0
