@@ -30,7 +30,12 @@ ways of repeating it:
   |dtheta1|^2 + |dtheta2|^2 + (|d(dtheta1)|^2 + |d(dtheta2)|^2) / omega0^2 (angles wrapped,
   rates scaled by the orbit's small-oscillation frequency omega0 so that every term is in
   rad^2), which keeps the jump of the regulator's error, and so of the torque, at the landing
-  as small as the orbit allows; a number rejoins at that fixed phase [rad].
+  as small as the orbit allows; a number rejoins at that fixed phase [rad]. ``"predictive"``
+  chooses the phase at each landing by prediction (`HopController._predicted_phase`): every
+  phase 2 pi k / `PREDICTIVE_PHASES` is tried in a simulation of the next cycle from the
+  post-impact state, and the one whose next landing (post-impact) is nearest the run's first
+  landing (`landing_distance`) is taken; an event-based controller acting once per hop, on
+  the gait's return map.
 
 The flight plan is made anew at every take-off. A failing hop (no solution of Eq. 6, a fall,
 an early touchdown) ends the run with that outcome; ``len(landings)`` hops were completed.
@@ -61,6 +66,20 @@ from ..sim.controller import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, TrackedPolynomial, plan_flight
 from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
 from .zero_dynamics import Equilibrium, Orbit
+
+#: ``rejoin: predictive``: the orbit phases tried at a landing (2 pi k / PREDICTIVE_PHASES), the
+#: bound [s] on one predicted cycle, and the rate [rad/s] that counts as 1 rad in `landing_distance`.
+PREDICTIVE_PHASES = 36
+PREDICTIVE_CYCLE_TIME = 3.0
+PREDICTIVE_RATE_SCALE = 5.0
+
+
+def landing_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Distance of two landing 8-states: theta1, theta2 [rad] (whole turns apart count as none),
+    the foot's velocity (dx, dy) [m/s], and the angle rates [rad/s] over `PREDICTIVE_RATE_SCALE`."""
+    d = np.concatenate([wrap_angle(np.asarray(a[2:4]) - b[2:4]), np.asarray(a[4:6]) - b[4:6],
+                        (np.asarray(a[6:8]) - b[6:8]) / PREDICTIVE_RATE_SCALE])
+    return float(np.linalg.norm(d))
 
 #: A touchdown earlier than this fraction of the planned flight counts as the foot reaching the
 #: ground before the planned landing (integration and tracking errors shift the landing slightly).
@@ -148,7 +167,7 @@ class HopController:
         landing of a run that starts in the air). The default, 2 s, lets the paper's regulator
         (four poles at -5 1/s) settle: a drop from 5 m then hops like a standing start.
     rejoin : str or float
-        ``"nearest"`` or a fixed orbit phase [rad] at which the ``continuous`` gait rejoins the
+        ``"nearest"``, ``"predictive"`` or a fixed orbit phase [rad] at which the ``continuous`` gait rejoins the
         orbit after a landing.
     start : str
         ``standing``: the run starts with the excitation (or, in the air, with a held drop);
@@ -175,8 +194,8 @@ class HopController:
             raise ValueError(f"gait must be one of {', '.join(GAITS)}, got {gait!r}")
         if not (rest_time >= 0.0 and math.isfinite(rest_time)):
             raise ValueError(f"rest_time must be a finite number >= 0 [s], got {rest_time!r}")
-        if rejoin != "nearest" and not (isinstance(rejoin, (int, float)) and math.isfinite(rejoin)):
-            raise ValueError(f"rejoin must be 'nearest' or a finite phase [rad], got {rejoin!r}")
+        if rejoin not in ("nearest", "predictive") and not (isinstance(rejoin, (int, float)) and math.isfinite(rejoin)):
+            raise ValueError(f"rejoin must be 'nearest', 'predictive' or a finite phase [rad], got {rejoin!r}")
         if start not in ("standing", "landed"):
             raise ValueError(f"start must be 'standing' or 'landed', got {start!r}")
         if not isinstance(excite.target, Orbit):
@@ -204,6 +223,7 @@ class HopController:
         self.excitations: list[tuple[float, float]] = []
         #: Orbit phase [rad] rejoined after each landing of the ``continuous`` gait.
         self.rejoin_phases: list[float] = []
+        self._first_landing: np.ndarray | None = None  # the target of rejoin "predictive"
         self._plan: FlightPlan | None = None
         self._plan_ended = False  # the planned landing time has passed: the plan's extension is tracked
         self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
@@ -378,7 +398,7 @@ class HopController:
         """The stance law after a landing at (t, post-impact ``state``)."""
         more = not counted or len(self.landings) < self.hops  # another hop of the gait follows
         if more and self.gait == "continuous":
-            phase = self._rejoin_phase(state)
+            phase = self._rejoin_phase(t, state)
             orbit: Orbit = self.excite.target  # type: ignore[assignment]
             t_ref0 = t - (phase - orbit.phase) / (2.0 * math.pi) * orbit.period
             self._act(self._excitation(t_ref0), t, state)
@@ -412,10 +432,47 @@ class HopController:
         return StanceRegulator(base.p, base.design, base.target, torque_limit=base.torque_limit,
                                singular_tol=base.singular_tol, t_ref0=t_ref0, entry_time=self.excitation_time)
 
-    def _rejoin_phase(self, state: np.ndarray) -> float:
+    def _rejoin_phase(self, t: float, state: np.ndarray) -> float:
+        if self.rejoin == "predictive":
+            return self._predicted_phase(t, state)
         if self.rejoin == "nearest":
             return nearest_orbit_phase(self.excite.target, pinned_state(state))  # type: ignore[arg-type]
         return float(self.rejoin)
+
+    def _predicted_phase(self, t: float, state: np.ndarray) -> float:
+        """``rejoin: predictive``: of the phases 2 pi k / `PREDICTIVE_PHASES`, the one whose next
+        landing, simulated from the post-impact ``state`` at t [s], is nearest (`landing_distance`)
+        the run's first landing; ``nearest``'s phase when none of them lands."""
+        if self._first_landing is None:
+            self._first_landing = np.array(state, dtype=float)
+        best: tuple[float, float] | None = None
+        for k in range(PREDICTIVE_PHASES):
+            phase = 2.0 * math.pi * k / PREDICTIVE_PHASES
+            landing = self._predicted_landing(t, state, phase)
+            if landing is not None:
+                d = landing_distance(landing, self._first_landing)
+                if best is None or d < best[0]:
+                    best = (d, phase)
+        if best is None:
+            return nearest_orbit_phase(self.excite.target, pinned_state(state))  # type: ignore[arg-type]
+        return best[1]
+
+    def _predicted_landing(self, t: float, state: np.ndarray, phase: float) -> np.ndarray | None:
+        """The post-impact state of the next landing after rejoining at ``phase`` at (t, ``state``),
+        by simulating that cycle with a copy of this controller; None if it does not land."""
+        from ..model.impact import impact_map
+        from ..sim.hybrid import SimulationOptions, simulate
+
+        cycle = HopController(
+            _copy(self.excite), _copy(self.recover), self.tracker, self.n_max, self.coefficients,
+            self.min_clearance, self.match_takeoff_acceleration, self.recovery_time,
+            excitation_time=self.excitation_time, hops=1, gait="continuous", rejoin=phase, start="landed",
+            stop_after_hops=True)
+        traj = simulate(self.p, cycle, state, SimulationOptions(t_final=t + PREDICTIVE_CYCLE_TIME, max_step=0.01),
+                        t0=t)
+        if traj.outcome != HOPS_COMPLETED:
+            return None
+        return impact_map(self.p, traj.state[-1]).state
 
     def _in_gait(self, failure: ControllerFailure) -> ControllerFailure:
         """The failure with the number of completed hops in its message (gaits only)."""
@@ -468,3 +525,9 @@ class HopController:
         if self._law is None:
             return None
         return self._law.compiled_law(mode)
+
+
+def _copy(law: StanceRegulator) -> StanceRegulator:
+    """A fresh regulator with ``law``'s design and target (a predicted cycle must not touch the run's)."""
+    return StanceRegulator(law.p, law.design, law.target, torque_limit=law.torque_limit, singular_tol=law.singular_tol,
+                           t_ref0=law.t_ref0, entry_time=law.entry_time)

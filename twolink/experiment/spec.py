@@ -354,7 +354,7 @@ class RegulatorControllerSpec(_Spec):
 
 
 def _rejoin(value: Any) -> Any:
-    if value == "nearest":
+    if value in ("nearest", "predictive"):
         return value
     return parse_angle(value)
 
@@ -364,13 +364,14 @@ class GaitSpec(_Spec):
 
     ``rest``: recover toward the equilibrium for ``rest_time`` [s], then excite again (the
     paper's way); ``continuous``: rejoin the exciting orbit at the landing, at the phase
-    ``rejoin`` (``nearest``, or a fixed orbit phase [rad]).
+    ``rejoin`` (``nearest``, ``predictive``: chosen at each landing by simulating the next cycle
+    from each of 36 phases, or a fixed orbit phase [rad]).
     """
 
     mode: Literal["rest", "continuous"] = "rest"
     hops: Annotated[Count, Field(le=1000)] = 8
     rest_time: Annotated[NonNegative, Field(le=1e3)] = 2.0
-    rejoin: Annotated[Union[Literal["nearest"], float], BeforeValidator(_rejoin)] = "nearest"
+    rejoin: Annotated[Union[Literal["nearest", "predictive"], float], BeforeValidator(_rejoin)] = "nearest"
 
 
 class HopControllerSpec(RegulatorControllerSpec):

@@ -309,6 +309,12 @@ class GaitKind(BaseKind):
     outcomes = SIMULATION_OUTCOMES
 
     def check(self, spec: ExperimentSpec) -> None:
+        g = spec.controller.gait if spec.controller.type == "hop" else None
+        if (g is not None and g.mode == "continuous" and g.rejoin == "predictive" and spec.return_map is not None
+                and spec.return_map.enabled):
+            raise BuildError("return_map", "not available with controller.gait.rejoin: predictive (its phase is "
+                             "chosen at each landing toward the run's first landing, which a cycle started at a "
+                             "section state does not know); set return_map.enabled: false or a fixed rejoin")
         build(spec)
 
     def metric_names(self, controller: str) -> frozenset[str]:
@@ -452,6 +458,8 @@ class GaitKind(BaseKind):
         c = spec_dict.get("controller") or {}
         gs = c.get("gait") or {}
         how = (f"rest {format_value(gs.get('rest_time'))} s at the equilibrium between hops" if gs.get("mode") == "rest"
+               else "rejoin the orbit at the landing, at the phase (of 36 tried) whose predicted next landing is "
+                    "nearest the first landing" if gs.get("rejoin") == "predictive"
                else f"rejoin the orbit at the landing (phase {format_value(gs.get('rejoin'))})")
         rows = [*controller_rows(summary, spec_dict), ("gait", f"{gs.get('mode')}, {gs.get('hops')} hops; {how}"),
                 *robot_rows(summary, spec_dict), *simulation_rows(spec_dict)]
