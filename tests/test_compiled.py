@@ -243,9 +243,14 @@ def test_compiled_reproduces_reference(name, spec, hop_runs):
         _assert_same_run(ref, fast, lambda t: gait_state_tolerance(spec.controller.gait.mode, landings, t))
     else:
         _assert_same_run(ref, fast)
+    # along a continuous gait deviations grow from hop to hop (GAIT_STATE_TOL): so does this tolerance
+    growth = GAIT_STATE_TOL[spec.controller.gait.mode][1] if spec.kind == "gait" else 1.0
+    before = 0
     for a, b in zip(ref.events, fast.events):
         if a.kind == "touchdown":
-            np.testing.assert_allclose(b.state, a.state, rtol=0, atol=TOUCHDOWN_STATE_TOL, err_msg=f"touchdown at {a.t}")
+            np.testing.assert_allclose(b.state, a.state, rtol=0, atol=TOUCHDOWN_STATE_TOL * growth**before,
+                                       err_msg=f"touchdown at {a.t}")
+            before += 1
 
 
 def test_reference_driver_is_solve_ivp():

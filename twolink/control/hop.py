@@ -459,7 +459,8 @@ class HopController:
 
     def _predicted_landing(self, t: float, state: np.ndarray, phase: float) -> np.ndarray | None:
         """The post-impact state of the next landing after rejoining at ``phase`` at (t, ``state``),
-        by simulating that cycle with a copy of this controller; None if it does not land."""
+        by simulating that cycle with a copy of this controller (compiled, at the spec's default
+        tolerances and max_step 0.01 s); None if it does not land."""
         from ..model.impact import impact_map
         from ..sim.hybrid import SimulationOptions, simulate
 
