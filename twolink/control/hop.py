@@ -167,8 +167,8 @@ class HopController:
         landing of a run that starts in the air). The default, 2 s, lets the paper's regulator
         (four poles at -5 1/s) settle: a drop from 5 m then hops like a standing start.
     rejoin : str or float
-        ``"nearest"``, ``"predictive"`` or a fixed orbit phase [rad] at which the ``continuous`` gait rejoins the
-        orbit after a landing.
+        ``"nearest"``, ``"predictive"`` (see the module docstring) or a fixed orbit phase [rad] at
+        which the ``continuous`` gait rejoins the orbit after a landing.
     start : str
         ``standing``: the run starts with the excitation (or, in the air, with a held drop);
         ``landed``: the run starts at the landing of a hop of the gait (the state is the pre- or
@@ -194,7 +194,8 @@ class HopController:
             raise ValueError(f"gait must be one of {', '.join(GAITS)}, got {gait!r}")
         if not (rest_time >= 0.0 and math.isfinite(rest_time)):
             raise ValueError(f"rest_time must be a finite number >= 0 [s], got {rest_time!r}")
-        if rejoin not in ("nearest", "predictive") and not (isinstance(rejoin, (int, float)) and math.isfinite(rejoin)):
+        fixed = isinstance(rejoin, (int, float)) and math.isfinite(rejoin)
+        if rejoin not in ("nearest", "predictive") and not fixed:
             raise ValueError(f"rejoin must be 'nearest', 'predictive' or a finite phase [rad], got {rejoin!r}")
         if start not in ("standing", "landed"):
             raise ValueError(f"start must be 'standing' or 'landed', got {start!r}")

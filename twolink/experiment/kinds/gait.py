@@ -30,6 +30,7 @@ import numpy as np
 
 from ...control.flight import drift_cancellations, dynamic_phase_bounds, geometric_phase, time_of_flight
 from ...control.gait import gait_metrics, hop_events, hop_table
+from ...control.hop import PREDICTIVE_PHASES
 from ...control.return_map import (
     SECTION_COORDINATES,
     SECTION_UNITS,
@@ -458,8 +459,8 @@ class GaitKind(BaseKind):
         c = spec_dict.get("controller") or {}
         gs = c.get("gait") or {}
         how = (f"rest {format_value(gs.get('rest_time'))} s at the equilibrium between hops" if gs.get("mode") == "rest"
-               else "rejoin the orbit at the landing, at the phase (of 36 tried) whose predicted next landing is "
-                    "nearest the first landing" if gs.get("rejoin") == "predictive"
+               else f"rejoin the orbit at the landing, at the phase (of {PREDICTIVE_PHASES} tried) whose predicted next "
+                    "landing is nearest the first landing" if gs.get("rejoin") == "predictive"
                else f"rejoin the orbit at the landing (phase {format_value(gs.get('rejoin'))})")
         rows = [*controller_rows(summary, spec_dict), ("gait", f"{gs.get('mode')}, {gs.get('hops')} hops; {how}"),
                 *robot_rows(summary, spec_dict), *simulation_rows(spec_dict)]
