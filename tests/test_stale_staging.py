@@ -51,7 +51,11 @@ def test_a_sigkilled_run_leaves_staging_that_the_next_run_removes(tmp_path: Path
                              "--out", str(out)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
-        while not leftovers(out) and proc.poll() is None and time.monotonic() < deadline:
+        # once the staging directory has its owner record (written just after the directory is
+        # made: a kill in between leaves one the next run cannot identify, a window of microseconds
+        # that a 5 ms poll on a loaded machine did hit)
+        while (not any((d / OWNER_FILE).is_file() for d in leftovers(out)) and proc.poll() is None
+               and time.monotonic() < deadline):
             time.sleep(0.005)
         assert leftovers(out), "the run never created its staging directory"
         os.kill(proc.pid, signal.SIGKILL)
