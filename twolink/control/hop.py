@@ -64,8 +64,8 @@ from ..model.state import Mode
 from ..sim.events import Guard
 from ..sim.controller import ControllerFailure
 from .flight import ComputedTorque, FlightPlan, TrackedPolynomial, plan_flight
-from .stance import Approach, StanceRegulator, pinned_state, wrap_angle
-from .zero_dynamics import Equilibrium, Orbit
+from .stance import StanceRegulator, pinned_state, wrap_angle
+from .zero_dynamics import Orbit
 
 #: ``rejoin: predictive``: the orbit phases tried at a landing (2 pi k / PREDICTIVE_PHASES), the
 #: bound [s] on one predicted cycle, and the rate [rad/s] that counts as 1 rad in `landing_distance`.
@@ -211,6 +211,9 @@ class HopController:
         self.excitation_time = float(excitation_time)
         # the first excitation from standing: ``excite`` itself, or its copy entering the orbit smoothly
         self._first = excite if self.excitation_time == 0.0 else self._excitation(excite.t_ref0)
+        # the law after a landing: ``recover`` itself, or its copy whose reference leaves the landing
+        # state (StanceRegulator entry_time, started where it takes over)
+        self._landed = recover if recovery_time == 0.0 else _copy(recover, entry_time=recovery_time)
         self.hops, self.gait, self.rest_time, self.rejoin = int(hops), gait, float(rest_time), rejoin
         self.start, self.stop_after_hops = start, stop_after_hops
         self.reset()
@@ -227,10 +230,10 @@ class HopController:
         self._first_landing: np.ndarray | None = None  # the target of rejoin "predictive"
         self._plan: FlightPlan | None = None
         self._plan_ended = False  # the planned landing time has passed: the plan's extension is tracked
-        self._recovery: StanceRegulator | None = None  # the soft-landing regulator, when in use
         self.excite.release()  # each law fixes its turns when it takes over (StanceRegulator.take_over)
         self._first.release()
         self.recover.release()
+        self._landed.release()
         # the stance regulator in use (for a run starting at a landing: set from its first state)
         self._law: StanceRegulator | None = self._first if self.start == "standing" else None
         self._next: tuple[float, StanceRegulator] | None = None  # the law taking over at a time
@@ -408,7 +411,7 @@ class HopController:
         elif more:
             self._rest_then_excite(t, state)
         else:
-            self._act(self._recovery_law(t, state), t, state)
+            self._act(self._landed, t, state)
 
     def _act(self, law: StanceRegulator, t: float, state: np.ndarray) -> None:
         """``law`` takes over at (t, state) as the stance law in force, none scheduled after it."""
@@ -416,17 +419,11 @@ class HopController:
         self._law, self._next = law, None
 
     def _rest_then_excite(self, t: float, state: np.ndarray) -> None:
-        self._act(self._recovery_law(t, state), t, state)
+        self._act(self._landed, t, state)
         t_go = t + self.rest_time
         self._next = (t_go, self._excitation(t_go))
         self.excitations.append((t_go, t_go))
         self._rest_ends.add(t_go)
-
-    def _recovery_law(self, t: float, state: np.ndarray) -> StanceRegulator:
-        if self.recovery_time > 0.0:
-            self._recovery = self._approach_from(t, state)
-            return self._recovery
-        return self.recover
 
     def _excitation(self, t_ref0: float) -> StanceRegulator:
         base = self.excite
@@ -485,17 +482,6 @@ class HopController:
             f"({len(self.landings)} completed): {failure.message}", failure.reason,
         )
 
-    def _approach_from(self, t: float, state: np.ndarray) -> StanceRegulator:
-        """The recovery regulator with an `Approach` reference from the landing state."""
-        base = self.recover
-        eq = base.target if isinstance(base.target, Equilibrium) else base.target.equilibrium
-        x = pinned_state(state).astype(float)
-        x[0:2] = np.array([eq.theta1, eq.theta2]) + wrap_angle(x[0:2] - [eq.theta1, eq.theta2])
-        return StanceRegulator(
-            base.p, base.design, Approach(eq, t, x, self.recovery_time),
-            torque_limit=base.torque_limit, singular_tol=base.singular_tol,
-        )
-
     def reference(self, t: float, mode: Mode) -> np.ndarray | None:
         if mode is Mode.FLIGHT and self._plan is not None:
             th2, dth2, _ = self.flight_reference.theta2_d(t)  # type: ignore[union-attr]
@@ -529,7 +515,7 @@ class HopController:
         return self._law.compiled_law(mode)
 
 
-def _copy(law: StanceRegulator) -> StanceRegulator:
-    """A fresh regulator with ``law``'s design and target (a predicted cycle must not touch the run's)."""
+def _copy(law: StanceRegulator, entry_time: float | None = None) -> StanceRegulator:
+    """A fresh regulator with ``law``'s design, target and limits (and its ``entry_time`` unless given)."""
     return StanceRegulator(law.p, law.design, law.target, torque_limit=law.torque_limit, singular_tol=law.singular_tol,
-                           t_ref0=law.t_ref0, entry_time=law.entry_time)
+                           t_ref0=law.t_ref0, entry_time=law.entry_time if entry_time is None else entry_time)

@@ -260,12 +260,9 @@ class StanceRegulator:
         """Reference (theta1, theta2, dtheta1, dtheta2) at time t."""
         if self.entry is not None:
             return self.entry.state(t)
-        if isinstance(self.target, Orbit):
-            return self.target.state(t - self.t_ref0)
         if isinstance(self.target, Approach):
             return self.target.state(t)
-        eq = self.target
-        return np.array([eq.theta1, eq.theta2, 0.0, 0.0])
+        return target_state(self.target, t, self.t_ref0)
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         x = pinned_state(state)
@@ -324,6 +321,14 @@ class StanceRegulator:
         return [Guard("controller_singular", g, -1.0, code=GUARD_LAW, explain=explain)]
 
 
+def target_state(target: Equilibrium | Orbit, t: float, t_ref0: float = 0.0) -> np.ndarray:
+    """(theta1, theta2, dtheta1, dtheta2) of an orbit of Eqs. 1-4 at t [s] on its clock t - t_ref0,
+    or of the equilibrium point."""
+    if isinstance(target, Orbit):
+        return target.state(t - t_ref0)
+    return np.array([target.theta1, target.theta2, 0.0, 0.0])
+
+
 def critically_damped(e0: np.ndarray, de0: np.ndarray, r: float, tau: float) -> tuple[np.ndarray, np.ndarray]:
     """Free response (e, de/dt) of e'' + (2 / tau) e' + e / tau^2 = 0 from (e0, de0) after r [s] >= 0.
 
@@ -361,11 +366,8 @@ class Approach:
         return self.target if isinstance(self.target, Equilibrium) else self.target.equilibrium
 
     def target_state(self, t: float) -> np.ndarray:
-        """The target's (theta1, theta2, dtheta1, dtheta2) at time t [s]."""
-        if isinstance(self.target, Orbit):
-            return self.target.state(t - self.t_ref0)
-        eq = self.target
-        return np.array([eq.theta1, eq.theta2, 0.0, 0.0])
+        """The target's (theta1, theta2, dtheta1, dtheta2) at time t [s] (`target_state`)."""
+        return target_state(self.target, t, self.t_ref0)
 
     @cached_property
     def offset0(self) -> np.ndarray:
