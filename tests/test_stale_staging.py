@@ -13,17 +13,11 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from helpers import QUICK_DROP_SPEC
 from twolink.cli import main
 from twolink.experiment.rundir import OWNER_FILE, clean_stale, leftovers, staging
 
 ROOT = Path(__file__).resolve().parents[1]
-DROP = """\
-name: drop
-initial: {y: 0.3, theta1: 0.81, theta2: 1.02}
-controller: {type: zero}
-simulation: {t_final: 0.5}
-outputs: {recording: false, report: false}
-"""
 
 
 def _dead_pid() -> int:
@@ -44,7 +38,7 @@ def _owned(directory: Path, pid: int, **extra) -> Path:
 def test_a_sigkilled_run_leaves_staging_that_the_next_run_removes(tmp_path: Path) -> None:
     """SIGKILL a real `twolink run` while it writes, then run again into the same directory."""
     spec = tmp_path / "drop.yaml"
-    spec.write_text(DROP)
+    spec.write_text(QUICK_DROP_SPEC)
     out = tmp_path / "runs" / "hop"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen([sys.executable, "-m", "twolink.cli", "run", str(ROOT / "experiments" / "hop.yaml"),
