@@ -53,7 +53,7 @@ def _is_yaml_text(source: str) -> bool:
     return "\n" in source or source.lstrip().startswith("{")
 
 
-def load_spec(source: SpecSource, overrides: Sequence[str] = ()) -> ExperimentSpec:
+def load_spec(source: SpecSource, overrides: str | Sequence[str] = ()) -> ExperimentSpec:
     """The validated experiment spec from a file, a mapping or YAML text.
 
     Checks everything ``twolink validate`` checks (the schema, and that the spec can be
@@ -64,9 +64,9 @@ def load_spec(source: SpecSource, overrides: Sequence[str] = ()) -> ExperimentSp
     source : str, PathLike or Mapping
         A spec file's path; YAML text (a str with a line break, or a one-line ``{...}``
         mapping); or a mapping of spec keys (not modified).
-    overrides : sequence of str
+    overrides : str or sequence of str
         ``dotted.key=value`` strings (YAML values), applied in order, validated like the
-        spec's own values.
+        spec's own values; a single str is one override.
 
     Returns
     -------
@@ -78,6 +78,9 @@ def load_spec(source: SpecSource, overrides: Sequence[str] = ()) -> ExperimentSp
     SpecError
         Every problem found; ``str(error)`` is the lines ``twolink validate`` prints
         (``file: key.path: message``; ``<spec>`` names a mapping or YAML text).
+    TypeError
+        ``overrides`` are not strings: ``("robot.m1", 3)`` is refused with a hint to write
+        ``"robot.m1=3"``.
 
     Examples
     --------
@@ -96,8 +99,7 @@ def load_spec(source: SpecSource, overrides: Sequence[str] = ()) -> ExperimentSp
     from .experiment import loader
     from .model.jit import interpreted
 
-    if isinstance(overrides, str):
-        overrides = [overrides]
+    overrides = loader.normalize_overrides(overrides)
     with interpreted():  # a check: the kernels' Python functions, no numba to load (twolink.model.jit)
         if isinstance(source, Mapping):
             file, spec = _MAPPING_FILE, loader.validate_mapping(source, _MAPPING_FILE, overrides)
@@ -132,7 +134,7 @@ def _spec_path(source: Any) -> str | None:
 
 def run(
     spec: ExperimentSpec | SpecSource,
-    overrides: Sequence[str] = (),
+    overrides: str | Sequence[str] = (),
     out: str | os.PathLike[str] | None = None,
     *,
     recording: rerun.RecordingStream | None = None,
@@ -143,8 +145,9 @@ def run(
     ----------
     spec : ExperimentSpec, str, PathLike or Mapping
         A loaded spec or anything `load_spec` accepts.
-    overrides : sequence of str
-        ``dotted.key=value`` overrides (recorded in the summary like ``twolink run``'s).
+    overrides : str or sequence of str
+        ``dotted.key=value`` overrides (recorded in the summary like ``twolink run``'s); a
+        single str is one override.
     out : path, optional
         Write the run directory here, exactly as ``twolink run SPEC --out OUT`` does
         (replaced atomically; only an empty directory or a previous run is replaced).
@@ -163,6 +166,8 @@ def run(
     ------
     SpecError
         The spec is invalid or cannot be built (nothing is written).
+    TypeError
+        ``overrides`` are not strings (as `load_spec`).
     twolink.experiment.rundir.OutputDirError
         ``out`` exists and is not a previous run.
 
@@ -175,6 +180,9 @@ def run(
     >>> round(result.metrics["t_end"], 6)
     0.3
     """
+    from .experiment.loader import normalize_overrides
+
+    overrides = normalize_overrides(overrides)
     if isinstance(spec, ExperimentSpec):
         if overrides:
             spec = load_spec(spec.resolved_dict(), overrides)
@@ -202,8 +210,10 @@ def run_loaded(
     from .experiment import runner
     from .experiment.registry import get_kind
 
+    from .experiment.loader import normalize_overrides
+
     on_segment = None if recording is None else _Stream(recording, spec)
-    how = dict(quiet=not echo, verbose=verbose, spec_path=spec_path, overrides=tuple(overrides))
+    how = dict(quiet=not echo, verbose=verbose, spec_path=spec_path, overrides=normalize_overrides(overrides))
     if on_segment is not None:
         how["on_segment"] = on_segment
     if out is None and not getattr(get_kind(spec.kind), "runs_without_directory", False):

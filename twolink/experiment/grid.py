@@ -19,13 +19,14 @@ reuses their cached results). Range bounds and steps accept expressions in ``pi`
 
 A point whose value makes an invalid spec is not an error of the map: it is a point with
 outcome ``invalid`` (reason: the key at fault). The map spec itself is checked like any
-spec: problems are `Problem`\\ s with file, key path (``grid.<key>.num``) and message.
+spec: problems are `Problem`\\ s with file, key path (``grid.<key>.num``) and message. Each
+key is given once (dotted or nested, not both), and explicit values are finite and distinct:
+rows, cache and figures key a point by its values.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -33,7 +34,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .loader import Problem, SpecError, apply_override, load_spec, validate_mapping
+from .loader import Problem, SpecError, _describe, apply_override, load_spec, validate_mapping, yaml_scalar
 from .spec import Expectation, ExperimentSpec, _field_walk, parse_angle
 
 __all__ = [
@@ -49,7 +50,9 @@ __all__ = [
     "load_map_spec",
     "map_of",
     "map_spec_from_base",
+    "point_name",
     "reproduce_command",
+    "varied_keys",
     "yaml_scalar",
 ]
 
@@ -211,27 +214,91 @@ def _pydantic_problems(exc: ValidationError, file: str, prefix: str) -> list[Pro
 _AXIS_FIELDS = frozenset(GridAxis.model_fields)
 
 
-def _flatten(raw: Mapping[str, Any]) -> dict[str, Any]:
-    """Grid entries by dotted key; nested mappings (what an override ``grid.robot.m3.num=5``
-    makes) are keys too, and an axis given both ways is merged field by field, the nested one
-    (the override, which comes later) winning."""
-    out: dict[str, Any] = {}
+def _spelling(path: Sequence[str]) -> str:
+    """How a grid key was written: ``robot.m1: ...``, or nested ``robot: {m1: ...}``."""
+    text = f"{path[-1]}: ..."
+    for part in reversed(path[:-1]):
+        text = f"{part}: {{{text}}}"
+    return text
 
-    def walk(prefix: str, node: Mapping[str, Any]) -> None:
+
+def _flatten(raw: Mapping[str, Any], file: str) -> tuple[dict[str, Any], list[Problem]]:
+    """Grid entries by dotted key (parts stripped of blanks), and the keys written twice.
+
+    A key may be written dotted (``robot.m1:``), nested (``robot: {m1: ...}``, what an
+    override ``grid.robot.m1=[...]`` makes when the file has no such key) or half and half;
+    one written two ways is a problem naming both spellings, not one of them dropped.
+    """
+    out: dict[str, Any] = {}
+    spelled: dict[str, list[str]] = {}
+    problems: list[Problem] = []
+
+    def walk(prefix: str, path: list[str], node: Mapping[str, Any]) -> None:
         for k, v in node.items():
             if not prefix and k in _RESERVED:
                 out[k] = v
                 continue
-            key = ".".join(p.strip() for p in f"{prefix}.{k}".split(".")) if prefix else str(k)
+            key = ".".join(p.strip() for p in (f"{prefix}.{k}" if prefix else str(k)).split("."))
             if isinstance(v, Mapping) and v and not set(v) & _AXIS_FIELDS:
-                walk(key, v)
-            elif key in out and isinstance(out[key], Mapping) and isinstance(v, Mapping):
-                out[key] = {**out[key], **v}
+                walk(key, [*path, str(k)], v)
+            elif key in out:
+                problems.append(Problem(file, f"grid.{key}", f"given twice, as {_spelling(spelled[key])!r} and as "
+                                                             f"{_spelling([*path, str(k)])!r}; write it once"))
             else:
-                out[key] = v
+                out[key], spelled[key] = v, [*path, str(k)]
 
-    walk("", raw)
-    return out
+    walk("", [], raw)
+    return out, problems
+
+
+def _non_finite(value: Any) -> float | None:
+    """The first NaN or infinity in ``value`` (a number, or lists and mappings of them), else None."""
+    if isinstance(value, float):
+        return None if math.isfinite(value) else value
+    children = value.values() if isinstance(value, Mapping) else value if isinstance(value, list) else ()
+    for child in children:
+        bad = _non_finite(child)
+        if bad is not None:
+            return bad
+    return None
+
+
+def _hashable(value: Any) -> Any:
+    """``value`` as a dict key: equal for values a map cannot tell apart (``1`` and ``1.0``, as the rows' keys)."""
+    if isinstance(value, list):
+        return tuple(_hashable(v) for v in value)
+    if isinstance(value, Mapping):
+        return frozenset((k, _hashable(v)) for k, v in value.items())
+    return value
+
+
+def _value_problems(axis: GridAxis, values: list[Any], written: Any, file: str, where: str) -> list[Problem]:
+    """NaN, infinities and repeated values of an axis: the rows, the cache and the figures key
+    points by their values, and NaN equals nothing (a map ran, then failed on ``KeyError: nan``)."""
+    if axis.values is None:
+        seen: set[Any] = set()
+        for v in values:
+            if v in seen:
+                return [Problem(file, where, f"gives the value {v:g} more than once, once rounded to {RANGE_DIGITS} "
+                                             "significant digits; use fewer values (num) or a larger step")]
+            seen.add(v)
+        return []
+    problems: list[Problem] = []
+    first: dict[Any, int] = {}
+    at = (lambda i: f"{where}[{i}]") if isinstance(written, list) else (lambda i: f"{where}.values[{i}]")
+    for i, v in enumerate(values):
+        bad = _non_finite(v)
+        if bad is not None:
+            what = f"must be a finite number (got {bad})" if bad is v else f"must hold only finite numbers (holds {bad})"
+            problems.append(Problem(file, at(i), what))
+            continue
+        try:
+            j = first.setdefault(_hashable(v), i)
+        except TypeError:  # unhashable: not a YAML value
+            continue
+        if j != i:
+            problems.append(Problem(file, at(i), f"repeats {at(j)} ({_describe(v)}); give each value once"))
+    return problems
 
 
 def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[str, list[Any]]], str, int, list[Problem]]:
@@ -248,7 +315,9 @@ def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[s
         max_points = MAX_POINTS
     axes: list[tuple[str, list[Any]]] = []
     counts: list[int] = []
-    for key, spec in _flatten(raw).items():
+    entries, twice = _flatten(raw, file)
+    problems += twice
+    for key, spec in entries.items():
         if key in _RESERVED:
             continue
         where = f"grid.{key}"
@@ -276,8 +345,13 @@ def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[s
         if n > max_points:
             problems.append(Problem(file, where, f"has {n} values, more than max_points = {max_points}"))
             continue
+        values = axis_values(axis)
+        bad = _value_problems(axis, values, spec, file, where)
+        if bad:
+            problems += bad
+            continue
         counts.append(n)
-        axes.append((".".join(parts), axis))
+        axes.append((key, values))
     if not problems and len(axes) < 2:
         problems.append(Problem(file, "grid", f"needs at least two keys to vary (got {len(axes)}); "
                                               "use kind: sweep for one"))
@@ -286,7 +360,7 @@ def _parse_grid(raw: Any, base: ExperimentSpec, file: str) -> tuple[list[tuple[s
         sizes = " x ".join(str(c) for c in counts)
         problems.append(Problem(file, "grid", f"{sizes} = {total} points, more than max_points = {max_points} "
                                               f"(the ceiling is {MAX_POINTS}); use a coarser grid or several maps"))
-    return [(k, axis_values(a)) for k, a in axes], point_kind, max_points, problems
+    return axes, point_kind, max_points, problems
 
 
 def map_of(spec: ExperimentSpec, file: str = "<spec>") -> MapSpec:
@@ -322,6 +396,12 @@ def map_spec_from_base(
     resolved = base.resolved_dict()
     resolved.update(kind="map", grid=grid_out, expect=[e.model_dump(mode="json", exclude_none=True) for e in expect])
     return MapSpec(base.name, base.description, file, base, axes, point_kind, max_points, list(expect), resolved)
+
+
+def varied_keys(spec: ExperimentSpec, file: str = "<spec>") -> dict[str, str]:
+    """The spec keys a map varies, each with the grid key that holds its values (``robot.m1`` ->
+    ``grid.robot.m1``): an override of one of them would be ignored at every point."""
+    return {k: f"grid.{k}" for k in map_of(spec, file).keys}
 
 
 def load_map_spec(path: str, overrides: Sequence[str] = ()) -> MapSpec:
@@ -372,23 +452,14 @@ def expand_grid(m: MapSpec) -> list[GridPoint]:
 # --------------------------------------------------------------------------- reproducing a point
 
 
-def yaml_scalar(value: Any) -> str:
-    """Text of ``value`` that `parse_override` reads back as the same value (flow YAML)."""
-    if isinstance(value, float):
-        text = repr(value)
-        if "e" in text and "." not in text.split("e")[0]:  # PyYAML reads 1e-05 as a string
-            mantissa, exp = text.split("e")
-            text = f"{mantissa}.0e{exp}"
-        if "e" in text and text.split("e")[1][0] not in "+-":
-            mantissa, exp = text.split("e")
-            text = f"{mantissa}e+{exp}"
-        return text
-    return json.dumps(value, separators=(",", ":"))
-
-
 def _quote(text: str) -> str:
     safe = all(c.isalnum() or c in "._-+=/:,[]" for c in text)
     return text if safe else "'" + text.replace("'", "'\\''") + "'"
+
+
+def point_name(map_name: str, index: int) -> str:
+    """The name of point ``index`` of a map run alone (`reproduce_command`): ``<map>-point<index>``."""
+    return f"{map_name}-point{index}"
 
 
 def reproduce_command(m: MapSpec, point: GridPoint, overrides: Sequence[str] = ()) -> str:
@@ -401,6 +472,6 @@ def reproduce_command(m: MapSpec, point: GridPoint, overrides: Sequence[str] = (
     """
     kept = [o for o in overrides if o.partition("=")[0].strip().split(".")[0] != "grid"]
     parts = ["twolink", "run", m.file, *kept, f"kind={m.point_kind}", "grid=null", "expect=[]",
-             f"name={m.name}-point{point.index}"]
+             f"name={point_name(m.name, point.index)}"]
     parts += [f"{k}={yaml_scalar(v)}" for k, v in point.values.items()]
     return " ".join(_quote(p) for p in parts)

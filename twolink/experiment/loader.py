@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import json
 import typing
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -33,11 +34,13 @@ __all__ = [
     "close_match",
     "dump_resolved_yaml",
     "load_spec",
+    "normalize_overrides",
     "parse_override",
     "read_spec_mapping",
     "read_spec_text",
     "sweep_points",
     "validate_mapping",
+    "yaml_scalar",
 ]
 
 OVERRIDE_FILE = "<override>"
@@ -131,11 +134,82 @@ def parse_override(text: str) -> tuple[str, Any]:
     return key, value
 
 
+def yaml_scalar(value: Any) -> str:
+    """Text of ``value`` that `parse_override` reads back as the same value (flow YAML)."""
+    if isinstance(value, float):
+        text = repr(value)
+        if "e" in text and "." not in text.split("e")[0]:  # PyYAML reads 1e-05 as a string
+            mantissa, exp = text.split("e")
+            text = f"{mantissa}.0e{exp}"
+        if "e" in text and text.split("e")[1][0] not in "+-":
+            mantissa, exp = text.split("e")
+            text = f"{mantissa}e+{exp}"
+        return text
+    return json.dumps(value, separators=(",", ":"))
+
+
+def _as_override(key: Any, value: Any) -> str:
+    """The override text a ``(key, value)`` pair means (for the hint of a refused pair)."""
+    try:
+        return f"{key}={yaml_scalar(value)}"
+    except (TypeError, ValueError):
+        return f"{key}=..."
+
+
+def normalize_overrides(overrides: str | Iterable[str] | None) -> tuple[str, ...]:
+    """The overrides as a tuple of ``dotted.key=value`` strings: the one reading of every API's ``overrides``.
+
+    A str is one override (not a sequence of one-character overrides); None is none.
+
+    Raises
+    ------
+    TypeError
+        ``overrides`` is not a str or an iterable of str: a ``(key, value)`` pair, a list of
+        pairs or a mapping is refused with the strings to write instead
+        (``('robot.m1', 3)`` -> ``'robot.m1=3'``).
+    """
+    what = "overrides are 'dotted.key=value' strings"
+    if overrides is None:
+        return ()
+    if isinstance(overrides, str):
+        return (overrides,)
+    if isinstance(overrides, Mapping):
+        hint = ", ".join(repr(_as_override(k, v)) for k, v in list(overrides.items())[:3])
+        raise TypeError(f"{what}, not a mapping: write [{hint}{', ...' if len(overrides) > 3 else ''}]")
+    if isinstance(overrides, (bytes, bytearray)) or not isinstance(overrides, Iterable):
+        raise TypeError(f"{what} (a str or a sequence of str), not {type(overrides).__name__}")
+    items = list(overrides)
+    if (len(items) == 2 and isinstance(items[0], str) and "=" not in items[0]
+            and not (isinstance(items[1], str) and "=" in items[1])):
+        raise TypeError(f"{what}, not a (key, value) pair: write [{_as_override(*items)!r}]")
+    for item in items:
+        if isinstance(item, str):
+            continue
+        if isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], str):
+            raise TypeError(f"{what}, not (key, value) pairs: write {tuple(item)!r} as {_as_override(*item)!r}")
+        raise TypeError(f"{what}, not {type(item).__name__}: {item!r:.60}")
+    return tuple(items)
+
+
+def _literal_key(node: Mapping[str, Any], parts: Sequence[str], start: int) -> tuple[str, int] | None:
+    """The key of ``node`` written with dots (a grid key, ``controller.orbit.phase``) that spells
+    ``parts[start:end]``, the longest such, and ``end``; None when there is none."""
+    dotted = {".".join(p.strip() for p in k.split(".")): k for k in node if isinstance(k, str) and "." in k}
+    for end in range(len(parts), start + 1, -1):
+        key = dotted.get(".".join(parts[start:end]))
+        if key is not None:
+            return key, end
+    return None
+
+
 def apply_override(mapping: Mapping[str, Any], key: str, value: Any) -> dict[str, Any]:
     """Return a deep copy of ``mapping`` with the dotted ``key`` set to ``value``.
 
     Missing (or null) intermediate mappings are created; a numeric part indexes into a
-    list (``controller.poles.0``). The input is not modified.
+    list (``controller.poles.0``). Parts a mapping holds as one key written with dots (the
+    grid's ``controller.orbit.phase:``) go to that key, so ``grid.controller.orbit.phase.num``
+    changes the axis as the file spells it rather than adding a second spelling of it.
+    The input is not modified.
 
     Raises
     ------
@@ -148,31 +222,32 @@ def apply_override(mapping: Mapping[str, Any], key: str, value: Any) -> dict[str
         raise OverrideError(f"malformed key path {key!r}")
     result = copy.deepcopy(dict(mapping))
     node: Any = result
-    for depth, part in enumerate(parts):
-        last = depth == len(parts) - 1
-        where = ".".join(parts[: depth + 1])
+    depth = 0
+    while True:
         if isinstance(node, dict):
-            if last:
+            part, end = _literal_key(node, parts, depth) or (parts[depth], depth + 1)
+            if end == len(parts):
                 node[part] = copy.deepcopy(value)
-            else:
-                if node.get(part) is None:
-                    node[part] = {}
-                node = node[part]
+                return result
+            if node.get(part) is None:
+                node[part] = {}
+            node, depth = node[part], end
         elif isinstance(node, list):
+            part = parts[depth]
             if not part.isdigit() or int(part) >= len(node):
+                where = ".".join(parts[: depth + 1])
                 raise OverrideError(
                     f"cannot set {key!r}: {where!r} is not an index of a list of {len(node)}"
                 )
-            if last:
+            if depth == len(parts) - 1:
                 node[int(part)] = copy.deepcopy(value)
-            else:
-                node = node[int(part)]
+                return result
+            node, depth = node[int(part)], depth + 1
         else:
             parent = ".".join(parts[:depth])
             raise OverrideError(
                 f"cannot set {key!r}: {parent!r} is {_describe(node)}, not a mapping"
             )
-    return result
 
 
 # --------------------------------------------------------------------------- reading
@@ -644,10 +719,39 @@ def _from_override(problem: Problem, overrides: Sequence[tuple[str, str]]) -> Pr
     return problem
 
 
+def _reaches(value: Any, parts: Sequence[str]) -> bool:
+    """Whether ``value`` (an override's value) has something at the key path ``parts``."""
+    for part in parts:
+        if isinstance(value, Mapping) and part in value:
+            value = value[part]
+        elif isinstance(value, list) and part.isdigit() and int(part) < len(value):
+            value = value[int(part)]
+        else:
+            return False
+    return True
+
+
+def _ignored_overrides(applied: Sequence[tuple[str, str]], varied: Mapping[str, str], file: str) -> list[Problem]:
+    """Overrides of keys the spec varies point by point (a sweep's parameter, a grid's keys):
+    each point sets the key again, so (that part of) the override would be ignored without a word."""
+    problems = []
+    for key, text in applied:
+        for target, holder in varied.items():
+            if key == target or key.startswith(target + "."):
+                lead = f"varied by {holder}: the override {text!r}"
+            elif target.startswith(key + ".") and _reaches(parse_override(text)[1], target[len(key) + 1:].split(".")):
+                lead = f"sets {target}, which {holder} varies: that part of the override {text!r}"
+            else:
+                continue
+            problems.append(Problem(file, key, f"{lead} would be ignored at every point; change {holder} instead"))
+            break
+    return problems
+
+
 def validate_mapping(
     data: Mapping[str, Any],
     file: str = "<spec>",
-    overrides: Sequence[str] = (),
+    overrides: str | Iterable[str] | None = (),
 ) -> ExperimentSpec:
     """Apply overrides to a raw spec mapping and validate it.
 
@@ -657,14 +761,19 @@ def validate_mapping(
         The spec as read from YAML (not modified).
     file : str
         Name used in problems.
-    overrides : sequence of str
-        ``dotted.key=value`` strings, applied in order before validation.
+    overrides : str or sequence of str
+        ``dotted.key=value`` strings, applied in order before validation (`normalize_overrides`).
+        An override of a key the spec varies point by point (a sweep's ``sweep.parameter``, a
+        map's grid keys: the kind's ``varied_keys``) is a problem: every point would set it again.
 
     Raises
     ------
     SpecError
         With every problem found.
+    TypeError
+        ``overrides`` are not strings (`normalize_overrides`).
     """
+    overrides = normalize_overrides(overrides)
     try:
         _check_shape(data, _data_children)
     except _ReadError as exc:
@@ -693,20 +802,26 @@ def validate_mapping(
         raise SpecError([_from_override(p, applied) for p in _problems(exc, file)]) from None
     except ArithmeticError as exc:  # the bounds on each value are meant to make this unreachable
         raise SpecError([Problem(file, "", f"values too extreme to compute with ({type(exc).__name__}: {exc})")]) from None
-    registry.get_kind(spec.kind).check_spec(spec, file)
+    kind = registry.get_kind(spec.kind)
+    kind.check_spec(spec, file)
+    varied_keys = getattr(kind, "varied_keys", None)
+    if applied and varied_keys is not None:
+        ignored = _ignored_overrides(applied, varied_keys(spec, file), file)
+        if ignored:
+            raise SpecError(ignored)
     return spec
 
 
-def load_spec(path: str | PathLike[str], overrides: Sequence[str] = ()) -> ExperimentSpec:
+def load_spec(path: str | PathLike[str], overrides: str | Iterable[str] | None = ()) -> ExperimentSpec:
     """Load, override and validate a YAML experiment spec.
 
     Parameters
     ----------
     path : str or PathLike
         The spec file.
-    overrides : sequence of str
-        ``dotted.key=value`` strings; values are parsed as YAML and validated exactly
-        like the file's own values.
+    overrides : str or sequence of str
+        ``dotted.key=value`` strings (a str is one); values are parsed as YAML and validated
+        exactly like the file's own values.
 
     Returns
     -------
@@ -716,9 +831,10 @@ def load_spec(path: str | PathLike[str], overrides: Sequence[str] = ()) -> Exper
     ------
     SpecError
         With every problem found (one `Problem` each).
+    TypeError
+        ``overrides`` are not strings (`normalize_overrides`).
     """
-    if isinstance(overrides, str):
-        overrides = [overrides]
+    overrides = normalize_overrides(overrides)  # before reading: a TypeError whatever the file
     return validate_mapping(read_spec_mapping(path), str(path), overrides)
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 from ...model.parameters import RobotParameters
 from ...outputs.report import ReportParts, controller_rows, robot_rows, simulation_rows
-from ..grid import map_of
+from ..grid import map_of, varied_keys
 from ..rundir import read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext
@@ -41,6 +41,9 @@ class MapKind(BaseKind):
 
     def check_spec(self, spec: ExperimentSpec, file: str) -> None:
         map_of(spec, file)
+
+    def varied_keys(self, spec: ExperimentSpec, file: str) -> dict[str, str]:
+        return varied_keys(spec, file)
 
     def metric_names(self, controller: str) -> frozenset[str]:
         return MAP_METRICS

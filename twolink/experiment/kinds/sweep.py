@@ -162,6 +162,9 @@ class SweepKind(BaseKind):
     def check_spec(self, spec: ExperimentSpec, file: str) -> None:
         sweep_points(spec, file)  # every value must make a valid point spec
 
+    def varied_keys(self, spec: ExperimentSpec, file: str) -> dict[str, str]:
+        return {spec.sweep.parameter: "sweep.values"}
+
     def metric_names(self, controller: str) -> frozenset[str]:
         return SWEEP_METRICS
 
