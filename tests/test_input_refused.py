@@ -1,4 +1,4 @@
-"""Bad input that used to get through validation (issue 19, items 9, 10 and 13), now refused up front.
+"""Bad input that used to get through validation (issue 19, items 9, 10, 11 and 13), now refused up front.
 
 Each case goes through the command line (``validate`` and ``run``: exit 2, one line naming
 the file and the key, no traceback, nothing written) or, for the overrides of the Python API,
@@ -19,6 +19,8 @@ import twolink
 from twolink.cli import main
 from twolink.experiment.grid import load_map_spec, reproduce_command, expand_grid
 from twolink.experiment.loader import SpecError, normalize_overrides, validate_mapping
+from twolink.experiment.rundir import NAME_MAX
+from twolink.experiment.spec import MAX_NAME_LENGTH
 from helpers import DROP_MAP_BASE, DROP_SPEC, QUICK_DROP_SPEC, SWEEP_SPEC
 
 
@@ -123,6 +125,56 @@ def test_non_finite_and_repeated_grid_values_are_refused(tmp_path, grid, expecte
     """Rows, cache and figures key points by their values: NaN made ``run`` fail with ``KeyError: nan``."""
     path = write_map(tmp_path, grid)
     refused(tmp_path, path, f"{path}: {expected}")
+
+
+# --------------------------------------------------------------------------- 11: names too long for a file name
+
+
+def test_a_name_too_long_for_the_run_directory_is_refused(tmp_path):
+    path = tmp_path / "long.yaml"
+    path.write_text(QUICK_DROP_SPEC.replace("name: drop", "name: " + "a" * 300))
+    refused(tmp_path, path, f"{path}: name: must be at most {MAX_NAME_LENGTH} characters (got 300)")
+
+
+def test_the_longest_name_runs_with_overrides(tmp_path, monkeypatch):
+    """The bound leaves room for ``+<hash>`` and the staging suffixes within NAME_MAX."""
+    path = tmp_path / "longest.yaml"
+    name = "b" * MAX_NAME_LENGTH
+    path.write_text(QUICK_DROP_SPEC.replace("name: drop", f"name: {name}"))
+    monkeypatch.chdir(tmp_path)
+    result = invoke("run", path, "simulation.t_final=0.05", "-q")
+    assert result.exit_code == 0, result.output
+    [out] = (tmp_path / "runs").iterdir()
+    assert out.name.startswith(name + "+") and json.loads((out / "summary.json").read_text())["name"] == name
+
+
+def test_a_map_name_leaves_room_for_its_points_names(tmp_path):
+    """A point is reproduced as ``name=<map>-point<index>``, which must itself be a valid name."""
+    name = "m" * (MAX_NAME_LENGTH - len("-point3") + 1)
+    path = write_map(tmp_path, "  robot.m1: [1.0, 2.0]\n  robot.m2: [1.0, 2.0]\n", file="long.yaml", name=name)
+    refused(tmp_path, path, f"{path}: name: is too long for a map of this size: the run of its last point is named "
+                            f"{'m' * 12}...mmmmm-point3 ({MAX_NAME_LENGTH + 1} characters, at most {MAX_NAME_LENGTH}); "
+                            "use a shorter name")
+    fits = write_map(tmp_path, "  robot.m1: [1.0, 2.0]\n  robot.m2: [1.0, 2.0]\n", file="fits.yaml", name=name[:-1])
+    assert invoke("validate", fits).exit_code == 0
+
+
+def test_out_paths_too_long_once_suffixed_are_refused(tmp_path):
+    """Bytes, not characters: 'é' is two. The staging sibling adds '.tmp-' and 8 characters."""
+    path = tmp_path / "drop.yaml"
+    path.write_text(QUICK_DROP_SPEC)
+    limit = NAME_MAX - len(".tmp-XXXXXXXX")
+    over = tmp_path / ("é" * (limit // 2 + 1))
+    one_line(invoke("run", path, "--out", over, "-q"),
+             f"twolink run: {over}: the name is {limit + 2 - limit % 2} bytes; at most {limit}, so that the staging "
+             f"directory (the name + .tmp-XXXXXXXX) fits in a file name ({NAME_MAX} bytes)")
+    deep = tmp_path / ("c" * (NAME_MAX + 1)) / "run"
+    one_line(invoke("run", path, "--out", deep, "-q"),
+             f"twolink run: {deep}: the component cccccccccccc... is {NAME_MAX + 1} bytes; a file name has at most "
+             f"{NAME_MAX}")
+    assert [p.name for p in tmp_path.iterdir()] == ["drop.yaml"]
+    fits = tmp_path / ("é" * (limit // 2))
+    assert invoke("run", path, "--out", fits, "-q").exit_code == 0 and (fits / "summary.json").is_file()
 
 
 # --------------------------------------------------------------------------- 13: overrides of the Python API

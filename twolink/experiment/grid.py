@@ -35,7 +35,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from .loader import Problem, SpecError, _describe, apply_override, load_spec, validate_mapping, yaml_scalar
-from .spec import Expectation, ExperimentSpec, _field_walk, parse_angle
+from .spec import MAX_NAME_LENGTH, Expectation, ExperimentSpec, _field_walk, parse_angle
 
 __all__ = [
     "MAX_POINTS",
@@ -389,6 +389,12 @@ def map_spec_from_base(
     base = base.model_copy(update={"expect": []})
     axes, point_kind, max_points, grid_problems = _parse_grid(raw_grid, base, file)
     problems = [*problems, *grid_problems]
+    if not problems:
+        last = point_name(base.name, math.prod(len(v) for _, v in axes) - 1)
+        if len(last) > MAX_NAME_LENGTH:
+            problems.append(Problem(file, "name", f"is too long for a map of this size: the run of its last point "
+                                                  f"is named {last[:12]}...{last[-12:]} ({len(last)} characters, at "
+                                                  f"most {MAX_NAME_LENGTH}); use a shorter name"))
     if problems:
         raise SpecError(problems)
     grid_out: dict[str, Any] = {k: {"values": v} for k, v in axes}

@@ -668,6 +668,8 @@ def _message(err: Mapping[str, Any], model: type[BaseModel] | None) -> str:
         return f"must be a string {got}"
     if kind == "string_too_short":
         return "must not be empty"
+    if kind == "string_too_long":
+        return f"must be at most {ctx.get('max_length')} characters (got {len(str(err.get('input')))})"
     if kind == "string_pattern_mismatch":
         if ctx.get("pattern") == r"^[A-Za-z0-9_-]+$":
             return f"must contain only letters, digits, '_' and '-' {got}"

@@ -55,6 +55,7 @@ __all__ = [
     "RUN_MARKERS",
     "PROVENANCE_PACKAGES",
     "DEFAULT_ROOT",
+    "NAME_MAX",
     "default_out_dir",
     "is_replaceable",
     "leftovers",
@@ -298,6 +299,26 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
                 signal.signal(sig, old)
 
 
+#: Longest file name [bytes] (Linux's NAME_MAX, that of ext4, XFS, btrfs, tmpfs ...).
+NAME_MAX = 255
+#: What `staging` adds to ``<out>``'s name for its siblings (``.tmp-`` + 8 characters of mkdtemp, ``.old-`` + 8 hex).
+_SIBLING_SUFFIX = len(_STAGING_INFIX) + 8
+
+
+def _check_name_lengths(out: Path, out_dir: str | os.PathLike[str]) -> None:
+    """Refuse an output path with a component longer than `NAME_MAX` bytes, or a last component
+    that would be once `staging` suffixes it (bytes, not characters: ``é`` is two)."""
+    *parents, last = out.parts[1:] or [""]
+    for part in parents:
+        if len(os.fsencode(part)) > NAME_MAX:
+            raise OutputDirError(f"{out_dir}: the component {part[:12]}... is {len(os.fsencode(part))} bytes; "
+                                 f"a file name has at most {NAME_MAX}")
+    size, limit = len(os.fsencode(last)), NAME_MAX - _SIBLING_SUFFIX
+    if size > limit:
+        raise OutputDirError(f"{out_dir}: the name is {size} bytes; at most {limit}, so that the staging directory "
+                             f"(the name + {_STAGING_INFIX}XXXXXXXX) fits in a file name ({NAME_MAX} bytes)")
+
+
 @contextmanager
 def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary sibling of ``out_dir`` that replaces it atomically when the block succeeds.
@@ -311,6 +332,7 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
         ``out_dir`` exists and is not a directory or not a previous run, or cannot be created.
     """
     out = Path(os.path.abspath(out_dir))
+    _check_name_lengths(out, out_dir)
     if out.is_symlink():  # a link to a run directory (reports/latest): replace what it points to
         out = Path(os.path.realpath(out))
         if not out.exists():

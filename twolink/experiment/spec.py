@@ -59,6 +59,7 @@ __all__ = [
     "CONTROLLER_TYPES",
     "DEFAULT_MAX_RHS_EVALS",
     "DEFAULT_MAX_SAMPLES",
+    "MAX_NAME_LENGTH",
     "MAX_RHS_EVALS_LIMIT",
     "MAX_SAMPLES_LIMIT",
     "MIN_ATOL",
@@ -691,6 +692,13 @@ def _field_walk(spec: BaseModel, parts: list[str]) -> str | None:
     return None
 
 
+#: Longest ``name`` [characters; the name is ASCII, so bytes too]. It names the run directory, which
+#: gets longer on disk: ``+<8 hex>`` for a run with overrides, ``-point-<N>`` / ``-point<N>`` for one
+#: point of a sweep or map, ``.tmp-XXXXXXXX`` / ``.old-XXXXXXXX`` while it is staged or replaced; 128
+#: leaves room for all of them within a file name's 255 bytes (NAME_MAX).
+MAX_NAME_LENGTH = 128
+
+
 def _registered_kind(value: Any) -> Any:
     """``kind:`` must name a kind of `registry.KINDS` (the same error as a ``Literal`` field)."""
     names = registry.kind_names()
@@ -704,7 +712,7 @@ def _registered_kind(value: Any) -> Any:
 class ExperimentSpec(_Spec):
     """A complete experiment: robot, initial state, controller, integration, outputs."""
 
-    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$")]
+    name: Annotated[str, Field(pattern=r"^[A-Za-z0-9_-]+$", max_length=MAX_NAME_LENGTH)]
     description: str = ""
     kind: Annotated[str, BeforeValidator(_registered_kind)] = "simulate"
     robot: RobotSpec = Field(default_factory=RobotSpec)
