@@ -1,4 +1,4 @@
-"""Bad input that used to get through validation (issue 19, items 9, 10, 11 and 13), now refused up front.
+"""Bad input that used to get through validation (issue 19, items 9-13), now refused up front.
 
 Each case goes through the command line (``validate`` and ``run``: exit 2, one line naming
 the file and the key, no traceback, nothing written) or, for the overrides of the Python API,
@@ -175,6 +175,29 @@ def test_out_paths_too_long_once_suffixed_are_refused(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["drop.yaml"]
     fits = tmp_path / ("é" * (limit // 2))
     assert invoke("run", path, "--out", fits, "-q").exit_code == 0 and (fits / "summary.json").is_file()
+
+
+# --------------------------------------------------------------------------- 12: a deleted current directory
+
+
+def test_a_deleted_current_directory_is_named(tmp_path, monkeypatch):
+    spec = tmp_path / "drop.yaml"
+    spec.write_text(QUICK_DROP_SPEC)
+    gone = tmp_path / "gone"
+    gone.mkdir()
+    monkeypatch.chdir(gone)
+    monkeypatch.setenv("PWD", str(gone))
+    gone.rmdir()
+    line = f"the current directory {gone} no longer exists (deleted); cd to an existing directory or give absolute paths"
+    one_line(invoke("validate", "drop.yaml"), f"twolink validate: {line}")
+    one_line(invoke("run", spec, "-q"), f"twolink run: {line}")  # the default output is runs/<name>, relative
+    one_line(invoke("show", "drop.yaml"), f"twolink show: {line}")
+    one_line(invoke("report", "runs/drop"), f"twolink report: {line}")
+    one_line(invoke("batch", spec, "-q"), f"twolink batch: {line}")
+    monkeypatch.delenv("PWD")
+    one_line(invoke("validate", "drop.yaml"), "twolink validate: the current directory no longer exists (deleted); "
+                                              "cd to an existing directory or give absolute paths")
+    assert invoke("run", spec, "--out", tmp_path / "out", "-q").exit_code == 0  # absolute paths need no cwd
 
 
 # --------------------------------------------------------------------------- 13: overrides of the Python API

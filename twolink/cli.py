@@ -46,6 +46,24 @@ def _report(error: SpecError) -> None:
         click.echo(str(problem), err=True)
 
 
+def _require_cwd(ctx: click.Context, command: str, paths: list[Any]) -> None:
+    """Exit 2 with one line when the current directory was deleted and a relative path needs it.
+
+    ``os.getcwd()`` fails then, and every relative path with it (a raw FileNotFoundError naming
+    no path); the directory is named from ``$PWD``, which the shell keeps.
+    """
+    if all(os.path.isabs(p) for p in paths if p is not None):
+        return
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        pwd = os.environ.get("PWD")
+        where = f"the current directory {pwd}" if pwd else "the current directory"
+        click.echo(f"twolink {command}: {where} no longer exists (deleted); cd to an existing directory "
+                   "or give absolute paths", err=True)
+        ctx.exit(EXIT_INVALID)
+
+
 def _load_or_exit(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> ExperimentSpec:
     from .experiment.loader import SpecError
 
@@ -107,6 +125,7 @@ def validate(ctx: click.Context, specs: tuple[str, ...]) -> None:
 
     quiet = ctx.obj.get("quiet", False)
     verbose = ctx.obj.get("verbose", False)
+    _require_cwd(ctx, "validate", list(specs))
     files = [str(p) for p in expand_specs(specs)]
     if not files:
         click.echo(f"twolink validate: no *.yaml specs in {' '.join(specs)}", err=True)
@@ -140,6 +159,7 @@ def show(ctx: click.Context, spec: str, overrides: tuple[str, ...]) -> None:
     """
     from .experiment.loader import dump_resolved_yaml
 
+    _require_cwd(ctx, "show", [spec])
     loaded = _load_or_exit(ctx, spec, overrides)
     click.echo(dump_resolved_yaml(loaded), nl=False)
 
@@ -226,8 +246,9 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     from .experiment.loader import SpecError
     from .api import run_loaded
     from .experiment.map_run import MapError, execution
-    from .experiment.rundir import OutputDirError, default_out_dir
+    from .experiment.rundir import DEFAULT_ROOT, OutputDirError, default_out_dir
 
+    _require_cwd(ctx, "run", [spec, DEFAULT_ROOT if out_dir is None else out_dir, cache_dir])
     map_options = [name for name, given in (("--jobs", jobs is not None), ("--scheduler", scheduler is not None),
                                             ("--no-cache", no_cache), ("--cache-dir", cache_dir is not None)) if given]
     if jobs is not None and scheduler is not None:
@@ -301,6 +322,7 @@ def report(ctx: click.Context, run_dir: Path, sub_quiet: bool, sub_verbose: bool
     (robot, spec_hash, outcome, expectations ...) is refused: exit 2.
     """
     quiet, verbose = _flags(ctx, sub_quiet, sub_verbose)
+    _require_cwd(ctx, "report", [run_dir])
     if not run_dir.is_dir():
         click.echo(f"{run_dir}: no such run directory", err=True)
         ctx.exit(EXIT_INVALID)
@@ -347,6 +369,7 @@ def batch(ctx: click.Context, specs: tuple[str, ...], jobs: int, out_root: Path,
     from .experiment.batch import compare_with, detail_lines, exit_code, format_table, run_batch
     from .experiment.loader import expand_specs
 
+    _require_cwd(ctx, "batch", [*specs, out_root, compare_root])
     stream = None if quiet else _progress_stream()
     bar = (click.progressbar(length=len(expand_specs(specs)), label="twolink batch", show_eta=True, show_pos=True,
                              file=stream, item_show_func=lambda spec: spec or "")
