@@ -193,6 +193,11 @@ def test_api_and_cli_write_identical_run_directories(tmp_path: Path, drop_file: 
             assert sa["spec_path"] == str(drop_file) and sa["overrides"] == list(OVERRIDES)
         elif name == "recording.rrd":  # each recording has its own random id and start time: compare the data
             assert rrd_content(a) == rrd_content(b)
+        elif name == ".twolink-run.json":  # each run its own run id: the same files, the same bytes
+            ra, rb = (json.loads(p.read_text())["files"] for p in (a, b))
+            assert sorted(ra) == sorted(rb) == sorted(f for f in files if f != name)
+            assert {f: h for f, h in ra.items() if f not in ("summary.json", "recording.rrd")} == {
+                f: h for f, h in rb.items() if f not in ("summary.json", "recording.rrd")}
         else:
             assert a.read_bytes() == b.read_bytes(), name
 

@@ -28,8 +28,8 @@ def invoke(*args) -> object:
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_during_a_run_removes_the_staging_dir_and_keeps_the_old_result(tmp_path: Path, sig) -> None:
     out = tmp_path / "run"
-    out.mkdir()
-    (out / "summary.json").write_text("{}")  # a previous run
+    with _staging(out) as tmp:  # a previous run (with its run record: twolink's to replace)
+        (tmp / "summary.json").write_text("{}")
     with pytest.raises(KeyboardInterrupt):
         with _staging(out) as tmp:
             (tmp / "report.md").write_text("half")

@@ -51,7 +51,7 @@ expect:
 FORCES, SWEEP = FORCES_SPEC, SWEEP_SPEC
 
 FAST = {"outputs": {"recording": False, "report": False}}
-ALL_FILES = {"spec.yaml", "summary.json", "recording.rrd", "trajectory.parquet", "events.json", "report.md",
+ALL_FILES = {".twolink-run.json", "spec.yaml", "summary.json", "recording.rrd", "trajectory.parquet", "events.json", "report.md",
              "configuration.png", "frames.png", "forces_time.png"}
 
 
@@ -96,7 +96,7 @@ def test_run_directory_holds_every_file(drop_run: RunResult) -> None:
 
 def test_outputs_switches(tmp_path: Path) -> None:
     result = run(tmp_path, DROP, outputs={"recording": False, "dataset": False, "report": False})
-    assert {p.name for p in result.out_dir.iterdir()} == {"spec.yaml", "summary.json"}
+    assert {p.name for p in result.out_dir.iterdir()} == {".twolink-run.json", "spec.yaml", "summary.json"}
 
 
 def test_parquet_columns_as_documented(drop_run: RunResult, slide_run: RunResult) -> None:
@@ -183,11 +183,26 @@ def test_interrupted_run_keeps_previous_output(tmp_path: Path, monkeypatch: pyte
 
 
 def test_successful_rerun_replaces_previous(tmp_path: Path) -> None:
-    run(tmp_path, DROP, **FAST)
-    (tmp_path / "out" / "stale.txt").write_text("old")
+    run(tmp_path, DROP, outputs={"recording": False})
+    assert (tmp_path / "out" / "report.md").is_file()  # the first run's, which the second does not write
     result = run(tmp_path, DROP, overrides=("robot.m1=3",), **FAST)
-    assert not (result.out_dir / "stale.txt").exists()
+    assert not (result.out_dir / "report.md").exists() and not list(result.out_dir.glob("*.png"))
     assert read_json(result.out_dir / "summary.json")["robot"]["m1"] == 3.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "spec.yaml"]
+
+
+def test_a_previous_run_someone_added_a_file_to_is_not_replaced(tmp_path: Path) -> None:
+    """Only what twolink wrote is removed: a file added to a run directory, or one edited, keeps it there."""
+    run(tmp_path, DROP, **FAST)
+    before = {p.name: p.read_bytes() for p in (tmp_path / "out").iterdir()}
+    (tmp_path / "out" / "notes.txt").write_text("mine")
+    with pytest.raises(OutputDirError, match=r"out: exists and holds notes\.txt, a file twolink did not write"):
+        run(tmp_path, DROP, overrides=("robot.m1=3",), **FAST)
+    (tmp_path / "out" / "notes.txt").unlink()
+    (tmp_path / "out" / "events.json").write_text("[]")
+    with pytest.raises(OutputDirError, match=r"out: exists and holds events\.json, changed since twolink wrote it"):
+        run(tmp_path, DROP, overrides=("robot.m1=3",), **FAST)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "out").iterdir()} == {**before, "events.json": b"[]"}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "spec.yaml"]
 
 
@@ -237,7 +252,7 @@ def test_build_error_writes_nothing(tmp_path: Path) -> None:
 def test_orbit_forces(tmp_path: Path) -> None:
     result = run(tmp_path, FORCES)
     files = {p.name for p in result.out_dir.iterdir()}
-    assert files == {"spec.yaml", "summary.json", "forces.parquet", "forces.png", "report.md"}
+    assert files == {".twolink-run.json", "spec.yaml", "summary.json", "forces.parquet", "forces.png", "report.md"}
     table = pq.read_table(result.out_dir / "forces.parquet")
     assert table.column_names == ["amplitude", "t", "Fx", "Fy"]
     assert sorted(set(table.column("amplitude").to_pylist())) == [0.15, 0.35]

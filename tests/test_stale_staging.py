@@ -15,6 +15,7 @@ from click.testing import CliRunner
 
 from helpers import QUICK_DROP_SPEC
 from twolink.cli import main
+from twolink.experiment import rundir
 from twolink.experiment.rundir import OWNER_FILE, clean_stale, leftovers, staging
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -99,7 +100,7 @@ def test_staging_removes_its_owner_record_from_the_result(tmp_path: Path) -> Non
         with staging(out) as tmp:
             assert (tmp / OWNER_FILE).is_file()
             (tmp / "summary.json").write_text("{}")
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [rundir.RUN_RECORD, "summary.json"]  # the run record stays
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
 
 

@@ -23,8 +23,8 @@ def test_a_sweep_without_outputs_writes_no_figures(tmp_path: Path) -> None:
     result = CliRunner().invoke(main, ["run", str(tmp_path / "sweep.yaml"), "--out", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     points = [f for f in _files(tmp_path / "out") if f.startswith("points")]
-    assert sorted(points) == ["points/0-2/spec.yaml", "points/0-2/summary.json",
-                              "points/1-4/spec.yaml", "points/1-4/summary.json"]
+    assert sorted(points) == ["points/0-2/.twolink-run.json", "points/0-2/spec.yaml", "points/0-2/summary.json",
+                              "points/1-4/.twolink-run.json", "points/1-4/spec.yaml", "points/1-4/summary.json"]
     assert json.loads((tmp_path / "out" / "points" / "1-4" / "summary.json").read_text())["metrics"]["t_end"] > 0
     assert {"sweep.png", "report.md", "sweep.json"} <= _files(tmp_path / "out")  # the sweep's own figure and table
     # twolink report re-renders the sweep, and skips points that have no report

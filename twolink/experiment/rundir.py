@@ -1,11 +1,31 @@
-"""The run directory on disk: atomic staging and replacement, signals, leftovers, provenance.
+"""The run directory on disk: atomic staging and replacement, run records, signals, leftovers, provenance.
 
 Every run (and every point of a sweep) is written into a temporary sibling ``<out>.tmp-XXXX``
 (`staging`). Only when everything has been written is ``<out>`` replaced: the old one is
 renamed to ``<out>.old-XXXXXXXX``, the new one renamed in, the old one deleted. On any
 error, KeyboardInterrupt or SIGINT/SIGTERM/SIGHUP (see `signals_as_interrupt`) the staging
-directory is removed and a previous ``<out>`` is left as it was. An existing ``<out>`` is
-replaced only when it is empty or a previous run (it holds ``summary.json`` or ``spec.yaml``).
+directory is removed and a previous ``<out>`` is left as it was.
+
+What may be replaced: twolink removes only what it provably wrote. Every run directory it
+makes (a run, each child run of a sweep, each run of a batch) holds a run record,
+``.twolink-run.json`` (`RUN_RECORD`: program, record format, twolink version, a random run
+id, and the SHA-256 of every file twolink wrote into the directory, its child runs' included),
+written last (`write_run_record`). An existing ``<out>`` is replaced only when it is empty, or
+when every entry in it is a file its record lists with the content recorded (a file may be
+missing: deleting loses nothing), checked before and again just before the swap
+(`replace_refusal`). A directory without a record, made by twolink before records existed
+(such as the committed ``reports/*``), is replaced only when it holds twolink's
+``summary.json`` (with its ``spec_hash`` and ``provenance``), ``spec.yaml`` and nothing but
+files that twolink wrote then (`LEGACY_RUN_FILES`, and ``points/<point>/`` holding only such
+files). Anything else (a project that has a ``spec.yaml``, a run directory a file was added
+to or edited in, a symbolic link inside it, the current directory or one containing it, a
+directory that cannot be written) is refused with `OutputDirError`, whose message names the
+directory and the entry that decided it. The record guards against accidents, not against
+someone who can write the directory (who could delete its files anyway).
+
+`replace_files` writes files into an existing run directory (``twolink report``'s report and
+figures) the same way: into a staging directory inside it, then renamed onto their names, so
+that a file replaced by a symbolic link is replaced, never written through.
 
 A process killed with SIGKILL (or by the out-of-memory killer) cannot clean up, so each
 staging directory, and each replaced directory while it is being deleted, holds an owner
@@ -37,7 +57,7 @@ import sys
 import tempfile
 import threading
 import uuid
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from datetime import datetime, timezone
 from importlib import metadata
@@ -57,6 +77,12 @@ __all__ = [
     "DEFAULT_ROOT",
     "default_out_dir",
     "is_replaceable",
+    "replace_refusal",
+    "RUN_RECORD",
+    "LEGACY_RUN_FILES",
+    "write_run_record",
+    "update_run_record",
+    "replace_files",
     "leftovers",
     "clean_stale",
     "OWNER_FILE",
@@ -71,10 +97,26 @@ __all__ = [
 PROVENANCE_PACKAGES = ("numpy", "scipy", "pydantic", "rerun-sdk", "matplotlib", "pyarrow")
 #: The files every run directory has (the report only with ``outputs.report``); a kind adds its own.
 SPEC_FILE, SUMMARY_FILE, REPORT_FILE = "spec.yaml", "summary.json", "report.md"
-#: Files that mark a directory as a previous run (only such directories, or empty ones, are replaced).
+#: Files every complete run directory holds (a directory is replaced only as `replace_refusal` allows).
 RUN_MARKERS = (SUMMARY_FILE, SPEC_FILE)
+#: The run record twolink writes last into every run directory it makes: what proves it twolink's.
+RUN_RECORD = ".twolink-run.json"
+_RECORD_FORMAT = 1
+#: The files twolink wrote into a run directory before it wrote run records (0.1.0 and earlier):
+#: a directory without a record is replaced only when it holds nothing else (see `replace_refusal`).
+#: A history, not a list to extend: a new output is covered by the record.
+LEGACY_RUN_FILES = frozenset({
+    SPEC_FILE, SUMMARY_FILE, REPORT_FILE, "events.json", "trajectory.parquet", "recording.rrd",
+    "forces.parquet", "sweep.json", "sweep.csv", "gait.json", "map.parquet", "error.txt",
+    "configuration.png", "frames.png", "forces_time.png", "forces.png", "sweep.png", "gait_motion.png",
+    "per_hop.png", "search.png", "return_map.png", "outcome_map.png", "metric_maps.png",
+})
+#: Where a legacy run directory holds its child runs (a sweep's ``points/<i>-<value>/``).
+_LEGACY_CHILDREN = "points"
 #: Infixes of the temporary siblings `staging` creates next to ``<out>``.
 _STAGING_INFIX, _OLD_INFIX = ".tmp-", ".old-"
+#: Prefix of the staging directory `replace_files` makes inside a run directory.
+_FILES_PREFIX = ".twolink-files.tmp-"
 #: Where ``twolink run`` and ``twolink batch`` write by default (gitignored; ``reports/`` holds
 #: the committed reference runs, written only on purpose with ``--out-root reports``).
 DEFAULT_ROOT = Path("runs")
@@ -89,7 +131,7 @@ class RunDirError(ValueError):
 
 
 class OutputDirError(Exception):
-    """The output directory cannot be used (exists and is not a previous run, is a file, ...)."""
+    """The output directory cannot be used (holds what twolink did not write, is a file, ...)."""
 
 
 def default_out_dir(name: str, overrides: Sequence[str] = (), root: str | os.PathLike[str] = DEFAULT_ROOT) -> Path:
@@ -106,12 +148,187 @@ def default_out_dir(name: str, overrides: Sequence[str] = (), root: str | os.Pat
 
 
 def is_replaceable(path: Path) -> bool:
-    """An existing directory we may replace: empty, or a previous twolink run."""
-    try:
-        entries = list(path.iterdir())
-    except OSError:
+    """An existing directory we may replace: empty, or a run directory twolink wrote (`replace_refusal`)."""
+    return replace_refusal(path) is None
+
+
+def _sha256(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a regular file, read without following a symbolic link."""
+    digest = hashlib.sha256()
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0))
+    with open(fd, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _tree(directory: Path, prefix: str = "",
+          prune: Callable[[str, os.DirEntry[str]], bool] | None = None) -> Iterator[tuple[str, os.DirEntry[str]]]:
+    """Every entry below ``directory`` as (path relative to it, with ``/``; entry), sorted, top
+    down, without following symbolic links; entries ``prune`` is true of are left out with
+    what is below them."""
+    with os.scandir(directory) as it:
+        entries = sorted(it, key=lambda e: e.name)
+    for entry in entries:
+        rel = prefix + entry.name
+        if prune is not None and prune(rel, entry):
+            continue
+        yield rel, entry
+        if entry.is_dir(follow_symlinks=False):
+            yield from _tree(Path(entry.path), rel + "/", prune)
+
+
+def _bookkeeping(rel: str, entry: os.DirEntry[str]) -> bool:
+    """Entries at the top of a run directory that are twolink's bookkeeping, not its outputs:
+    the run record, an owner record (a run swapping the directory out), the staging directory
+    of a `replace_files` whose process is gone."""
+    if "/" in rel:
         return False
-    return not entries or any((path / m).is_file() for m in RUN_MARKERS)
+    if rel in (RUN_RECORD, OWNER_FILE):
+        return entry.is_file(follow_symlinks=False)
+    return (rel.startswith(_FILES_PREFIX) and entry.is_dir(follow_symlinks=False)
+            and _owner_state(Path(entry.path))[0] == "dead")
+
+
+def _write_file(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a new file beside it renamed onto it (a link there is replaced)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}{_STAGING_INFIX}", dir=path.parent)
+    try:
+        with open(fd, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.chmod(tmp, 0o666 & ~_umask())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
+def _record_text(record: Mapping[str, Any]) -> str:
+    return json.dumps(record, indent=1, sort_keys=True) + "\n"
+
+
+def write_run_record(directory: str | os.PathLike[str]) -> None:
+    """Write ``directory``'s run record (`RUN_RECORD`): program, format, version, a new run id and
+    the SHA-256 of every regular file below it (child runs' records included), its own
+    bookkeeping aside. Called last, when everything else has been written."""
+    directory = Path(directory)
+    files = {rel: _sha256(entry.path) for rel, entry in _tree(directory, prune=_bookkeeping)
+             if entry.is_file(follow_symlinks=False)}
+    record = {"program": "twolink", "format": _RECORD_FORMAT, "version": __version__,
+              "run_id": uuid.uuid4().hex, "files": files}
+    _write_file(directory / RUN_RECORD, _record_text(record))
+
+
+def _read_record(directory: Path) -> dict[str, Any] | None:
+    """The run record of ``directory`` when it is a regular file and twolink's record, else None."""
+    path = directory / RUN_RECORD
+    try:
+        if path.is_symlink():
+            return None
+        rec = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = rec.get("files") if isinstance(rec, dict) else None
+    if (not isinstance(files, dict) or rec.get("program") != "twolink" or rec.get("format") != _RECORD_FORMAT
+            or not isinstance(rec.get("version"), str) or not isinstance(rec.get("run_id"), str)
+            or not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items())):
+        return None
+    return rec
+
+
+def update_run_record(directory: str | os.PathLike[str], written: Iterable[str] = (),
+                      staged: str | os.PathLike[str] | None = None) -> bool:
+    """Record the new content of the files twolink rewrote in ``directory`` (``twolink report``).
+
+    ``written``: files already rewritten there (paths relative to it); ``staged``: a
+    `replace_files` staging directory whose files are about to be renamed into ``directory``,
+    recorded with their content there; the record is then written into ``staged`` (renamed in
+    with them, after them) instead of ``directory``. Every other entry stays as recorded, so a
+    file someone else added is still not twolink's. Returns False (and writes nothing) when
+    the directory has no valid run record (a run made before records existed).
+    """
+    directory = Path(directory)
+    rec = _read_record(directory)
+    if rec is None:
+        return False
+    for rel in written:
+        rec["files"][rel] = _sha256(directory / rel)
+    if staged is not None:
+        for rel, entry in _tree(Path(staged), prune=_bookkeeping):
+            if entry.is_file(follow_symlinks=False):
+                rec["files"][rel] = _sha256(entry.path)
+    _write_file(Path(staged or directory) / RUN_RECORD, _record_text(rec))
+    return True
+
+
+def _legacy_refusal(path: Path, entries: Sequence[os.DirEntry[str]]) -> str | None:
+    """`replace_refusal` for a directory without a run record (see the module docstring)."""
+    summary = path / SUMMARY_FILE
+    if not summary.is_file() or summary.is_symlink():
+        return f"is not a twolink run directory (no {SUMMARY_FILE})"
+    try:
+        saved = json.loads(summary.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        saved = None
+    if not (isinstance(saved, dict) and isinstance(saved.get("spec_hash"), str)
+            and isinstance(saved.get("provenance"), dict) and "twolink" in saved["provenance"]):
+        return f"is not a twolink run directory (its {SUMMARY_FILE} was not written by twolink)"
+    if not (path / SPEC_FILE).is_file():
+        return f"is not a twolink run directory (no {SPEC_FILE})"
+    for entry in entries:
+        if _bookkeeping(entry.name, entry):
+            continue
+        if entry.is_file(follow_symlinks=False) and entry.name in LEGACY_RUN_FILES:
+            continue
+        if entry.name == _LEGACY_CHILDREN and entry.is_dir(follow_symlinks=False):
+            for rel, child in _tree(Path(entry.path), entry.name + "/"):
+                depth = rel.count("/")
+                if not (depth == 1 and child.is_dir(follow_symlinks=False)
+                        or depth == 2 and child.is_file(follow_symlinks=False) and child.name in LEGACY_RUN_FILES):
+                    return _foreign(rel, child, f"no {RUN_RECORD}")
+            continue
+        return _foreign(entry.name, entry, f"no {RUN_RECORD}")
+    return None
+
+
+def _foreign(rel: str, entry: os.DirEntry[str], why: str) -> str:
+    what = "a symbolic link" if entry.is_symlink() else "a directory" if entry.is_dir() else "a file"
+    return f"holds {rel}, {what} twolink did not write ({why})"
+
+
+def replace_refusal(path: str | os.PathLike[str]) -> str | None:
+    """Why the existing directory ``path`` must not be replaced, or None when it may be.
+
+    It may when it is empty or holds only what twolink wrote there: every entry is a file
+    its run record lists with the recorded SHA-256, or a directory on the way to one
+    (without a record: see `LEGACY_RUN_FILES`). The reason reads after "<path>: exists and".
+    """
+    path = Path(path)
+    try:
+        with os.scandir(path) as it:
+            entries = sorted(it, key=lambda e: e.name)
+    except OSError as err:
+        return f"cannot be read ({err.strerror or err})"
+    if not entries:
+        return None
+    if not os.path.lexists(path / RUN_RECORD):
+        return _legacy_refusal(path, entries)
+    rec = _read_record(path)
+    if rec is None:
+        return f"is not a twolink run directory (its {RUN_RECORD} is not a twolink run record)"
+    files: dict[str, str] = rec["files"]
+    dirs = {rel.rsplit("/", i)[0] for rel in files for i in range(1, rel.count("/") + 1)}
+    try:
+        for rel, entry in _tree(path, prune=_bookkeeping):
+            if entry.is_symlink() or not (entry.is_file(follow_symlinks=False) and rel in files
+                                          or entry.is_dir(follow_symlinks=False) and rel in dirs):
+                return _foreign(rel, entry, f"{RUN_RECORD} does not list it")
+            if entry.is_file(follow_symlinks=False) and _sha256(entry.path) != files[rel]:
+                return f"holds {rel}, changed since twolink wrote it ({RUN_RECORD} has another SHA-256)"
+    except OSError as err:
+        return f"cannot be read ({err.filename or path}: {err.strerror or err})"
+    return None
 
 
 def leftovers(out_dir: str | os.PathLike[str]) -> list[Path]:
@@ -220,7 +437,9 @@ def clean_stale(out_dir: str | os.PathLike[str]) -> list[str]:
             problems.append(f"{path}: left on disk, not removed because it cannot be shown to be a dead "
                             f"twolink run's ({why}); remove it by hand if no run is writing it")
             continue
-        if path.name.startswith(out.name + _OLD_INFIX) and not os.path.lexists(out) and is_replaceable(path):
+        # A dead run's replaced directory (its owner record was written just before it was
+        # renamed away): put back, which loses nothing, whatever it holds.
+        if path.name.startswith(out.name + _OLD_INFIX) and not os.path.lexists(out):
             try:
                 os.rename(path, out)
                 _remove_owner(out)
@@ -298,17 +517,41 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
                 signal.signal(sig, old)
 
 
+def _check_target(out: Path, out_dir: str | os.PathLike[str]) -> None:
+    """Raise `OutputDirError` unless the existing ``out`` may be replaced by a run (see the module docstring)."""
+    if not out.is_dir():
+        raise OutputDirError(f"{out_dir}: exists and is not a directory")
+    try:
+        cwd = os.path.realpath(os.getcwd())
+    except OSError:  # the current directory was deleted: it is not inside ``out``
+        cwd = None
+    real = os.path.realpath(out)
+    if cwd == real:
+        raise OutputDirError(f"{out_dir}: is the current directory; refusing to replace it")
+    if cwd is not None and cwd.startswith(real.rstrip(os.sep) + os.sep):
+        raise OutputDirError(f"{out_dir}: contains the current directory ({cwd}); refusing to replace it")
+    why = replace_refusal(out)
+    if why is not None:
+        raise OutputDirError(f"{out_dir}: exists and {why}; refusing to replace it")
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise OutputDirError(f"{out_dir}: exists and cannot be written (permission denied); refusing to replace it")
+
+
 @contextmanager
 def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """A temporary sibling of ``out_dir`` that replaces it atomically when the block succeeds.
 
-    A symbolic link ``out_dir`` is followed: the directory it points to is replaced (under the
-    same conditions) and the link stays.
+    The block writes the run into the directory it is given; its run record (`RUN_RECORD`) is
+    written after the block. An existing ``out_dir`` is replaced only when `replace_refusal`
+    allows it, checked before the block and again before the swap; never the current directory
+    or one that contains it. A symbolic link ``out_dir`` is followed: the directory it points to
+    is replaced (under the same conditions) and the link stays.
 
     Raises
     ------
     OutputDirError
-        ``out_dir`` exists and is not a directory or not a previous run, or cannot be created.
+        ``out_dir`` exists and is not a directory, or holds anything twolink did not write, or
+        cannot be written, created or replaced (the message names it and why).
     """
     out = Path(os.path.abspath(out_dir))
     if out.is_symlink():  # a link to a run directory (reports/latest): replace what it points to
@@ -317,14 +560,8 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
             raise OutputDirError(f"{out_dir}: is a symbolic link to {out}, which does not exist")
     if out.parent == out:
         raise OutputDirError(f"{out_dir}: cannot write a run into the filesystem root")
-    if out.exists():
-        if not out.is_dir():
-            raise OutputDirError(f"{out_dir}: exists and is not a directory")
-        if not is_replaceable(out):
-            raise OutputDirError(
-                f"{out_dir}: exists and is not a twolink run directory (no summary.json); "
-                "refusing to replace it"
-            )
+    if os.path.lexists(out):
+        _check_target(out, out_dir)
     # The handlers are in place before the staging directory exists, so that no signal can
     # leave it behind; the result is swapped in under them too.
     with signals_as_interrupt() as interrupted:
@@ -340,19 +577,28 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
             yield tmp
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
+            write_run_record(tmp)
             # Each directory holds an owner record at every moment a SIGKILL could strike, so a
             # later run can tell what is left of this one (see `clean_stale`).
             old = None
-            if out.exists():
+            if os.path.lexists(out):
+                _check_target(out, out_dir)  # again: something may have been put there during the run
                 old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
-                _write_owner(out)
-                os.rename(out, old)
+                try:
+                    _write_owner(out)
+                    os.rename(out, old)
+                except OSError as err:
+                    with contextlib.suppress(OSError):
+                        _remove_owner(out)
+                    raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
             try:
                 os.rename(tmp, out)
-            except BaseException:
+            except BaseException as exc:
                 if old is not None:
                     os.rename(old, out)
                     _remove_owner(out)
+                if isinstance(exc, OSError):
+                    raise OutputDirError(f"{out_dir}: cannot be replaced: {exc.strerror or exc}") from None
                 raise
             _remove_owner(out)
             if old is not None:
@@ -362,6 +608,53 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+
+
+def replace_files(directory: str | os.PathLike[str], write: Callable[[Path], Any],
+                  last: Sequence[str] = (REPORT_FILE, RUN_RECORD)) -> list[str]:
+    """Write files into an existing run directory by staging and rename (``twolink report``).
+
+    ``write(tmp)`` writes them into a new staging directory inside ``directory`` (with an
+    owner record, like `staging`'s); when it returns they are renamed onto the same names in
+    ``directory``, the names in ``last`` last (the report after the figures it shows, the run
+    record after all: see `update_run_record`). A
+    symbolic link at one of the names is replaced, never followed. On any error or signal
+    the staging directory is removed; files already renamed in are whole. Staging
+    directories of killed processes left inside ``directory`` are removed first. Returns the
+    names written.
+
+    Raises
+    ------
+    RunDirError
+        The files cannot be written or renamed into ``directory`` (the message names the path).
+    """
+    directory = Path(directory)
+    with signals_as_interrupt() as interrupted:
+        stale: list[Path] = []
+        with contextlib.suppress(OSError), os.scandir(directory) as it:
+            stale = [Path(e.path) for e in it if e.name.startswith(_FILES_PREFIX) and _bookkeeping(e.name, e)]
+        for path in stale:
+            shutil.rmtree(path, ignore_errors=True)
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=_FILES_PREFIX, dir=directory))
+        except OSError as err:
+            raise RunDirError(f"{directory}: cannot be written: {err.strerror or err}") from None
+        try:
+            _write_owner(tmp)
+            write(tmp)
+            if interrupted():
+                raise KeyboardInterrupt("interrupted")
+            with os.scandir(tmp) as it:
+                made = sorted((e.name for e in it if e.name != OWNER_FILE),
+                              key=lambda name: (name in last, last.index(name) if name in last else 0, name))
+            for name in made:
+                try:
+                    os.replace(tmp / name, directory / name)
+                except OSError as err:
+                    raise RunDirError(f"{directory / name}: cannot be written: {err.strerror or err}") from None
+            return made
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def read_run_file(run_dir: str | os.PathLike[str], name: str, reader: Callable[[Path], Any],

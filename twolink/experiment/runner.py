@@ -19,6 +19,7 @@ Output directory (files other than ``spec.yaml`` and ``summary.json`` only when 
 ``sweep.json``, ``sweep.csv``   sweep: one row per point (always for a sweep)
 ``points/<i>-<value>/``   sweep: each point's own run directory
 ``report.md``, ``*.png``  report and the figures it shows (``outputs.report``)
+``.twolink-run.json``   the run record: SHA-256 of every file above (`rundir.RUN_RECORD`; always, last)
 ==================== ==================================================================
 
 `rerender_report` (``twolink report RUN_DIR``) redraws the figures and report.md of a
@@ -60,6 +61,7 @@ from .rundir import (
     read_run_file,
     signals_as_interrupt,
     staging,
+    write_run_record,
 )
 from .spec import ExperimentSpec
 from .warmup import prune_compiled_cache
@@ -270,8 +272,11 @@ def execute_result(
     def run_child(child: ExperimentSpec, child_dest: Path, child_overrides: Sequence[str],
                   report: bool = True) -> dict[str, Any]:
         with capture_warnings():  # the child's own warnings in its summary, all of them in the parent's
-            return execute(child, child_dest, progress=progress, spec_path=spec_path, overrides=list(child_overrides),
-                           started=started, t_start=time.perf_counter(), report=report)[0]
+            child_summary = execute(child, child_dest, progress=progress, spec_path=spec_path,
+                                    overrides=list(child_overrides), started=started, t_start=time.perf_counter(),
+                                    report=report)[0]
+        write_run_record(child_dest)  # a run directory of its own (the parent's staging writes the parent's)
+        return child_summary
 
     ctx = RunContext(spec_path, list(overrides), started, progress, run_child, on_segment, report)
     result = kind.run(spec, dest, ctx)
@@ -344,7 +349,8 @@ def run_experiment(
     ----------
     spec : ExperimentSpec
     out_dir : path or None
-        Target directory. An existing one is replaced only if it is empty or a previous run.
+        Target directory. An existing one is replaced only if it is empty or holds nothing but
+        what twolink wrote there (`rundir.replace_refusal`).
         None: write nothing, keep the run in memory (`RunResult.data`; kinds with
         ``runs_without_directory`` only).
     quiet : bool

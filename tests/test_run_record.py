@@ -1,0 +1,220 @@
+"""Nothing lost, nothing followed (issue 19, items 1 and 2): twolink replaces only a directory it
+provably wrote (its run record, or an old run holding nothing but twolink's files), and
+``twolink report`` writes by staging and rename, never through a symbolic link."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from helpers import QUICK_DROP_SPEC, SWEEP_SPEC
+from twolink.cli import main
+from twolink.experiment import rundir
+from twolink.experiment.rundir import OWNER_FILE, RUN_RECORD, OutputDirError, replace_refusal, staging
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def invoke(*args: object):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def snapshot(root: Path) -> dict[str, bytes | str]:
+    """Every entry below ``root``: a file's bytes, a link's target, a directory as "dir"."""
+    out: dict[str, bytes | str] = {}
+    for p in sorted(root.rglob("*")):
+        rel = str(p.relative_to(root))
+        out[rel] = f"-> {os.readlink(p)}" if p.is_symlink() else "dir" if p.is_dir() else p.read_bytes()
+    return out
+
+
+def drop_spec(tmp: Path, text: str = QUICK_DROP_SPEC, name: str = "drop.yaml") -> Path:
+    path = tmp / name
+    path.write_text(text)
+    return path
+
+
+def refused(result, directory: Path | str, why: str) -> None:
+    """Exit 2 and one line naming the directory (no traceback)."""
+    assert result.exit_code == 2, result.output
+    [line] = result.stderr.splitlines()
+    assert line.startswith(f"twolink run: {directory}: ") and why in line, line
+    assert "Traceback" not in result.output
+
+
+# --------------------------------------------------------------------------- data loss
+
+
+def _project(root: Path) -> Path:
+    """A user's project that happens to hold a spec.yaml (an OpenAPI file) and a summary.json."""
+    root.mkdir()
+    (root / "spec.yaml").write_text("openapi: 3.0.0\ninfo: {title: pets, version: '1'}\n")
+    (root / "summary.json").write_text('{"pets": 3}\n')
+    (root / "README.md").write_text("my project\n")
+    (root / "src").mkdir()
+    (root / "src" / "main.py").write_text("print('hello')\n")
+    return root
+
+
+def test_a_project_with_a_spec_yaml_is_refused_and_keeps_every_file(tmp_path: Path) -> None:
+    """``twolink run drop.yaml --out /some/project`` used to delete the project (exit 0)."""
+    spec = drop_spec(tmp_path)
+    project = _project(tmp_path / "project")
+    before = snapshot(project)
+    refused(invoke("run", spec, "--out", project), project, "its summary.json was not written by twolink")
+    (project / "summary.json").unlink()
+    before.pop("summary.json")
+    refused(invoke("run", spec, "--out", project), project, "is not a twolink run directory (no summary.json)")
+    # as the batch would write it: <out-root>/<name>
+    os.rename(project, tmp_path / "drop")
+    result = invoke("batch", spec, "--out-root", tmp_path)
+    assert result.exit_code == 2 and f"{tmp_path / 'drop'}: exists and is not a twolink run directory" in result.stdout
+    os.rename(tmp_path / "drop", project)
+    assert snapshot(project) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml", "project"]  # no staging left
+
+
+def test_the_current_directory_and_its_parents_are_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``twolink run spec.yaml --out .`` in a project directory used to delete the project."""
+    project = _project(tmp_path / "project")
+    (project / "spec.yaml").write_text(QUICK_DROP_SPEC)  # the twolink spec itself is the project's spec.yaml
+    before = snapshot(project)
+    monkeypatch.chdir(project)
+    refused(invoke("run", "spec.yaml", "--out", "."), ".", "is the current directory")
+    monkeypatch.chdir(project / "src")
+    refused(invoke("run", "../spec.yaml", "--out", ".."), "..", "contains the current directory")
+    # even when it is a run directory twolink wrote
+    monkeypatch.chdir(tmp_path)
+    assert invoke("run", project / "spec.yaml", "--out", tmp_path / "run").exit_code == 0
+    run_before = snapshot(tmp_path / "run")
+    monkeypatch.chdir(tmp_path / "run")
+    refused(invoke("run", project / "spec.yaml", "--out", "."), ".", "is the current directory")
+    assert snapshot(tmp_path / "run") == run_before and snapshot(project) == before
+
+
+def test_a_home_directory_a_file_and_links_to_them_are_refused(tmp_path: Path) -> None:
+    spec = drop_spec(tmp_path)
+    home = tmp_path / "home"
+    (home / ".ssh").mkdir(parents=True)
+    (home / ".ssh" / "config").write_text("Host *\n")
+    (home / ".bashrc").write_text("export A=1\n")
+    (home / "spec.yaml").write_text(QUICK_DROP_SPEC)
+    before = snapshot(home)
+    refused(invoke("run", spec, "--out", home), home, "no summary.json")
+    link = tmp_path / "to-home"
+    link.symlink_to(home, target_is_directory=True)
+    refused(invoke("run", spec, "--out", link), link, "no summary.json")
+    assert snapshot(home) == before and link.is_symlink()
+    afile = tmp_path / "afile"
+    afile.write_text("keep")
+    assert invoke("run", spec, "--out", afile).exit_code == 2  # click: "... is a file"
+    with pytest.raises(OutputDirError, match="exists and is not a directory"):
+        with staging(afile):
+            raise AssertionError("must not start")
+    assert afile.read_text() == "keep"
+
+
+def test_a_run_directory_with_a_link_inside_or_a_forged_record_is_refused(tmp_path: Path) -> None:
+    spec = drop_spec(tmp_path)
+    out = tmp_path / "run"
+    assert invoke("run", spec, "--out", out).exit_code == 0
+    assert replace_refusal(out) is None  # twolink's, as written
+    victim = tmp_path / "victim"
+    victim.mkdir()
+    (victim / "data").write_text("keep")
+    (out / "elsewhere").symlink_to(victim)
+    refused(invoke("run", spec, "--out", out), out, "holds elsewhere, a symbolic link twolink did not write")
+    (out / "elsewhere").unlink()
+    record = json.loads((out / RUN_RECORD).read_text())
+    (out / RUN_RECORD).write_text(json.dumps({**record, "program": "not-twolink"}))
+    refused(invoke("run", spec, "--out", out), out, f"its {RUN_RECORD} is not a twolink run record")
+    (out / RUN_RECORD).write_text(json.dumps(record))
+    assert invoke("run", spec, "--out", out).exit_code == 0 and (victim / "data").read_text() == "keep"
+
+
+def test_a_sweeps_points_have_run_records_and_the_parent_lists_them(tmp_path: Path) -> None:
+    spec = drop_spec(tmp_path, SWEEP_SPEC)
+    out = tmp_path / "sweep"
+    assert invoke("run", spec, "--out", out).exit_code == 0
+    for point in ("0-2", "1-4"):  # each point a run directory of its own
+        assert replace_refusal(out / "points" / point) is None
+        assert json.loads((out / "points" / point / RUN_RECORD).read_text())["program"] == "twolink"
+    record = json.loads((out / RUN_RECORD).read_text())
+    assert {"points/0-2/.twolink-run.json", "points/0-2/summary.json", "sweep.json"} <= set(record["files"])
+    (out / "points" / "1-4" / "mine.csv").write_text("1,2\n")
+    refused(invoke("run", spec, "--out", out), out, "holds points/1-4/mine.csv, a file twolink did not write")
+    assert (out / "points" / "1-4" / "mine.csv").read_text() == "1,2\n"
+
+
+# --------------------------------------------------------------------------- runs made before run records
+
+
+def test_the_committed_reports_are_run_directories_twolink_may_replace() -> None:
+    """``twolink batch experiments/ --out-root reports`` rewrites them (with or without records)."""
+    reports = sorted(p for p in (ROOT / "reports").iterdir() if p.is_dir())
+    assert reports
+    assert {p.name: replace_refusal(p) for p in reports} == {p.name: None for p in reports}
+
+
+def test_a_run_without_a_record_is_replaced_only_when_it_holds_nothing_but_twolinks_files(tmp_path: Path) -> None:
+    spec = drop_spec(tmp_path, SWEEP_SPEC)
+    out = tmp_path / "sweep"
+    assert invoke("run", spec, "--out", out).exit_code == 0
+    for record in out.rglob(RUN_RECORD):  # as an earlier twolink left it
+        record.unlink()
+    assert replace_refusal(out) is None
+    (out / "points" / "0-2" / "notes.md").write_text("mine")
+    assert replace_refusal(out) == f"holds points/0-2/notes.md, a file twolink did not write (no {RUN_RECORD})"
+    (out / "points" / "0-2" / "notes.md").unlink()
+    (out / "thesis.tex").write_text("mine")
+    refused(invoke("run", spec, "--out", out), out, "holds thesis.tex, a file twolink did not write")
+    (out / "thesis.tex").unlink()
+    assert invoke("run", spec, "--out", out).exit_code == 0 and (out / RUN_RECORD).is_file()
+
+
+# --------------------------------------------------------------------------- directories that cannot be written
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a directory without write permission")
+def test_an_empty_directory_without_write_permission_is_exit_2(tmp_path: Path) -> None:
+    spec = drop_spec(tmp_path)
+    out = tmp_path / "locked"
+    out.mkdir(mode=0o555)
+    try:
+        refused(invoke("run", spec, "--out", out), out, "cannot be written (permission denied)")
+    finally:
+        os.chmod(out, 0o755)
+    assert list(out.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml", "locked"]
+
+
+def test_an_unwritable_directory_is_exit_2_as_a_user_without_root_sees_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """As root (these tests' usual user) permissions do not bite: the calls that fail for a user
+    without root are made to fail as they would, EACCES, checked up front and at the swap."""
+    spec = drop_spec(tmp_path)
+    out = tmp_path / "locked"
+    out.mkdir()
+    real_access = os.access
+
+    def access(path: object, mode: int, **kw: object) -> bool:  # no write permission on ``out``
+        return not (Path(path) == out and mode & os.W_OK) and real_access(path, mode, **kw)
+
+    monkeypatch.setattr(rundir.os, "access", access)
+    refused(invoke("run", spec, "--out", out), out, "cannot be written (permission denied)")
+    monkeypatch.undo()
+    real_write_owner = rundir._write_owner
+
+    def write_owner(directory: Path) -> None:  # writing into ``out`` is what fails without permission
+        if directory == out:
+            raise PermissionError(13, "Permission denied", str(directory / OWNER_FILE))
+        real_write_owner(directory)
+
+    monkeypatch.setattr(rundir, "_write_owner", write_owner)
+    refused(invoke("run", spec, "--out", out), out, "cannot be replaced: Permission denied")
+    assert list(out.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml", "locked"]
