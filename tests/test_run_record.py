@@ -18,6 +18,8 @@ from twolink.experiment import rundir
 from twolink.experiment.rundir import OWNER_FILE, RUN_RECORD, OutputDirError, replace_refusal, staging
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The quick drop with its report and figures (report.md, configuration.png, frames.png, ...).
+DROP_WITH_REPORT = QUICK_DROP_SPEC.replace("report: false", "report: true")
 
 
 def invoke(*args: object):
@@ -37,6 +39,24 @@ def drop_spec(tmp: Path, text: str = QUICK_DROP_SPEC, name: str = "drop.yaml") -
     path = tmp / name
     path.write_text(text)
     return path
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """Run directories made once: "drop" (with its report and figures), "sweep" (points: full)."""
+    root = tmp_path_factory.mktemp("made")
+    texts = {"drop": DROP_WITH_REPORT,
+             "sweep": SWEEP_SPEC.replace("outputs: {recording: false}", "outputs: {recording: false, points: full}")}
+    for name, text in texts.items():
+        result = invoke("run", drop_spec(root, text, f"{name}.yaml"), "--out", root / name)
+        assert result.exit_code == 0, result.output
+    return {name: root / name for name in texts}
+
+
+def copy_of(made: dict[str, Path], name: str, tmp: Path) -> Path:
+    """A copy of a run directory made once (the same bytes: its run record holds)."""
+    shutil.copytree(made[name], tmp / name, symlinks=True)
+    return tmp / name
 
 
 def refused(result, directory: Path | str, why: str) -> None:
@@ -218,3 +238,89 @@ def test_an_unwritable_directory_is_exit_2_as_a_user_without_root_sees_it(
     monkeypatch.setattr(rundir, "_write_owner", write_owner)
     refused(invoke("run", spec, "--out", out), out, "cannot be replaced: Permission denied")
     assert list(out.iterdir()) == [] and sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml", "locked"]
+
+
+# --------------------------------------------------------------------------- twolink report and links
+
+
+def test_report_replaces_a_linked_report_and_figure_and_leaves_their_targets(tmp_path: Path, made) -> None:
+    """``twolink report`` used to write report.md (whose lines the spec's description controls)
+    and the figures through links planted in the run directory."""
+    out = copy_of(made, "drop", tmp_path)
+    report, figure = (out / "report.md").read_bytes(), (out / "frames.png").read_bytes()
+    victims = tmp_path / "victims"
+    victims.mkdir()
+    for name in ("report.md", "frames.png"):
+        (victims / name).write_text(f"the user's {name}\n")
+        (out / name).unlink()
+        (out / name).symlink_to(victims / name)
+    result = invoke("report", out)
+    assert result.exit_code == 0, result.output
+    assert {p.name: p.read_text() for p in victims.iterdir()} == {
+        "report.md": "the user's report.md\n", "frames.png": "the user's frames.png\n"}
+    assert not (out / "report.md").is_symlink() and (out / "report.md").read_bytes() == report
+    assert not (out / "frames.png").is_symlink() and (out / "frames.png").read_bytes() == figure
+    assert replace_refusal(out) is None  # the run record was kept up to date: still twolink's to replace
+    assert not [p for p in out.iterdir() if p.name.startswith(".twolink-files")]  # no staging left
+
+
+def test_report_never_writes_through_a_linked_run_record(tmp_path: Path, made) -> None:
+    out = copy_of(made, "drop", tmp_path)
+    victim = tmp_path / "victim.json"
+    shutil.copy(out / RUN_RECORD, victim)
+    before = victim.read_bytes()
+    (out / RUN_RECORD).unlink()
+    (out / RUN_RECORD).symlink_to(victim)
+    assert invoke("report", out).exit_code == 0
+    assert victim.read_bytes() == before and (out / RUN_RECORD).is_symlink()
+    assert replace_refusal(out) == f"is not a twolink run directory (its {RUN_RECORD} is not a twolink run record)"
+
+
+def test_report_keeps_the_records_of_a_sweep_and_its_points_up_to_date(tmp_path: Path, made) -> None:
+    """A point's report rewritten with other bytes (as by another version): both records follow."""
+    out = copy_of(made, "sweep", tmp_path)
+    point = out / "points" / "0-2"
+    report = (point / "report.md").read_bytes()
+    (point / "report.md").write_text("an older twolink's report\n")
+    assert rundir.update_run_record(point, ["report.md"])
+    assert rundir.update_run_record(out, ["points/0-2/report.md", f"points/0-2/{RUN_RECORD}"])
+    assert replace_refusal(out) is None
+    assert invoke("report", out).exit_code == 0
+    assert (point / "report.md").read_bytes() == report
+    assert replace_refusal(point) is None and replace_refusal(out) is None
+
+
+@pytest.mark.parametrize("linked", ["points/0-2", "points"])
+def test_report_refuses_a_child_run_reached_through_a_link(tmp_path: Path, made, linked: str) -> None:
+    out = copy_of(made, "sweep", tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    shutil.move(out / linked, elsewhere)
+    (out / linked).symlink_to(elsewhere, target_is_directory=True)
+    before = snapshot(elsewhere)
+    result = invoke("report", out)
+    assert result.exit_code == 2, result.output
+    assert result.stderr.splitlines() == [
+        f"{out / linked}: is a symbolic link; the child runs of {out} must be directories inside it "
+        "(twolink makes no links)"]
+    assert snapshot(elsewhere) == before
+
+
+def test_a_killed_reports_staging_is_twolinks_and_the_next_report_removes_it(tmp_path: Path, made) -> None:
+    import subprocess
+    import sys
+
+    out = copy_of(made, "drop", tmp_path)
+    proc = subprocess.Popen([sys.executable, "-c", "pass"])
+    proc.wait()
+    left = out / ".twolink-files.tmp-abcd1234"  # what a SIGKILL during `twolink report` leaves
+    left.mkdir()
+    (left / OWNER_FILE).write_text(json.dumps({"program": "twolink", "pid": proc.pid, "start": None,
+                                               "boot_id": None, "host": os.uname().nodename}))
+    (left / "report.md").write_text("half")
+    assert replace_refusal(out) is None
+    assert invoke("report", out).exit_code == 0 and not left.exists()
+    alive = out / ".twolink-files.tmp-live"  # one whose process still runs is not
+    alive.mkdir()
+    (alive / OWNER_FILE).write_text(json.dumps({"program": "twolink", "pid": os.getpid(), "start": None,
+                                                "boot_id": None, "host": os.uname().nodename}))
+    assert replace_refusal(out).startswith("holds .twolink-files.tmp-live, a directory twolink did not write")

@@ -59,8 +59,10 @@ from .rundir import (
     provenance,
     raise_if_interrupted,
     read_run_file,
+    replace_files,
     signals_as_interrupt,
     staging,
+    update_run_record,
     write_run_record,
 )
 from .spec import ExperimentSpec
@@ -561,6 +563,48 @@ def load_run(run_dir: str | os.PathLike[str], *, allow_no_dataset: bool = False)
     return SavedRun(run_dir, summary, spec, spec_dict, kind, data)
 
 
+def _child_inside(run_dir: Path, child: Path) -> Path:
+    """``child`` when it is a directory inside ``run_dir`` reached through no symbolic link; else `RunDirError`."""
+    try:
+        rel = Path(os.path.relpath(child, run_dir))
+    except ValueError:
+        rel = Path("..")
+    if rel.is_absolute() or not rel.parts or rel.parts[0] in ("..", "."):
+        raise RunDirError(f"{child}: a child run must be a directory inside {run_dir}")
+    node = run_dir
+    for part in rel.parts:
+        node = node / part
+        if node.is_symlink():
+            raise RunDirError(f"{node}: is a symbolic link; the child runs of {run_dir} must be directories "
+                              "inside it (twolink makes no links)")
+    return child
+
+
+def _rerender(run_dir: Path) -> list[str]:
+    """`rerender_report`: returns the files it wrote, relative to ``run_dir``, its run record
+    (when it has one, brought up to date with them) and its child runs' included."""
+    saved = load_run(run_dir)
+    run_dir, kind, data = saved.run_dir, saved.kind, saved.data
+    written: list[str] = []
+    try:
+        for child in kind.child_runs(run_dir, data):
+            child = _child_inside(run_dir, child)
+            if (child / REPORT_FILE).is_file():  # e.g. a sweep's points only with outputs.points: full
+                rel = Path(os.path.relpath(child, run_dir)).as_posix()
+                written += [f"{rel}/{name}" for name in _rerender(child)]
+
+        def write(tmp: Path) -> None:
+            _write_report(kind, tmp, data, saved.summary, saved.spec_dict)
+            update_run_record(run_dir, written, staged=tmp)  # renamed in last, with the report
+
+        written += replace_files(run_dir, write)
+    except (KeyError, TypeError, ValueError) as err:
+        if isinstance(err, RunDirError):
+            raise
+        raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
+    return written
+
+
 def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
     """Redraw the figures and ``report.md`` of a saved run from its files, without simulating.
 
@@ -570,22 +614,16 @@ def rerender_report(run_dir: str | os.PathLike[str]) -> Path:
 
     Trusts nothing it reads (`load_run`): ``spec.yaml`` is validated by the spec loader, and
     a ``summary.json`` that disagrees with it (name, kind, controller, robot, spec_hash,
-    outcome, expectations) is refused.
+    outcome, expectations) is refused. Writes by staging and rename (`rundir.replace_files`):
+    a report or figure replaced by a symbolic link is replaced, its target untouched; a child
+    run reached through a link is refused. The run record (`rundir.RUN_RECORD`), when the run
+    has one, is brought up to date with the files written.
 
     Raises
     ------
     RunDirError
-        A needed file is missing, damaged, invalid, or disagrees with another (the message names it).
+        A needed file is missing, damaged, invalid, or disagrees with another, or a file cannot
+        be written (the message names it).
     """
-    saved = load_run(run_dir)
-    run_dir, kind, data = saved.run_dir, saved.kind, saved.data
-    try:
-        for child in kind.child_runs(run_dir, data):
-            if (child / REPORT_FILE).is_file():  # e.g. a sweep's points only with outputs.points: full
-                rerender_report(child)
-        _write_report(kind, run_dir, data, saved.summary, saved.spec_dict)
-    except (KeyError, TypeError, ValueError) as err:
-        if isinstance(err, RunDirError):
-            raise
-        raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
-    return run_dir / REPORT_FILE
+    _rerender(Path(run_dir))
+    return Path(run_dir) / REPORT_FILE
