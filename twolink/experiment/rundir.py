@@ -17,7 +17,8 @@ logged at INFO on the ``twolink`` logger (shown with ``-v``); what it cannot rem
 cannot identify, and a replaced directory that cannot be deleted, at WARNING.
 
 `read_run_file` reads one file of a saved run and turns any damage into a `RunDirError`
-naming the file; `provenance` is what ``summary.json`` records about the code that ran.
+naming the file; `child_run_dir` is the one check of a child run's directory named in a saved
+file (a plain relative path inside the run, through no symbolic link); `provenance` is what ``summary.json`` records about the code that ran.
 Nothing else in twolink decides where a run's directory goes or how it is swapped in.
 """
 
@@ -64,6 +65,7 @@ __all__ = [
     "raise_if_interrupted",
     "staging",
     "read_run_file",
+    "child_run_dir",
     "provenance",
 ]
 
@@ -374,6 +376,30 @@ def read_run_file(run_dir: str | os.PathLike[str], name: str, reader: Callable[[
         return reader(path)
     except Exception as err:  # noqa: BLE001 - any damage to a saved file is reported the same way
         raise RunDirError(f"{path}: cannot be read: {type(err).__name__}: {err}") from None
+
+
+def child_run_dir(run_dir: str | os.PathLike[str], entry: Any, file: str) -> Path:
+    """``run_dir / entry`` for the directory of a child run that the saved run's ``file`` names.
+
+    A child is a relative path of plain names strictly inside the run (``points/3-0.5``). An
+    entry that is not such a path (not a string, empty, absolute, with an empty, ``.`` or
+    ``..`` part, a backslash or a control character), or that passes through a symbolic link,
+    could point ``twolink report`` at another run's directory or at the run itself (a
+    recursion without end): it raises `RunDirError` naming ``file`` and the entry.
+    """
+    where = Path(run_dir) / file
+    parts = entry.split("/") if isinstance(entry, str) else []
+    if (not parts or entry.startswith("/") or "\\" in entry or not entry.isprintable()
+            or any(part in ("", ".", "..") for part in parts)):
+        raise RunDirError(f"{where}: child run directory {entry!r} is not a plain relative path inside "
+                          f"the run directory (such as points/0-1.5); refusing it")
+    path = Path(run_dir)
+    for part in parts:
+        path = path / part
+        if path.is_symlink():
+            raise RunDirError(f"{where}: child run directory {entry!r} passes through the symbolic link "
+                              f"{path}; refusing it")
+    return path
 
 
 def _git(*args: str) -> str | None:

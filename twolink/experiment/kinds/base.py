@@ -182,7 +182,10 @@ class Kind:
         raise NotImplementedError
 
     def child_runs(self, run_dir: Path, data: Any) -> list[Path]:
-        """Directories of the child runs (made with `RunContext.run_child`) inside ``run_dir``."""
+        """Directories of the child runs (made with `RunContext.run_child`) inside ``run_dir``.
+
+        A directory named in a saved file is joined with `twolink.experiment.rundir.child_run_dir`
+        (a plain relative path inside the run, or `RunDirError`)."""
         raise NotImplementedError
 
     def figures(self, dest: Path, data: Any, p: RobotParameters, spec_dict: Mapping[str, Any],

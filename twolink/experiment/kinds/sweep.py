@@ -37,7 +37,7 @@ from ...outputs.report import (
 from ..build import BuildError
 from ..loader import Problem, SpecError, sweep_points
 from ..metrics import SWEEP_METRICS, SWEEP_POINT_OUTCOMES
-from ..rundir import raise_if_interrupted, read_run_file
+from ..rundir import SUMMARY_FILE, RunDirError, child_run_dir, raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext, normalize
 
@@ -216,10 +216,20 @@ class SweepKind(BaseKind):
     def load(self, run_dir: Path, spec_dict: Mapping[str, Any], summary: Mapping[str, Any]) -> Any:
         from ...outputs.dataset import read_json
 
-        return read_run_file(run_dir, "sweep.json", read_json)
+        sweep = read_run_file(run_dir, "sweep.json", read_json)
+        rows = sweep.get("rows") if isinstance(sweep, Mapping) else None
+        if not isinstance(rows, list) or not all(isinstance(r, Mapping) for r in rows):
+            raise RunDirError(f"{run_dir / 'sweep.json'}: rows: not a list of JSON objects")
+        for row in rows:  # each names a child run directory: a plain path inside the run, or refused
+            child_run_dir(run_dir, row.get("dir"), "sweep.json")
+        points = (summary.get("metrics") or {}).get("points")
+        for point in points if isinstance(points, list) else []:  # the report links these
+            if isinstance(point, Mapping):
+                child_run_dir(run_dir, point.get("dir"), SUMMARY_FILE)
+        return sweep
 
     def child_runs(self, run_dir: Path, data: Any) -> list[Path]:
-        return [run_dir / row["dir"] for row in data["rows"]]
+        return [child_run_dir(run_dir, row["dir"], "sweep.json") for row in data["rows"]]
 
     def figures(self, dest: Path, data: Any, p: RobotParameters, spec_dict: Mapping[str, Any],
                 summary: Mapping[str, Any]) -> Figures:
