@@ -63,6 +63,18 @@ DROP_MAP_BASE = {
     "outputs": {"recording": False},
 }
 
+#: A hop controller as a map (the orbit of the paper's Section 3.2); add a ``grid``. One point of it
+#: (amplitude 0.54, phase 2.7) takes off within 1 s, so the map has a paper-like hop and its command.
+HOP_MAP_BASE = {
+    "name": "hopmap",
+    "kind": "map",
+    "initial": {"equilibrium": True},
+    "controller": {"type": "hop", "phi": "pi - 0.5",
+                   "orbit": {"amplitude": 0.54, "phase": 2.7, "allow_under_ground": True}},
+    "simulation": {"t_final": 1.0},
+    "outputs": {"recording": False},
+}
+
 
 def point_kinematics(p: RobotParameters, s: np.ndarray):
     """Positions and velocities of foot, joint and tip (model-notes convention), written out by hand."""

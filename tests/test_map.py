@@ -30,17 +30,9 @@ from twolink.experiment.points import MAP_COLUMNS, code_version, evaluate_point,
 from twolink.experiment.runner import run_experiment
 from twolink.outputs.map_figures import metric_maps_figure, outcome_map_figure
 from twolink.outputs.map_table import read_map_rows
-from helpers import DROP_MAP_BASE
+from helpers import DROP_MAP_BASE, HOP_MAP_BASE
 
-HOP_BASE = {
-    "name": "hopmap",
-    "kind": "map",
-    "initial": {"equilibrium": True},
-    "controller": {"type": "hop", "phi": "pi - 0.5",
-                   "orbit": {"amplitude": 0.54, "phase": 2.7, "allow_under_ground": True}},
-    "simulation": {"t_final": 1.0},
-    "outputs": {"recording": False},
-}
+HOP_BASE = HOP_MAP_BASE
 DROP_BASE = DROP_MAP_BASE
 
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import json
+import math
 import os
 import re
 from collections.abc import Mapping
@@ -34,7 +35,7 @@ from ..outputs.dataset import _jsonable
 from ..sim.hybrid import simulate
 from .build import BuildError, build
 from .checks import check_buildable
-from .metrics import simulate_metrics
+from .metrics import MAP_POINT_OUTCOMES, simulate_metrics
 from .spec import ExperimentSpec
 
 __all__ = [
@@ -44,7 +45,9 @@ __all__ = [
     "code_version",
     "evaluate_point",
     "point_key",
+    "row_problem",
     "row_reason",
+    "ROW_FIELDS",
 ]
 
 #: Metric columns of a map row: name -> (unit, description). ``n`` and the counts are integers.
@@ -76,6 +79,8 @@ MAP_COLUMNS: dict[str, tuple[str, str]] = {
     "largest_valid_amplitude": ("rad", "orbit_forces: largest amplitude with a valid orbit"),
 }
 _INT_COLUMNS = frozenset({"n", "bounces_after_landing", "slides_before_takeoff", "slide_count"})
+#: The fields of a point's row, in order (a map's row adds its index and grid values in front).
+ROW_FIELDS = ("outcome", "reason", "message", *MAP_COLUMNS)
 
 #: Spec roots that do not change a point's result, left out of its cache key.
 HASH_EXCLUDED = ("name", "description", "outputs", "expect")
@@ -109,6 +114,34 @@ def point_key(spec_dict: Mapping[str, Any], version: str | None = None) -> str:
 def row_reason(outcome: str, reason: str | None) -> str:
     """The reason category of an outcome: the controller's cause if it gave one, else the outcome."""
     return reason or outcome
+
+
+def row_problem(row: Mapping[str, Any], outcomes: frozenset[str] = MAP_POINT_OUTCOMES) -> str | None:
+    """What makes ``row`` not a row `evaluate_point` could have made, or None when it could be one.
+
+    Checks the fields of `ROW_FIELDS` (others are not looked at): ``outcome`` one of
+    ``outcomes``, ``reason`` and ``message`` strings, each metric null, an integer (the counts)
+    or a finite float.
+    """
+    for name in ROW_FIELDS:
+        if name not in row:
+            return f"{name}: missing"
+    outcome = row["outcome"]
+    if not isinstance(outcome, str) or outcome not in outcomes:
+        return f"outcome: {outcome!r} is not an outcome of a map point"
+    for name in ("reason", "message"):
+        if not isinstance(row[name], str):
+            return f"{name}: {row[name]!r} is not a string"
+    for name in MAP_COLUMNS:
+        value = row[name]
+        if value is None:
+            continue
+        if name in _INT_COLUMNS:
+            if not isinstance(value, int) or isinstance(value, bool):
+                return f"{name}: {value!r} is not an integer"
+        elif not isinstance(value, float) or not math.isfinite(value):
+            return f"{name}: {value!r} is not a finite number"
+    return None
 
 
 def _typed(name: str, value: Any) -> Any:
