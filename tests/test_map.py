@@ -324,8 +324,9 @@ def test_cache_key_follows_the_spec_and_the_code(tmp_path):
     assert point_key(dict(spec, simulation=dict(spec["simulation"], t_final=0.2))) != point_key(spec)
     assert point_key(spec, "0.1.0+0000") != point_key(spec)
     cache = PointCache(tmp_path, code_version())
-    cache.put(point_key(spec), {"outcome": "fell"})
-    assert cache.get(point_key(spec)) == {"outcome": "fell"}
+    row = {"outcome": "fell", "reason": "fell", "message": "fell", **dict.fromkeys(MAP_COLUMNS)}
+    cache.put(point_key(spec), row)
+    assert cache.get(point_key(spec)) == row
     assert PointCache(tmp_path, "0.1.0+other").get(point_key(spec)) is None  # new code: a miss
     cache._path(point_key(spec)).write_text("{not json")
     assert cache.get(point_key(spec)) is None  # a damaged entry is a miss, not a crash

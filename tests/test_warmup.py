@@ -151,17 +151,18 @@ def test_numba_cache_pruning_never_removes_the_current_one_nor_fails(tmp_path: P
 
 def test_point_cache_pruning_when_a_new_code_version_runs(tmp_path: Path) -> None:
     from twolink.experiment.map_run import PointCache
-    from twolink.experiment.points import prune_point_cache
+    from twolink.experiment.points import MAP_COLUMNS, prune_point_cache
 
     files = ("ab/ab12.json",)
     old = _version_dir(tmp_path, "0.1.0+aaaaaaaaaaaaaaaa", 31, files)
     kept = _version_dir(tmp_path, "0.1.0+bbbbbbbbbbbbbbbb", 29, files)
     cache = PointCache(tmp_path, "0.1.0+cccccccccccccccc")
     assert prune_point_cache(tmp_path, cache.version) == [old]
-    cache.put("cd34", {"outcome": "hopped"})
+    row = {"outcome": "hopped", "reason": "hopped", "message": "hopped", **dict.fromkeys(MAP_COLUMNS)}
+    cache.put("cd34", row)
     _version_dir(tmp_path, "0.1.0+dddddddddddddddd", 60, files)
     assert prune_point_cache(tmp_path, cache.version) == []  # the current version exists: not a new one
-    assert kept.exists() and cache.get("cd34") == {"outcome": "hopped"}
+    assert kept.exists() and cache.get("cd34") == row
 
 
 def test_a_map_run_prunes_its_point_cache(tmp_path: Path, monkeypatch) -> None:

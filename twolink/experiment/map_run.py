@@ -12,9 +12,13 @@
   It lives outside the run directory, which is replaced atomically at the end of a run, so
   an interrupted map keeps the points it finished and a re-run (or a finer grid sharing
   values) computes only the missing ones. Entries are written by this process as results
-  arrive (Dask workers need no access to it). When a code version's directory is new, other
-  versions' directories not written to for 30 days, or beyond the 4 most recently written
-  and not written to for a day, are removed (`prune_point_cache`).
+  arrive (Dask workers need no access to it), each atomically (a temporary file renamed in).
+  An entry records its key and code version and a SHA-256 checksum of them with the row,
+  and its row must be one `evaluate_point` could make (`points.row_problem`); an entry that
+  fails any of these is a miss, recomputed and rewritten, with one warning naming its file
+  (what the checksum does and does not prove: ``docs/map.md``). When a code version's
+  directory is new, other versions' directories not written to for 30 days, or beyond the 4
+  most recently written and not written to for a day, are removed (`prune_point_cache`).
 * **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool (the
   numba code compiled once here first when its cache is cold, `warm_before_workers`); a
   ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
@@ -27,13 +31,15 @@
 from __future__ import annotations
 
 import contextvars
+import hashlib
 import json
+import logging
 import multiprocessing
 import os
 import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +50,17 @@ import click
 from ..outputs.dataset import read_json
 from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
-from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key, prune_point_cache
+from .metrics import MAP_POINT_OUTCOMES
+from .points import (
+    MAP_COLUMNS,
+    ROW_FIELDS,
+    code_version,
+    evaluate_point,
+    evaluate_remote,
+    point_key,
+    prune_point_cache,
+    row_problem,
+)
 from .spec import ExperimentSpec
 
 __all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
@@ -56,6 +72,8 @@ HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
 #: Metrics drawn over the points of an orbit_forces map.
 FORCE_METRICS = [(n, MAP_COLUMNS[n][0]) for n in ("cone_exit_amplitude", "negative_fy_amplitude")]
 
+
+log = logging.getLogger("twolink")
 
 #: How long to wait for a Dask scheduler to answer.
 DASK_CONNECT_TIMEOUT = "10s"
@@ -109,8 +127,27 @@ def default_cache_dir() -> Path:
     return Path(base) / "twolink" / "points"
 
 
+#: The fields of a point cache entry.
+_ENTRY_FIELDS = frozenset({"key", "code_version", "row", "checksum"})
+#: Outcomes a cached row can have (an ``invalid`` point is never run, so never cached).
+_CACHED_OUTCOMES = MAP_POINT_OUTCOMES - {"invalid"}
+
+
+def _checksum(key: str, version: str, row: Mapping[str, Any]) -> str:
+    """SHA-256 of an entry's key, code version and row (canonical JSON)."""
+    text = json.dumps({"key": key, "code_version": version, "row": row}, sort_keys=True,
+                      separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
 class PointCache:
-    """Rows of points by `point_key`, one JSON file each, for one code version."""
+    """Rows of points by `point_key`, one JSON file each, for one code version.
+
+    An entry is ``{"key", "code_version", "row", "checksum"}``; `get` takes it only when it is
+    the entry of the key asked for, of this code version, its row is well formed
+    (`points.row_problem`, exactly the fields of `points.ROW_FIELDS`) and the checksum matches.
+    Anything else is a miss with one warning naming the file (a missing file: a silent miss).
+    """
 
     def __init__(self, root: str | os.PathLike[str], version: str | None = None) -> None:
         self.version = version or code_version()
@@ -119,27 +156,63 @@ class PointCache:
     def _path(self, key: str) -> Path:
         return self.root / key[:2] / f"{key}.json"
 
+    def _problem(self, key: str, entry: Any) -> str | None:
+        """Why ``entry`` is not a valid entry for ``key`` (None when it is)."""
+        if not isinstance(entry, dict):
+            return "not a JSON object"
+        if set(entry) != _ENTRY_FIELDS:
+            return f"its fields are not {', '.join(sorted(_ENTRY_FIELDS))}"
+        if entry["key"] != key:
+            return "it is the entry of another point (its key differs)"
+        if entry["code_version"] != self.version:
+            return f"it is of other code ({entry['code_version']!r}, here {self.version})"
+        row = entry["row"]
+        if not isinstance(row, dict):
+            return "row: not a JSON object"
+        extra = sorted(str(k) for k in row if k not in ROW_FIELDS)
+        problem = f"{extra[0]}: not a field of a row" if extra else row_problem(row, _CACHED_OUTCOMES)
+        if problem:
+            return f"row.{problem}"
+        if entry["checksum"] != _checksum(key, self.version, row):
+            return "its checksum does not match its content (damaged or edited)"
+        return None
+
     def get(self, key: str) -> dict[str, Any] | None:
-        """The cached row, or None (missing or unreadable entries are misses)."""
+        """The cached row, or None: a missing entry, and (with one warning naming the file) one
+        that cannot be read or does not check (see the class docstring)."""
+        path = self._path(key)
         try:
-            entry = read_json(self._path(key))
-        except (OSError, ValueError):
+            entry = read_json(path)
+        except FileNotFoundError:
             return None
-        if not isinstance(entry, dict) or entry.get("key") != key or not isinstance(entry.get("row"), dict):
+        except (OSError, ValueError) as err:
+            problem: str | None = f"cannot be read ({type(err).__name__}: {err})"
+        else:
+            problem = self._problem(key, entry)
+        if problem is not None:
+            log.warning("%s: point cache entry not used (%s); the point is computed again", path, problem)
             return None
         return entry["row"]
 
     def put(self, key: str, row: Mapping[str, Any]) -> None:
         """Store a row (atomically: a reader never sees half a file). Unwritable caches are ignored."""
         path = self._path(key)
+        entry = {"key": key, "code_version": self.version, "row": dict(row),
+                 "checksum": _checksum(key, self.version, row)}
+        tmp = None
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=".tmp-", dir=path.parent)
+            fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
             with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump({"key": key, "code_version": self.version, "row": row}, f, sort_keys=True)
+                json.dump(entry, f, sort_keys=True, allow_nan=False)
             os.replace(tmp, path)
+            tmp = None
         except OSError:
             return
+        finally:
+            if tmp is not None:
+                with suppress(OSError):
+                    os.remove(tmp)
 
 
 # --------------------------------------------------------------------------- executors
