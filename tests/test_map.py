@@ -275,6 +275,8 @@ def test_summary_report_and_reproduce_commands(hop_map):
         assert f"| {st['statement']} |" in report and st["measured"].replace("|", "\\|") in report
     assert pl["agrees"] == sum(st["verdict"] == "agrees" for st in pl["statements"])
     assert pl["command"] in report and best["command"] in report
+    at = [report.index(f"- **{name}**") for name in metrics["best"]]  # in summary.json's order
+    assert len(at) == 4 and at == sorted(at)
 
 
 @pytest.mark.parametrize("value", [0.1, 1e-05, 1.5e-07, 1e16, -2.5, 3, True, "pi - 0.5", [-5, -5, -5, -5]])

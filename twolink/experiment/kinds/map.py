@@ -198,7 +198,8 @@ class MapKind(BaseKind):
         from ...outputs.map_report import map_sections
 
         rows = [*controller_rows(summary, spec_dict), *robot_rows(summary, spec_dict), *simulation_rows(spec_dict)]
-        summary = {**summary, "metrics": data["metrics"]}  # as the rows give them, with commands made from the rows
+        # The metrics as the rows give them, with commands made from the rows (ordered as in summary.json).
+        summary = {**summary, "metrics": normalize(data["metrics"])}
         comparison: tuple[str, list] = ("", [])
         pl = summary["metrics"].get("paper_like")
         if pl:
