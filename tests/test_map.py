@@ -30,17 +30,9 @@ from twolink.experiment.points import MAP_COLUMNS, code_version, evaluate_point,
 from twolink.experiment.runner import run_experiment
 from twolink.outputs.map_figures import metric_maps_figure, outcome_map_figure
 from twolink.outputs.map_table import read_map_rows
-from helpers import DROP_MAP_BASE
+from helpers import DROP_MAP_BASE, HOP_MAP_BASE
 
-HOP_BASE = {
-    "name": "hopmap",
-    "kind": "map",
-    "initial": {"equilibrium": True},
-    "controller": {"type": "hop", "phi": "pi - 0.5",
-                   "orbit": {"amplitude": 0.54, "phase": 2.7, "allow_under_ground": True}},
-    "simulation": {"t_final": 1.0},
-    "outputs": {"recording": False},
-}
+HOP_BASE = HOP_MAP_BASE
 DROP_BASE = DROP_MAP_BASE
 
 
@@ -283,6 +275,8 @@ def test_summary_report_and_reproduce_commands(hop_map):
         assert f"| {st['statement']} |" in report and st["measured"].replace("|", "\\|") in report
     assert pl["agrees"] == sum(st["verdict"] == "agrees" for st in pl["statements"])
     assert pl["command"] in report and best["command"] in report
+    at = [report.index(f"- **{name}**") for name in metrics["best"]]  # in summary.json's order
+    assert len(at) == 4 and at == sorted(at)
 
 
 @pytest.mark.parametrize("value", [0.1, 1e-05, 1.5e-07, 1e16, -2.5, 3, True, "pi - 0.5", [-5, -5, -5, -5]])
@@ -332,8 +326,9 @@ def test_cache_key_follows_the_spec_and_the_code(tmp_path):
     assert point_key(dict(spec, simulation=dict(spec["simulation"], t_final=0.2))) != point_key(spec)
     assert point_key(spec, "0.1.0+0000") != point_key(spec)
     cache = PointCache(tmp_path, code_version())
-    cache.put(point_key(spec), {"outcome": "fell"})
-    assert cache.get(point_key(spec)) == {"outcome": "fell"}
+    row = {"outcome": "fell", "reason": "fell", "message": "fell", **dict.fromkeys(MAP_COLUMNS)}
+    cache.put(point_key(spec), row)
+    assert cache.get(point_key(spec)) == row
     assert PointCache(tmp_path, "0.1.0+other").get(point_key(spec)) is None  # new code: a miss
     cache._path(point_key(spec)).write_text("{not json")
     assert cache.get(point_key(spec)) is None  # a damaged entry is a miss, not a crash
