@@ -299,9 +299,10 @@ def test_report_refuses_a_child_run_reached_through_a_link(tmp_path: Path, made,
     before = snapshot(elsewhere)
     result = invoke("report", out)
     assert result.exit_code == 2, result.output
-    assert result.stderr.splitlines() == [
-        f"{out / linked}: is a symbolic link; the child runs of {out} must be directories inside it "
-        "(twolink makes no links)"]
+    # The sweep's saved entries are checked first (rundir.child_run_dir); the runner checks again
+    # whatever a kind's child_runs returns (runner._child_inside).
+    [line] = result.stderr.splitlines()
+    assert line.startswith(f"{out / 'sweep.json'}: child run directory ") and f"symbolic link {out / linked};" in line
     assert snapshot(elsewhere) == before
 
 
