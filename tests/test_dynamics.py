@@ -255,6 +255,26 @@ def test_flight_accelerations_solve_eom() -> None:
         np.testing.assert_allclose(_eom_residual(P, s, ds[4:], u, (0, 0)), 0, atol=1e-9 * (1 + np.abs(h).max()))
 
 
+def test_mass_accelerations_are_the_rate_of_the_velocities() -> None:
+    """`kinematics.accelerations` against the time derivative of the notes' velocities along the
+    motion, d/dt v(q, q') = dv/dq q' + dv/dq' q'' (a central difference in the direction (q', q''))."""
+    from twolink.model.kinematics import accelerations
+
+    rng = np.random.default_rng(13)
+    states, ddq = rng.uniform(-3, 3, (8, 6)), rng.uniform(-20, 20, (4, 6))
+    a = accelerations(P, states, ddq)
+    eps = 1e-5
+    for j in range(6):
+        s, step = states[:, j], np.r_[states[4:, j], ddq[:, j]]
+        vp, vm = point_kinematics(P, s + eps * step)[1], point_kinematics(P, s - eps * step)[1]
+        for k, part in enumerate((a.foot, a.joint, a.tip)):
+            np.testing.assert_allclose(part[:, j], (vp[k] - vm[k]) / (2 * eps), rtol=0, atol=1e-6)
+        com = sum(m * (vp[k] - vm[k]) for k, m in enumerate((P.m1, P.m2, P.m3))) / (2 * eps * P.total_mass)
+        np.testing.assert_allclose(a.com[:, j], com, rtol=0, atol=1e-6)
+    single = accelerations(P, states[:, 0], ddq[:, 0])  # one state: shape (2,) each
+    np.testing.assert_allclose(single.tip, a.tip[:, 0], rtol=0, atol=0)
+
+
 def test_stance_force_pins_the_foot() -> None:
     rng = np.random.default_rng(12)
     for _ in range(20):

@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 
 from twolink.control.flight import ComputedTorque
-from twolink.control.gait import gait_metrics, hop_table
+from twolink.control.gait import gait_metrics, hop_events, hop_table
 from twolink.control.hop import HopController, nearest_orbit_phase
 from twolink.control.stance import StanceRegulator, design_regulator, pinned_state, wrap_angle
 from twolink.control.zero_dynamics import equilibrium, make_orbit
+from twolink.experiment.metrics import hop_metrics
 from twolink.model.dynamics import energy
-from twolink.model.kinematics import velocities
+from twolink.model.kinematics import heights, velocities
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode
 from twolink.sim.hybrid import SimulationOptions, simulate
@@ -144,6 +145,42 @@ def test_joint_work_balances_energy_friction_and_impact_losses(rest_gait):
         assert h.work_net == pytest.approx(E[i1] - E[i0] - friction - jumps, abs=0.05)
         if h.index > 1:  # the cycle starts with the previous landing's impact
             assert jumps < -10.0  # the inelastic landing loses energy
+
+
+def _dense_minimum(t: np.ndarray, y: np.ndarray, interior: bool) -> float:
+    """Lowest value of densely sampled y(t): its sampled local minima, each refined to the vertex of
+    the parabola through it and its neighbours (and, unless ``interior``, the end values)."""
+    vals = [] if interior else [y[0], y[-1]]
+    for i in np.nonzero((y[1:-1] < y[:-2]) & (y[1:-1] <= y[2:]))[0] + 1:
+        c = np.polyfit(t[i - 1:i + 2] - t[i], y[i - 1:i + 2], 2)
+        vals.append(c[2] - c[1] ** 2 / (4 * c[0]))
+    return min(vals)
+
+
+def test_flight_clearances_match_a_dense_resampling_after_a_take_off_from_rest():
+    """Issue 19 item 14. The foot leaves the ground with zero height and vertical velocity (and
+    h ~ t^3 after it); at amplitude 0.565 rad a cubic through the first interval's end values dips
+    below zero there, and the per-hop table read -2e-11 m, a graze, for a foot that clears the
+    ground by 1.17 cm. The clearances at 200 Hz against the same integration sampled at 40 kHz
+    (the sample rate does not change the steps), the dense minima refined by parabolas."""
+    opts = replace(OPTIONS, t_final=1.1)
+    tr = simulate(P, gait_controller(0.565, hops=1, gait="rest"), EQ.state(), opts)
+    dense = simulate(P, gait_controller(0.565, hops=1, gait="rest"), EQ.state(), replace(opts, sample_rate=40000.0))
+    (hop,) = hop_table(tr, P)
+    ((to, land),) = hop_events(dense)
+    assert (to.t, land.t) == (hop.t_takeoff, hop.t_landing)  # the same flight
+    i0, i1 = np.nonzero(dense.t == to.t)[0][-1], np.nonzero(dense.t == land.t)[0][0]
+    assert dense.state[i0, 1] == 0.0 and dense.state[i0, 5] == 0.0  # a take-off from rest
+    t = dense.t[i0:i1 + 1]
+    foot, joint, tip = heights(P, dense.state[i0:i1 + 1].T)
+    assert hop.min_clearance_foot > 0.01
+    assert hop.min_clearance_foot == pytest.approx(_dense_minimum(t, foot, interior=True), abs=2e-9)
+    assert hop.min_clearance_joint == pytest.approx(_dense_minimum(t, joint, interior=False), abs=2e-9)
+    assert hop.min_clearance_tip == pytest.approx(_dense_minimum(t, tip, interior=False), abs=2e-9)
+    # the hop experiment's metrics are the same numbers (one function)
+    m = hop_metrics(tr, P, gait_controller(0.565), EQ)
+    assert (m["min_clearance_foot"], m["min_clearance_joint"], m["min_clearance_tip"]) == (
+        hop.min_clearance_foot, hop.min_clearance_joint, hop.min_clearance_tip)
 
 
 def test_per_hop_table_reports_flight_clearances_and_torques(rest_gait):

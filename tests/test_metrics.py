@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from twolink.control.flight import interior_minima
-from twolink.experiment.metrics import lowest
+from twolink.control.gait import lowest
 
 
 def test_lowest_is_independent_of_the_sample_rate():
@@ -25,6 +25,29 @@ def test_lowest_is_independent_of_the_sample_rate():
     ramp = 1 - (t - 0.5) ** 2
     assert lowest(t, ramp, -2 * (t - 0.5), interior=True) == np.inf
     assert lowest(t, ramp, -2 * (t - 0.5)) == pytest.approx(0.75)
+
+
+def test_lowest_after_a_take_off_from_rest():
+    """Issue 19 item 14: h(0) = h'(0) = 0 and h ~ t^3 near 0 (a foot leaving the ground from rest),
+    h' = t^2 (a - t)(b - t)(1 + k t): it rises, falls to its one interior minimum at t = b and rises
+    again. With k > (a + b) / (a b) the t^4 term is positive, and a cubic through the first
+    interval's end values dips below zero, where h only rises; that dip is no minimum of h."""
+    from numpy.polynomial import Polynomial
+
+    a, b, k = 0.4, 0.55, 6.5
+    dh = Polynomial([0, 0, 1]) * Polynomial([a, -1]) * Polynomial([b, -1]) * Polynomial([1, k])
+    h, ddh = dh.integ(), dh.deriv()  # h(0) = 0
+    truth = h(b)  # the closed form: the antiderivative at the root b of h'
+    assert h.coef[:4] == pytest.approx([0, 0, 0, a * b / 3]) and h.coef[4] > 0 and truth > 1e-3
+    for n in (24, 60, 97):  # b between samples
+        t = np.linspace(0.0, 1.0, n)
+        dt = t[1]
+        s = np.linspace(0.0, 1.0, 1001)
+        cubic = h(dt) * (3 * s**2 - 2 * s**3) + dh(dt) * dt * (s**3 - s**2)  # through (0, 0, 0) and (h, h') at dt
+        assert cubic.min() < 0.0  # the failing case
+        assert lowest(t, h(t), dh(t), ddh(t), interior=True) == pytest.approx(truth, rel=0, abs=1e-9)
+        assert lowest(t, h(t), dh(t), interior=True) == pytest.approx(truth, rel=0, abs=1e-6)  # cubic only
+        assert lowest(t, h(t), dh(t), ddh(t)) == 0.0  # the end point h(0) counts without ``interior``
 
 
 def test_interior_minima_excludes_end_points():

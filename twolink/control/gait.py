@@ -22,7 +22,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..model.kinematics import heights, velocities
+from ..model.contact import flight_dynamics
+from ..model.kinematics import accelerations, heights, velocities
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.trajectory import Event, Trajectory
@@ -166,27 +167,70 @@ def work_between(traj: Trajectory, i0: int, i1: int, breaks: Sequence[float] = (
             segment_integral(t, P, breaks))
 
 
-def _lowest(t: np.ndarray, h: np.ndarray, dh: np.ndarray, interior: bool) -> float:
-    """Lowest value of h(t) on the cubic Hermite interpolant of (h, dh) [m].
+def _hermite(h0: float, h1: float, d0: float, d1: float, a0: float, a1: float, dt: float) -> np.ndarray:
+    """Power-basis coefficients in s = (t - t0) / dt of the Hermite interpolant on one interval:
+    the quintic through (h, h', h'') at both ends, or the cubic through (h, h') where an end's
+    h'' is not finite."""
+    d0, d1 = d0 * dt, d1 * dt
+    if not (math.isfinite(a0) and math.isfinite(a1)):
+        return np.array([h0, d0, 3.0 * (h1 - h0) - 2.0 * d0 - d1, 2.0 * (h0 - h1) + d0 + d1])
+    c2 = 0.5 * a0 * dt * dt
+    r0, r1, r2 = h1 - h0 - d0 - c2, d1 - d0 - 2.0 * c2, a1 * dt * dt - 2.0 * c2
+    return np.array([h0, d0, c2, 10.0 * r0 - 4.0 * r1 + 0.5 * r2, -15.0 * r0 + 7.0 * r1 - r2,
+                     6.0 * r0 - 3.0 * r1 + 0.5 * r2])
 
-    ``interior``: only interior local minima count (a foot's near-touches between take-off
-    and landing, not its end points on the ground); inf when there is none.
+
+def lowest(t: np.ndarray, h: np.ndarray, dh: np.ndarray, ddh: np.ndarray | None = None,
+           interior: bool = False) -> float:
+    """Lowest value of a height h(t) [m] known exactly at samples, with its rate dh (and acceleration ddh).
+
+    A local minimum lies where the rate changes sign from - to +. Each sample interval where the
+    exact sampled rate does so (dh[i] < 0 <= dh[i+1]) holds one; it is located as the lowest
+    critical point there of the Hermite interpolant of the exact end values: the quintic through
+    (h, dh, ddh), error O(dt^6), or the cubic through (h, dh), O(dt^4), where ddh is not given or
+    not finite at an end. The sign changes come from the exact rates, not from the interpolant: at
+    a take-off from rest (h = dh = 0 at the first sample, then h ~ t^3) a cubic through the end
+    values can dip below zero in the first interval, where the height itself only rises. A minimum
+    and a maximum within one sample interval of each other are not resolved.
+
+    ``interior``: only these minima count, not the end points (a foot's near-touches between
+    take-off and landing); inf when there is none. Otherwise the end values count too.
     """
     keep = np.r_[True, np.diff(t) > 0.0]
     t, h, dh = t[keep], h[keep], dh[keep]
-    if t.size < 2:
-        return float(h.min()) if (h.size and not interior) else math.inf
-    from scipy.interpolate import CubicHermiteSpline  # here, not at the top: `build` imports this module
+    dd = np.full(t.shape, np.nan) if ddh is None else np.asarray(ddh, dtype=float)[keep]
+    vals = [] if interior or t.size == 0 else [float(h[0]), float(h[-1])]
+    last = t.size - 2
+    for i in np.nonzero((dh[:-1] < 0.0) & (dh[1:] >= 0.0))[0]:
+        c = _hermite(h[i], h[i + 1], dh[i], dh[i + 1], dd[i], dd[i + 1], t[i + 1] - t[i])
+        poly = np.polynomial.Polynomial(c)
+        # the interpolant falls at s = 0 and does not at s = 1, so its lowest value on [0, 1] is at a
+        # critical point in (0, 1]; any other point of [0, 1] evaluated is no lower
+        s = np.r_[np.clip(poly.deriv().roots().real, 0.0, 1.0), 1.0]
+        if interior and i == last:  # the last sample itself is an end point
+            s = s[s < 1.0]
+        if s.size:
+            vals.append(float(poly(s).min()))
+    return min(vals) if vals else math.inf
 
-    spline = CubicHermiteSpline(t, h, dh)
-    crit = spline.derivative().roots(extrapolate=False)
-    span = t[-1] - t[0]
-    crit = crit[(crit > t[0] + 1e-9 * span) & (crit < t[-1] - 1e-9 * span)]
-    crit = crit[spline.derivative(2)(crit) > 0.0]
-    vals = list(spline(crit))
-    if not interior:
-        vals += [float(h[0]), float(h[-1])]
-    return float(min(vals)) if vals else math.inf
+
+def flight_clearances(
+    p: RobotParameters, t: np.ndarray, states: np.ndarray, u: np.ndarray
+) -> tuple[float, float, float]:
+    """Lowest heights [m] of foot, joint and tip over a flight from its rows (times, states, torques).
+
+    Foot: its interior minima only (it starts and ends on the ground; inf when it has none); joint
+    and tip: their lowest values, end points included. `lowest` on the exact heights, vertical
+    velocities and accelerations at the rows (kinematics of the state, the flight dynamics with the
+    row's torque; a row without a torque, NaN, has no acceleration).
+    """
+    yf, yj, yt = heights(p, states.T)
+    v = velocities(p, states.T)
+    ddq = np.array([flight_dynamics(p, s, uk)[0][4:] if math.isfinite(uk) else np.full(4, np.nan)
+                    for s, uk in zip(states, u)]).reshape(-1, 4)
+    a = accelerations(p, states.T, ddq.T)
+    return (lowest(t, yf, v.foot[1], a.foot[1], interior=True), lowest(t, yj, v.joint[1], a.joint[1]),
+            lowest(t, yt, v.tip[1], a.tip[1]))
 
 
 def hop_events(traj: Trajectory) -> list[tuple[Event, Event]]:
@@ -226,8 +270,7 @@ def hop_table(traj: Trajectory, p: RobotParameters, breaks: Sequence[float] = ()
         s_to, s_land = traj.state[i_to], traj.state[i_land]
         fl = traj.state[i_to:i_land + 1]
         tf = traj.t[i_to:i_land + 1]
-        yf, yj, yt = heights(p, fl.T)
-        v = velocities(p, fl.T)
+        clear_foot, clear_joint, clear_tip = flight_clearances(p, tf, fl, traj.u[i_to:i_land + 1])
         i_start = _row(traj, t_prev, after=True)
         u_cycle = np.abs(traj.u[i_start:i_land + 1])
         peak = float(np.nanmax(u_cycle))
@@ -246,9 +289,7 @@ def hop_table(traj: Trajectory, p: RobotParameters, breaks: Sequence[float] = ()
             advance=float(s_land[0] - x[i_prev]),
             landing_error_theta1=float(abs(wrap_angle(d1))),
             landing_error_theta2=float(abs(wrap_angle(d2))),
-            min_clearance_foot=_lowest(tf, yf, v.foot[1], interior=True),
-            min_clearance_joint=_lowest(tf, yj, v.joint[1], interior=False),
-            min_clearance_tip=_lowest(tf, yt, v.tip[1], interior=False),
+            min_clearance_foot=clear_foot, min_clearance_joint=clear_joint, min_clearance_tip=clear_tip,
             peak_torque=peak,
             peak_torque_flight=float(np.nanmax(np.abs(traj.u[i_to:i_land + 1]))),
             work_positive=w_pos, work_absolute=w_abs, work_net=w_net,

@@ -12,11 +12,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 
 from ..control.flight import FlightPlan
+from ..control.gait import flight_clearances
 from ..control.hop import HopController
 from ..control.stance import wrap_angle
 from ..control.zero_dynamics import Equilibrium
 from ..model.dynamics import angular_momentum_com, energy
-from ..model.kinematics import heights, velocities
+from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.trajectory import Trajectory
@@ -114,28 +115,6 @@ def slide_metrics(traj: Trajectory, period: float) -> dict[str, Any]:
     }
 
 
-def lowest(t: np.ndarray, h: np.ndarray, dh: np.ndarray, interior: bool = False) -> float:
-    """Lowest value of a sampled height h(t) [m] with rate dh, refined between samples.
-
-    Every interval where dh changes sign from - to + holds a local minimum; it is located on
-    the cubic Hermite interpolant of (h, dh), so the result does not depend on the sample
-    rate. With ``interior`` only such interior minima count (not the end points, nor minima
-    in the first and last interval): a foot's near-touches between take-off and landing.
-    Returns inf when there is none.
-    """
-    s = np.linspace(0.0, 1.0, 129)[:, None]
-    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
-    dt = np.diff(t)
-    idx = np.nonzero((dh[:-1] <= 0.0) & (dh[1:] >= 0.0) & (dt > 0.0))[0]
-    if interior:
-        idx = idx[(idx > 0) & (idx < len(t) - 2)]
-    best = np.inf if interior else float(min(h[0], h[-1]))
-    if idx.size:
-        curves = h00 * h[idx] + h10 * dt[idx] * dh[idx] + h01 * h[idx + 1] + h11 * dt[idx] * dh[idx + 1]
-        best = min(best, float(curves.min()))
-    return best
-
-
 def _row(traj: Trajectory, t: float, after: bool) -> int:
     """Index of the row at event time t, on its far side (``after``) or near side."""
     idx = np.nonzero(traj.t == t)[0]
@@ -175,14 +154,12 @@ def hop_metrics(
     i1 = _row(traj, landing.t, after=False) if landing else len(traj.t) - 1
     fl = traj.state[i0:i1 + 1]
     if fl.size:
-        tf = traj.t[i0:i1 + 1]
-        yf, yj, yt = heights(p, fl.T)
-        v = velocities(p, fl.T)
+        foot, joint, tip = flight_clearances(p, traj.t[i0:i1 + 1], fl, traj.u[i0:i1 + 1])
         L = angular_momentum_com(p, fl.T)
         out.update({
-            "min_clearance_foot": _f(lowest(tf, yf, v.foot[1], interior=True)),
-            "min_clearance_joint": _f(lowest(tf, yj, v.joint[1])),
-            "min_clearance_tip": _f(lowest(tf, yt, v.tip[1])),
+            "min_clearance_foot": _f(foot),
+            "min_clearance_joint": _f(joint),
+            "min_clearance_tip": _f(tip),
             "L_com_drift": _f(np.max(np.abs(L - L[0]))),
             "max_torque_flight": _f(np.max(np.abs(traj.u[i0:i1 + 1]))),
         })

@@ -50,6 +50,24 @@ def velocities(p: RobotParameters, state: np.ndarray) -> MassPositions:
     return MassPositions(foot, joint, tip, com)
 
 
+def accelerations(p: RobotParameters, state: np.ndarray, ddq: np.ndarray) -> MassPositions:
+    """Accelerations [m/s^2] of the three masses and the centre of mass (same layout as `positions`).
+
+    ``ddq`` is (x'', y'', theta1'', theta2'') at ``state`` (for example the last four entries of
+    a mode's state derivative, `twolink.model.contact.mode_dynamics`); both may be 2-D, one
+    column per sample.
+    """
+    th1, th12 = state[2], state[2] + state[3]
+    w1, w12 = state[6], state[6] + state[7]
+    a1, a12 = ddq[2], ddq[2] + ddq[3]
+    foot = np.array([ddq[0], ddq[1]])
+    c1, s1, c12, s12 = np.cos(th1), np.sin(th1), np.cos(th12), np.sin(th12)
+    joint = foot + p.l1 * np.array([-a1 * c1 + w1**2 * s1, -a1 * s1 - w1**2 * c1])
+    tip = joint + p.l2 * np.array([a12 * c12 - w12**2 * s12, a12 * s12 + w12**2 * c12])
+    com = (p.m1 * foot + p.m2 * joint + p.m3 * tip) / p.total_mass
+    return MassPositions(foot, joint, tip, com)
+
+
 @jit
 def joint_tip_heights(l1: float, l2: float, y, theta1, theta2):
     """Heights [m] of the joint and the tip for foot height ``y`` (floats or arrays; compiled)."""
