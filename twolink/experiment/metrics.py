@@ -50,6 +50,15 @@ def _f(x: Any) -> float | None:
     return None if math.isnan(x) else x
 
 
+def grazing_resolved(traj: Trajectory) -> int:
+    """Phases that began with a guard exactly at zero that left it away from its crossing (the foot
+    leaving the ground tangentially after an impact, a slip starting from rest) and crossed it again
+    within the first step: the events that end them carry detail ``grazing`` (`twolink.sim.events`).
+    solve_ivp's event rule fires each such guard at the phase's start, where the same transition is
+    taken again at the same instant (in hop-map: until the run ended ``chattering``)."""
+    return sum(1 for e in traj.events if "grazing" in e.detail)
+
+
 def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
     """Facts of any run: duration, event counts, time per mode, travel, energy, clearances."""
     s = traj.state
@@ -72,6 +81,7 @@ def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
         "energy_initial": _f(energy(p, s[0])),
         "energy_final": _f(energy(p, s[-1])),
         "left_ground": bool(any(m is Mode.FLIGHT for m in traj.mode)),
+        "grazing_resolved": grazing_resolved(traj),
     }
 
 
@@ -306,7 +316,7 @@ def simulate_metrics(spec: ExperimentSpec, setup: BuiltRun, traj: Trajectory) ->
 COMMON_METRICS = frozenset({
     "sim_outcome", "message", "reason", "t_end", "event_counts", "time_in_mode", "x_initial",
     "x_final", "max_foot_height", "min_joint_height", "min_tip_height", "energy_initial",
-    "energy_final", "energy_change", "left_ground", "torque_saturated_fraction",
+    "energy_final", "energy_change", "left_ground", "torque_saturated_fraction", "grazing_resolved",
 })
 TRACKING_METRICS = frozenset({
     "tracking_window_start", "tracking_window_end", "max_tracking_error_theta1",

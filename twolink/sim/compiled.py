@@ -5,7 +5,10 @@ This is scipy's ``RK45`` (the reference method of `twolink.sim.hybrid`) and the 
 selection (Hairer, Norsett & Wanner, Sec. II.4), the same error norm and step-size
 controller, the same 4th-order dense output (scipy's own coefficient arrays), guards
 located by the same Brent method (scipy's ``brentq``, xtol = rtol = 4 eps) on the dense
-interpolant between two accepted steps, directional and terminal. It follows the reference
+interpolant between two accepted steps, directional and terminal, with the one rule of
+`twolink.sim.events` that differs from solve_ivp's, as the reference path has it (a guard
+exactly zero at a step's start that leaves zero away from its crossing is searched from the
+probe just after the start; ``ws[_Z]`` records the first such guard). It follows the reference
 step for step (the compiled torque laws match the Python controllers to ~1e-10, so states
 agree to ~1e-8 on one hop; `tests/test_compiled.py` states the tolerances) and returns to
 Python only at a located event, at the end
@@ -40,7 +43,7 @@ from ..model.parameters import L1, L2, MU_S
 from .controller import LAW_OUT_SIZE, LAW_SIGNATURE
 from .events import (
     GUARD_CONE_MINUS, GUARD_CONE_PLUS, GUARD_FELL_JOINT, GUARD_FELL_TIP, GUARD_LIFTOFF,
-    GUARD_SLIP_STOP, GUARD_TOUCHDOWN,
+    GUARD_SLIP_STOP, GUARD_TOUCHDOWN, leaves_zero_away, start_probe_time,
 )
 
 __all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_advance"]
@@ -82,8 +85,9 @@ _ERROR_EXPONENT = -1.0 / _ESTIMATOR_ORDER_PLUS_1
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
 _EPS = float(np.finfo(float).eps)
 
-# Workspace layout (one float array carries the integrator's state between calls).
-_T, _H, _Y, _F, _NFEV, _NSTEP, _K, _G = 0, 1, 2, 10, 18, 19, 20, 21
+# Workspace layout (one float array carries the integrator's state between calls); _Z: the first
+# guard whose exact zero at a step's start was no event (`twolink.sim.events`), -1 when none.
+_T, _H, _Y, _F, _NFEV, _NSTEP, _K, _Z, _G = 0, 1, 2, 10, 18, 19, 20, 21, 22
 WORKSPACE_BASE = _G
 
 
@@ -312,6 +316,7 @@ def _start(law, pa, lp, mode, direction, codes, t_bound, rtol, atol, max_step, d
     while k > 0 and (k - 1) * dt_sample > t0:
         k -= 1
     ws[_K] = k
+    ws[_Z] = -1.0
     for j in range(4):
         out[j] = ref[j]
     return True, u0, fx0, fy0
@@ -483,7 +488,16 @@ def phase_advance(
                 if not have_dense:
                     _dense_matrix(K, Q)
                     have_dense = True
-                root = _brentq(law, pa, lp, mode, direction, codes[e], t_old, t - t_old, y_old, Q, t_old, t, yb, out)
+                lo = t_old
+                if g[e] == 0.0:  # a zero at the start is no crossing when the guard leaves it away (events.py)
+                    tp = start_probe_time(t_old, t)
+                    gp = _guard_on_dense(law, pa, lp, mode, direction, codes[e], t_old, t - t_old, y_old, Q, tp, yb,
+                                         out)
+                    if leaves_zero_away(gp, dirs[e]):
+                        lo = tp
+                        if ws[_Z] < 0.0:
+                            ws[_Z] = e
+                root = _brentq(law, pa, lp, mode, direction, codes[e], t_old, t - t_old, y_old, Q, lo, t, yb, out)
                 if event < 0 or root < t_end:
                     event = e
                     t_end = root

@@ -12,6 +12,13 @@ state. Two integrators give the same result:
   step by step exactly as `scipy.integrate.solve_ivp` drives them (events located by
   ``brentq`` on the step's dense output, output samples from the dense output).
 
+Both locate events by solve_ivp's rule but one: a guard exactly zero at a step's start (a phase
+that starts on its own guard: the foot leaving the ground tangentially after an impact, a slip
+starting from rest) is no event there when it leaves zero away from its crossing; its crossing is
+searched from just after the start (`twolink.sim.events`). The event that ends such a phase
+carries detail ``grazing`` (the guard's kind). solve_ivp's rule took the zero as the event, at the
+phase's start, and the same transition repeated there until the run ended ``chattering``.
+
 A controller may schedule a change of its torque law (``next_law_change()``, e.g. the end of
 a gait's rest): the torque, and so the right-hand side, jumps there, so both integrators end
 the integration interval exactly at that time, the controller changes its law
@@ -39,7 +46,7 @@ from ..model.impact import impact_map
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import DX, DY, Y, Mode
-from .events import GUARD_LAW, Guard, mode_guards
+from .events import GUARD_LAW, Guard, leaves_zero_away, mode_guards, start_probe_time
 from .trajectory import Event, Trajectory
 
 #: Height below which a foot counts as on the ground at the start of a run [m].
@@ -164,6 +171,12 @@ def _chattering(switch_times: list[float], t: float, options: SimulationOptions)
     """The number of mode changes within ``chatter_window`` up to t [s] when it exceeds ``chatter_count``, else None."""
     recent = sum(1 for s in switch_times if s >= t - options.chatter_window)
     return recent if recent > options.chatter_count else None
+
+
+def _with_grazing(detail: dict, grazing: str | None) -> dict:
+    """``detail`` with ``grazing``: the kind of the guard whose exact zero at the start of the phase
+    this event ends was no event, because the guard left it away from its crossing (`twolink.sim.events`)."""
+    return {**detail, "grazing": grazing} if grazing is not None else detail
 
 
 def _after_event(
@@ -302,13 +315,19 @@ class _Budget:
 
 @dataclass
 class _PhaseEnd:
-    """How a phase's integration ended: ``finished`` (t_final), ``event``, ``failed``, ``budget``."""
+    """How a phase's integration ended: ``finished`` (t_final), ``event``, ``failed``, ``budget``.
+
+    ``passed_zero``: index of the first guard whose exact zero at a step's start the phase did
+    not take as an event, because the guard left it away from its crossing (`twolink.sim.events`);
+    -1 when none.
+    """
 
     status: str
     t: float
     state: np.ndarray
     index: int = -1
     message: str = ""
+    passed_zero: int = -1
 
 
 def _first_sample_index(t: float, dt: float) -> int:
@@ -321,18 +340,20 @@ def _first_sample_index(t: float, dt: float) -> int:
     return k
 
 
-def _guard_root(g: Callable[[float], float], t_old: float, t: float) -> float:
-    """Root of a guard on a step's dense output in [t_old, t] by brentq (xtol = rtol = 4 eps) [s].
+def _guard_root(g: Callable[[float], float], t_lo: float, t: float) -> float:
+    """Root of a guard on a step's dense output in [t_lo, t] by brentq (xtol = rtol = 4 eps) [s].
 
-    The guard changed sign between the step's end points; where, by rounding, it has the same sign
-    at both ends on the dense output (brentq refuses), the event is at the step's end, t.
+    ``t_lo`` is the step's start, or the probe just after it where the guard was exactly zero at the
+    start and left zero away from its crossing (`twolink.sim.events`). The guard changed sign between
+    t_lo and the step's end; where, by rounding, it has the same sign at both ends on the dense output
+    (brentq refuses), the event is at the step's end, t.
     """
     from scipy.optimize import brentq  # the reference path only
 
     try:
-        return brentq(g, t_old, t, xtol=4 * _EPS, rtol=4 * _EPS)
+        return brentq(g, t_lo, t, xtol=4 * _EPS, rtol=4 * _EPS)
     except ValueError:
-        if np.sign(g(t_old)) * np.sign(g(t)) <= 0:
+        if np.sign(g(t_lo)) * np.sign(g(t)) <= 0:
             raise
         return t
 
@@ -364,12 +385,14 @@ def _reference_phase(
     dt = 1.0 / options.sample_rate
     k = _first_sample_index(t0, dt)
     steps = 0
+    passed = -1
     while True:
         solver.step()
         if solver.status == "failed":
             budget.rhs_evals += solver.nfev
             budget.steps += steps
-            return _PhaseEnd("failed", solver.t, solver.y, message=f"t = {solver.t:.6g} s: {solver.message}")
+            return _PhaseEnd("failed", solver.t, solver.y, message=f"t = {solver.t:.6g} s: {solver.message}",
+                             passed_zero=passed)
         steps += 1
         t_old, t, y = solver.t_old, solver.t, solver.y
         sol = None
@@ -381,7 +404,15 @@ def _reference_phase(
         active = np.nonzero(up & (directions > 0) | down & (directions < 0) | (up | down) & (directions == 0))[0]
         if active.size:
             sol = solver.dense_output()
-            roots = [_guard_root(lambda tt, e=events[i]: e(tt, sol(tt)), t_old, t) for i in active]
+            roots = []
+            for i in active:
+                lo = t_old
+                if g[i] == 0.0:  # a zero at the start is no crossing when the guard leaves it away (events.py)
+                    tp = start_probe_time(t_old, t)
+                    if leaves_zero_away(events[i](tp, sol(tp)), directions[i]):
+                        lo = tp
+                        passed = int(i) if passed < 0 else passed
+                roots.append(_guard_root(lambda tt, e=events[i]: e(tt, sol(tt)), lo, t))
             first = int(np.argmin(roots))  # the first of equal roots: the lowest guard index
             index, t = int(active[first]), float(roots[first])
             y = sol(t)
@@ -403,11 +434,11 @@ def _reference_phase(
         if end:
             budget.rhs_evals += solver.nfev
             budget.steps += steps
-            return _PhaseEnd(end, t, np.array(y, dtype=float), index)
+            return _PhaseEnd(end, t, np.array(y, dtype=float), index, passed_zero=passed)
         if budget.exceeded(solver.nfev, steps) or budget.wall_exceeded():
             budget.rhs_evals += solver.nfev
             budget.steps += steps
-            return _PhaseEnd("budget", t, np.array(y, dtype=float))
+            return _PhaseEnd("budget", t, np.array(y, dtype=float), passed_zero=passed)
 
 
 def _compiled_phase(
@@ -455,14 +486,15 @@ def _compiled_phase(
         budget.steps += int(ws[c._NSTEP])
         if status == c.LAW_FAILED:
             _law_failure(controller, t, y, mode)
+        passed = int(ws[c._Z])
         if status == c.FINISHED:
-            return _PhaseEnd("finished", t, y)
+            return _PhaseEnd("finished", t, y, passed_zero=passed)
         if status == c.EVENT:
-            return _PhaseEnd("event", t, y, int(index))
+            return _PhaseEnd("event", t, y, int(index), passed_zero=passed)
         if status == c.STEP_FAILED:
             return _PhaseEnd("failed", t, y, message=f"t = {t:.6g} s: Required step size is less than spacing "
-                                                     "between numbers.")
-        return _PhaseEnd("budget", t, y)
+                                                     "between numbers.", passed_zero=passed)
+        return _PhaseEnd("budget", t, y, passed_zero=passed)
 
 
 def _law_guard_below_zero(guards: list[Guard], t: float, state: np.ndarray) -> int | None:
@@ -592,6 +624,7 @@ def simulate(
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
     start_row = True
+    grazing: str | None = None  # the guard whose zero at a phase start was no event, until an event carries it
     while True:
         rec.send(events)
         pending: tuple[float, np.ndarray, Mode] | None = None
@@ -613,6 +646,8 @@ def simulate(
                 end = _compiled_phase(law, p, controller, mode, direction, guards, t, state, options, budget,
                                       rec, progress, t_stop, start_row)
             start_row = True
+            if end.passed_zero >= 0 and grazing is None:
+                grazing = guards[end.passed_zero].kind
             if end.status == "failed":
                 outcome, message = "integration_failed", end.message
                 break
@@ -626,8 +661,9 @@ def simulate(
                 if mode is Mode.SLIDE and new_mode is Mode.STANCE:
                     state = state.copy()
                     state[DX] = 0.0  # as after a slip_stop event: the foot is pinned
-                events.append(Event(t, kind, mode, new_mode, state.copy(),
-                                    {"law_change": True, **({"direction": new_dir} if new_mode is Mode.SLIDE else {})}))
+                events.append(Event(t, kind, mode, new_mode, state.copy(), _with_grazing(
+                    {"law_change": True, **({"direction": new_dir} if new_mode is Mode.SLIDE else {})}, grazing)))
+                grazing = None
                 pending = (t, state, new_mode)
                 if on_transition is not None:
                     on_transition(t, state, mode, new_mode)
@@ -643,7 +679,7 @@ def simulate(
                 break
             if end.status == "budget":
                 outcome, message = "budget_exceeded", budget.message(end.t)
-                events.append(Event(end.t, "budget_exceeded", mode, None, end.state.copy()))
+                events.append(Event(end.t, "budget_exceeded", mode, None, end.state.copy(), _with_grazing({}, grazing)))
                 break
             t_ev, y_ev, guard = end.t, end.state, guards[end.index]
             if guard.kind not in ("cone_exit", "slip_stop", "liftoff", "touchdown"):
@@ -655,12 +691,13 @@ def simulate(
                 if guard.explain is not None:
                     message, reason, more = guard.explain(t_ev, y_ev)
                     detail.update(more)
-                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), detail))
+                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), _with_grazing(detail, grazing)))
                 break
             located = (t_ev, guard, y_ev)
             new_mode, new_dir, new_state, detail = _after_event(p, controller, guard, t_ev, y_ev, mode, direction)
             located = None
-            events.append(Event(t_ev, guard.kind, mode, new_mode, new_state.copy(), detail))
+            events.append(Event(t_ev, guard.kind, mode, new_mode, new_state.copy(), _with_grazing(detail, grazing)))
+            grazing = None
             pending = (t_ev, new_state, new_mode)
             if on_transition is not None:
                 on_transition(t_ev, new_state, mode, new_mode)
@@ -669,7 +706,8 @@ def simulate(
             outcome, message, reason = failure.outcome, failure.message, failure.reason
             if located is not None:  # the controller failed while the event was being resolved
                 t_ev, guard, y_ev = located
-                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(), {"ended": failure.outcome}))
+                events.append(Event(t_ev, guard.kind, mode, None, y_ev.copy(),
+                                    _with_grazing({"ended": failure.outcome}, grazing)))
             if pending is not None:  # keep a row on the far side of the event that was entered
                 rec.add_unevaluated(*pending)
             elif not rec.n:
