@@ -215,3 +215,10 @@ def test_chattering_points_of_the_hop_map_band_now_hop(amplitude, phase, guard):
     assert traj.events[marked].detail["grazing"] == guard
     assert 0.0 < traj.events[marked].t - traj.events[marked - 1].t < 2e-4
 
+
+def test_the_report_events_table_says_what_a_grazing_start_was():
+    """The events table names the guard whose zero at the phase start was no event."""
+    from twolink.outputs.report import _event_details
+
+    text = _event_details({"direction": 1, "grazing": "touchdown"})
+    assert text.startswith("slides +x, grazing start: the touchdown guard was zero where the phase began")

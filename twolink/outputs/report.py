@@ -483,6 +483,9 @@ def _event_details(detail: Mapping[str, Any]) -> str:
             parts.append(f"impulse {format_value(value, 4)} N s")
         elif key == "rebound":
             parts.append("rebounds: the foot leaves the ground again at once")
+        elif key == "grazing":
+            parts.append(f"grazing start: the {value} guard was zero where the phase began and left zero "
+                         "away from its crossing (no event there)")
         else:
             parts.append(f"{key} {format_value(value, 4)}")
     return ", ".join(parts)
