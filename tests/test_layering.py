@@ -3,12 +3,17 @@
 Every module under ``twolink/`` is parsed (not imported) and every import statement counts:
 at module level, inside functions and under ``if TYPE_CHECKING``. Importing ``a.b.c`` also
 imports the packages ``a.b`` and ``a`` (their ``__init__``), so those are edges too.
+
+The package face, ``twolink/__init__.py``, re-exports the API (the top layer), so a module
+below api and cli may not import a name from it (``from .. import __version__``) nor the
+package itself (``import twolink``); the version every layer may import is
+``twolink/_version.py``.
 """
 
 from __future__ import annotations
 
 import ast
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
 
 import pytest
@@ -17,8 +22,9 @@ import twolink
 
 #: Bottom to top; a module may import its own layer and the layers below it.
 LAYERS = ("model", "sim", "control", "outputs", "experiment", "cli")
-#: Top-level modules of a layer other than their own name: the Python API sits beside the CLI.
-LAYER_ALIASES = {"api": "cli"}
+#: Top-level modules of a layer other than their own name: the Python API sits beside the CLI;
+#: the version, which imports nothing, sits at the bottom, so that every layer may import it.
+LAYER_ALIASES = {"api": "cli", "_version": "model"}
 PACKAGE = "twolink"
 ROOT = Path(twolink.__file__).resolve().parent
 
@@ -38,24 +44,32 @@ def _is_package(name: str, modules: Iterable[str], sources: Mapping[str, str]) -
     return any(m.startswith(name + ".") for m in modules)
 
 
+def import_statements(name: str, text: str, modules: Iterable[str]) -> Iterator[tuple[ast.Import | ast.ImportFrom, str]]:
+    """Every import statement of module ``name`` (source ``text``) with the module it imports from:
+    ``""`` for ``import a, b``, the absolute name of the base module for ``from . import x``."""
+    here = name if _is_package(name, modules, {}) else name.rpartition(".")[0]  # where relative imports start
+    for node in ast.walk(ast.parse(text, filename=name)):
+        if isinstance(node, ast.Import):
+            yield node, ""
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base_parts = here.split(".")
+                base_parts = base_parts[: len(base_parts) - (node.level - 1)]
+                yield node, ".".join(base_parts + ([node.module] if node.module else []))
+            else:
+                yield node, node.module or ""
+
+
 def import_edges(sources: Mapping[str, str]) -> dict[str, set[str]]:
     """Module -> the package modules it imports (explicitly), for every import statement."""
     modules = set(sources)
     edges: dict[str, set[str]] = {m: set() for m in modules}
     for name, text in sources.items():
-        is_pkg = _is_package(name, modules, sources)
-        here = name if is_pkg else name.rpartition(".")[0]  # the package relative imports start from
-        for node in ast.walk(ast.parse(text, filename=name)):
+        for node, base in import_statements(name, text, modules):
             targets: list[str] = []
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base_parts = here.split(".")
-                    base_parts = base_parts[: len(base_parts) - (node.level - 1)]
-                    base = ".".join(base_parts + ([node.module] if node.module else []))
-                else:
-                    base = node.module or ""
+            else:
                 targets = [base]
                 targets += [f"{base}.{a.name}" for a in node.names if f"{base}.{a.name}" in modules]
             for target in targets:
@@ -103,6 +117,34 @@ def layer_violations(edges: Mapping[str, set[str]]) -> list[str]:
             low, high = layer_of(src), layer_of(t)
             if high is not None and high > low:
                 problems.append(f"{src} ({LAYERS[low]}) imports {t} ({LAYERS[high]})")
+    return problems
+
+
+def package_face_imports(sources: Mapping[str, str]) -> list[str]:
+    """``a imports ... from the package face`` for each module below api and cli that imports a
+    name of ``twolink/__init__.py`` (``from .. import __version__``, ``from twolink import run``:
+    a name that is not a submodule) or the package itself (``import twolink``, ``import twolink as t``).
+
+    The face re-exports the API, the top layer, so such an import reaches up through it (and
+    closes a circle through its lazy API import). ``from .. import model`` imports a submodule,
+    not the face. (An absolute ``import twolink.model.x`` binds the name ``twolink`` as well;
+    the package imports its own modules relatively, so it is not looked for.)
+    """
+    modules = set(sources)
+    top = LAYERS.index("cli")
+    problems = []
+    for name, text in sorted(sources.items()):
+        if name == PACKAGE or layer_of(name) == top:
+            continue
+        for node, base in import_statements(name, text, modules):
+            where = f"{name} ({LAYERS[layer_of(name)]}) imports"
+            if isinstance(node, ast.Import):
+                if any(a.name == PACKAGE for a in node.names):
+                    problems.append(f"{where} the package face (twolink/__init__.py)")
+            elif base == PACKAGE:
+                face = [a.name for a in node.names if f"{PACKAGE}.{a.name}" not in modules]
+                if face:
+                    problems.append(f"{where} {', '.join(face)} from the package face (twolink/__init__.py)")
     return problems
 
 
@@ -161,6 +203,24 @@ def test_lower_layers_do_not_import_higher_ones(edges: dict[str, set[str]]) -> N
     assert layer_violations(edges) == []
 
 
+def test_lower_layers_do_not_import_the_package_face() -> None:
+    assert package_face_imports(package_sources()) == []
+
+
+def test_the_version_is_written_once() -> None:
+    """pyproject.toml reads the version from twolink/_version.py (which imports nothing), and the face re-exports it."""
+    import tomllib
+
+    from twolink import _version
+
+    project = tomllib.loads((ROOT.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    assert "version" not in project["project"] and "version" in project["project"]["dynamic"]
+    assert project["tool"]["setuptools"]["dynamic"]["version"] == {"attr": "twolink._version.__version__"}
+    assert twolink.__version__ is _version.__version__
+    tree = ast.parse((ROOT / "_version.py").read_text(encoding="utf-8"))
+    assert not [n for n in ast.walk(tree) if isinstance(n, ast.Import | ast.ImportFrom)]
+
+
 def without_package_exports(edges: Mapping[str, set[str]]) -> dict[str, set[str]]:
     """``edges`` without the package's own lazy re-exports (its ``__getattr__`` importing twolink.api).
 
@@ -181,10 +241,12 @@ def test_build_and_metrics_do_not_import_each_other(edges: dict[str, set[str]]) 
 
 
 def test_top_level_package_stays_light(edges: dict[str, set[str]]) -> None:
-    assert edges[PACKAGE] - {PACKAGE} == {"twolink.api"}  # ``from . import api`` names the package too
+    # ``from . import api`` names the package too; the version module imports nothing (test above)
+    assert edges[PACKAGE] - {PACKAGE} == {"twolink.api", "twolink._version"}
     tree = ast.parse((ROOT / "__init__.py").read_text(encoding="utf-8"))
     module_level = [n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)]
-    assert all(isinstance(n, ast.ImportFrom) and n.module == "__future__" or n.level == 0 and n.module == "typing"
+    assert all(isinstance(n, ast.ImportFrom) and (n.module == "__future__" or n.level == 0 and n.module == "typing"
+                                                  or n.level == 1 and n.module == "_version")
                for n in module_level), "twolink/__init__.py imports a module at import time"
 
 
@@ -209,6 +271,18 @@ def test_checker_catches_a_lower_layer_importing_a_higher_one() -> None:
     typing_only = "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from twolink.cli import main\n"
     assert layer_violations(planted({"twolink.outputs.bad": typing_only})) == [
         "twolink.outputs.bad (outputs) imports twolink.cli (cli)"]
+
+
+def test_checker_catches_an_import_of_the_package_face() -> None:
+    found = package_face_imports({**package_sources(), "twolink.experiment.bad": "from .. import __version__, model\n",
+                                  "twolink.model.bad": "def f():\n    import twolink\n    from twolink import run\n"})
+    assert found == [
+        "twolink.experiment.bad (experiment) imports __version__ from the package face (twolink/__init__.py)",
+        "twolink.model.bad (model) imports the package face (twolink/__init__.py)",
+        "twolink.model.bad (model) imports run from the package face (twolink/__init__.py)"]
+    # api and cli sit on top and may; a submodule or the version module is no face import
+    assert package_face_imports({**package_sources(), "twolink.cli": "from . import __version__, api\n",
+                                 "twolink.sim.ok": "from .. import model\nfrom .._version import __version__\n"}) == []
 
 
 def test_checker_catches_circles() -> None:

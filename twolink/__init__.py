@@ -26,7 +26,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = ["load_spec", "run", "open_run", "Result", "SpecError", "RunDirError", "__version__"]
 

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..outputs.dataset import _jsonable
 from ..sim.hybrid import simulate
 from .build import BuildError, build
