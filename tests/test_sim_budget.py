@@ -17,7 +17,7 @@ import pytest
 from twolink.control.base import ConstantTorque, ZeroTorque
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import make_state
-from twolink.sim.hybrid import SimulationOptions, simulate
+from twolink.sim.hybrid import SimulationOptions, running_options, simulate
 
 P = RobotParameters()
 DROP = make_state(y=0.3, theta1=0.81, theta2=1.02)
@@ -90,3 +90,40 @@ def test_a_run_within_budget_is_unaffected():
 def test_unknown_method_is_refused():
     with pytest.raises(ValueError, match="method must be one of"):
         SimulationOptions(t_final=1.0, method="Euler")
+
+
+class _Nesting:
+    """Zero torque; at the start of its run it simulates ``RUNAWAY`` with ``nested_options``, as a
+    controller that predicts (the predictive rejoin) does from inside the run."""
+
+    def __init__(self, nested_options: SimulationOptions):
+        self.nested_options = nested_options
+        self.nested: list = []
+        self.seen: list = []
+
+    def __call__(self, t, state, mode):
+        return 0.0
+
+    def on_transition(self, t, state, before, after):
+        if before is None:
+            self.seen.append(running_options())
+            ctrl, s0 = RUNAWAY
+            self.nested.append(simulate(P, ctrl, s0, self.nested_options))
+
+
+@pytest.mark.parametrize("method", ["compiled", "RK45"])
+def test_a_nested_simulation_counts_against_the_enclosing_runs_budget(method):
+    """The drop alone needs far fewer than 30 000 evaluations and falls; the runaway run its controller
+    starts may use 200 000 by its own options, but only what is left of the drop's 30 000: it stops there,
+    its work is the drop's too, and the drop then ends ``budget_exceeded`` as any run over budget does."""
+    outer = SimulationOptions(t_final=1.0, method=method, max_rhs_evals=30_000)
+    assert simulate(P, ZeroTorque(), DROP, outer).outcome == "fell"
+    nesting = _Nesting(SimulationOptions(t_final=2.0, method=method, max_rhs_evals=200_000))
+    traj = simulate(P, nesting, DROP, outer)
+    (inner,) = nesting.nested
+    assert inner.outcome == "budget_exceeded"
+    assert "(max_rhs_evals = 200000, what the enclosing run had left: 30000)" in inner.message
+    assert traj.outcome == "budget_exceeded" and "max_rhs_evals = 30000)" in traj.message
+    end = traj.events[-1]
+    assert end.kind == "budget_exceeded" and end.mode_after is None and 0.0 < end.t < 0.05  # its first step
+    assert nesting.seen == [outer] and running_options() is None  # the run's options, only while it runs

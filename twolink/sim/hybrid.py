@@ -28,7 +28,8 @@ that fires there (``cone_exit``, ``liftoff``, ``slip_stop``; detail ``law_change
 
 Output samples are produced as the integration passes them, so memory grows with the
 simulated time reached, not with ``t_final``; a work budget (right-hand-side evaluations,
-steps, wall time) ends a run that would not finish with outcome ``budget_exceeded``.
+steps, wall time) ends a run that would not finish with outcome ``budget_exceeded``; it also
+bounds the simulations a controller starts while the run goes on (they are nested in it).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from contextvars import ContextVar
 from dataclasses import dataclass
 
 import numpy as np
@@ -93,7 +95,8 @@ class SimulationOptions:
         More than ``chatter_count`` mode changes within ``chatter_window`` seconds end the
         run with outcome ``chattering`` instead of looping.
     max_rhs_evals : int
-        Work budget: right-hand-side evaluations of the whole run (all phases). When the
+        Work budget: right-hand-side evaluations of the whole run (all phases, and the
+        simulations its controller starts while it runs: see `simulate`). When the
         integration reaches it the run ends with outcome ``budget_exceeded`` at the time
         reached, keeping the trajectory so far. The default, 2e6, is ~40 times what a
         4 s hop needs and ~2 s of compiled integration.
@@ -284,33 +287,62 @@ class _Recorder:
 
 
 class _Budget:
-    """Work done so far against `SimulationOptions`' budget."""
+    """Work done so far against `SimulationOptions`' budget, and against the enclosing run's.
 
-    def __init__(self, options: SimulationOptions):
-        self.options = options
+    A simulation started while another one runs in the same thread (by the other's controller:
+    the predictive rejoin's predictions) is nested in it: it stops where its own budget or what
+    is left of the enclosing run's runs out, whichever comes first, and its work counts as the
+    enclosing run's too (`simulate` adds it there when the nested run returns). The enclosing
+    run waits while the nested one runs, so what it has left is fixed at the nested run's start.
+    """
+
+    def __init__(self, options: SimulationOptions, enclosing: _Budget | None = None):
+        self.options, self.enclosing = options, enclosing
         self.rhs_evals = 0
         self.steps = 0
         self.start = time.perf_counter()
+        self.own_deadline = math.inf if options.max_wall_time is None else self.start + options.max_wall_time
+        self.max_rhs_evals: float = options.max_rhs_evals
+        self.max_steps: float = math.inf if options.max_steps is None else options.max_steps
+        self.deadline = self.own_deadline
+        if enclosing is not None:
+            self.max_rhs_evals = min(self.max_rhs_evals, enclosing.max_rhs_evals - enclosing.rhs_evals)
+            self.max_steps = min(self.max_steps, enclosing.max_steps - enclosing.steps)
+            self.deadline = min(self.deadline, enclosing.deadline)
 
     def wall_exceeded(self) -> bool:
-        limit = self.options.max_wall_time
-        return limit is not None and time.perf_counter() - self.start >= limit
+        return time.perf_counter() >= self.deadline
 
     def exceeded(self, rhs_evals: int, steps: int) -> bool:
         """True when the run, with ``rhs_evals`` / ``steps`` of the current phase added, is over budget."""
-        o = self.options
-        return (self.rhs_evals + rhs_evals >= o.max_rhs_evals
-                or (o.max_steps is not None and self.steps + steps >= o.max_steps))
+        return self.rhs_evals + rhs_evals >= self.max_rhs_evals or self.steps + steps >= self.max_steps
 
     def message(self, t: float) -> str:
         o = self.options
-        if self.rhs_evals >= o.max_rhs_evals:
-            what = f"{self.rhs_evals} right-hand-side evaluations (max_rhs_evals = {o.max_rhs_evals})"
-        elif o.max_steps is not None and self.steps >= o.max_steps:
-            what = f"{self.steps} integration steps (max_steps = {o.max_steps})"
+        if self.rhs_evals >= self.max_rhs_evals:
+            what = f"{self.rhs_evals} right-hand-side evaluations ({_limit('max_rhs_evals', o.max_rhs_evals, self.max_rhs_evals)})"
+        elif self.steps >= self.max_steps:
+            what = f"{self.steps} integration steps ({_limit('max_steps', o.max_steps, self.max_steps)})"
         else:
-            what = f"{time.perf_counter() - self.start:.3g} s of wall time (max_wall_time = {o.max_wall_time:g} s)"
+            left = o.max_wall_time if self.deadline == self.own_deadline else self.deadline - self.start
+            what = (f"{time.perf_counter() - self.start:.3g} s of wall time "
+                    f"({_limit('max_wall_time', o.max_wall_time, left, ' s')})")
         return f"work budget exceeded at t = {t:.6g} s of t_final = {o.t_final:g} s: {what}"
+
+
+def _limit(name: str, own: float | None, left: float | None, unit: str = "") -> str:
+    """``name = own`` (unit), and what the enclosing run had left where that was less."""
+    def text(v: float) -> str:
+        return f"{v:g}{unit}" if isinstance(v, float) else f"{v}{unit}"
+
+    limit = f"no {name}" if own is None else f"{name} = {text(own)}"
+    if left is None or own is not None and left >= own:
+        return limit
+    return f"{limit}, what the enclosing run had left: {text(left)}"
+
+
+#: The budget of the simulation running in this thread (context), if any (`simulate`).
+_RUNNING: ContextVar[_Budget | None] = ContextVar("twolink_simulation", default=None)
 
 
 @dataclass
@@ -460,15 +492,14 @@ def _compiled_phase(
     dt = 1.0 / options.sample_rate
     ws[c._T] = float(t0)
     ws[c._Y:c._Y + 8] = state
-    max_steps = options.max_steps if options.max_steps is not None else 2**62
     start = True
     while True:
         status, index, *rows = c.phase_advance(
             kernel, pa, lp, code, int(direction), codes, dirs, ws, float(options.t_final if t_stop is None else t_stop),
             float(options.t_final),
             rtol, float(options.atol), float(options.max_step), dt, COMPILED_CHUNK_STEPS,
-            float(options.max_rhs_evals - budget.rhs_evals),
-            float(max_steps - budget.steps), start,
+            float(budget.max_rhs_evals - budget.rhs_evals),
+            float(min(budget.max_steps, 2**62) - budget.steps), start,
         )
         if start and status == c.LAW_FAILED and np.isnan(rows[2][0]):  # no torque at the start: no row
             _law_failure(controller, float(t0), np.array(state, dtype=float), mode)
@@ -589,7 +620,36 @@ def simulate(
     after each continuous phase a `Trajectory` of the samples and events since the last call
     (outcome ``running``; the last piece carries the run's outcome). Concatenated, the pieces
     are the returned trajectory.
+
+    A simulation started while another one runs in this thread (by that run's controller, as
+    the predictive rejoin's predictions are) is nested in it: its work counts against the
+    enclosing run's budget as well as its own (`_Budget`), so the budget of the outermost run
+    bounds the work of all of them; `running_options` gives a controller the options of the
+    run it is in, to derive its nested runs' options from.
     """
+    budget = _Budget(options, _RUNNING.get())
+    token = _RUNNING.set(budget)
+    try:
+        return _simulate(p, controller, initial_state, options, budget, t0, progress, on_segment)
+    finally:
+        _RUNNING.reset(token)
+        if budget.enclosing is not None:
+            budget.enclosing.rhs_evals += budget.rhs_evals
+            budget.enclosing.steps += budget.steps
+
+
+def running_options() -> SimulationOptions | None:
+    """The options of the simulation running in this thread (its controller is calling), else None."""
+    budget = _RUNNING.get()
+    return None if budget is None else budget.options
+
+
+def _simulate(
+    p: RobotParameters, controller: Controller, initial_state: np.ndarray, options: SimulationOptions,
+    budget: _Budget, t0: float, progress: Callable[[float], None] | None,
+    on_segment: Callable[[Trajectory], None] | None,
+) -> Trajectory:
+    """`simulate`, counting its work in ``budget``."""
     state = np.asarray(initial_state, dtype=float).copy()
     if state.shape != (8,):
         raise ValueError(f"initial state must have 8 entries, got shape {state.shape}")
@@ -619,7 +679,6 @@ def simulate(
         rec.add_unevaluated(t, state, mode)
         return rec.trajectory(events, failure.outcome, failure.message, failure.reason)
 
-    budget = _Budget(options)
     switch_times: list[float] = []
     outcome, message, reason = "completed", f"reached t_final = {options.t_final:g} s", ""
 
