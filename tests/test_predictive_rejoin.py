@@ -4,17 +4,20 @@ from each of 36 orbit phases and the one landing nearest the first landing is ta
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from twolink.control.hop import PREDICTIVE_RATE_SCALE, landing_distance
+from twolink.control.hop import PREDICTIVE_CYCLE_TIME, PREDICTIVE_RATE_SCALE, landing_distance
 from twolink.experiment.build import BuildError, build
 from twolink.experiment.kinds.gait import KIND as GAIT
 from twolink.experiment.loader import load_spec
+from twolink.sim import hybrid
 from twolink.sim.hybrid import simulate
 
 CONTINUOUS = "experiments/gait-continuous.yaml"
+PREDICTIVE = "experiments/gait-predictive.yaml"
 
 
 def _gait(rejoin: str, hops: int):
@@ -65,3 +68,50 @@ def test_the_return_map_is_refused_with_a_predictive_rejoin() -> None:
     spec = load_spec(CONTINUOUS, ["controller.gait.rejoin=predictive"])
     with pytest.raises(BuildError, match="return_map"):
         GAIT.check(spec)
+
+
+def test_the_predictions_count_against_the_runs_budget() -> None:
+    """Two hops with a budget of 20 000 evaluations: the run itself needs about 7 500, its 36 predictions
+    at the first landing about 135 000 more. They count against the run's budget (as simulations nested
+    in it), so the predictions stop where it is spent and the run ends ``budget_exceeded`` right after
+    the first landing, as a run over budget does, instead of predicting unbounded and completing."""
+    spec = load_spec(PREDICTIVE, ["controller.gait.hops=2", "simulation.t_final=3", "simulation.max_rhs_evals=20000"])
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    ctrl = setup.controller
+    assert traj.outcome == "budget_exceeded" and "max_rhs_evals = 20000)" in traj.message
+    assert len(ctrl.landings) == 1 and len(ctrl.rejoin_phases) == 1
+    end = traj.events[-1]
+    assert end.kind == "budget_exceeded" and end.mode_after is None
+    assert ctrl.landings[0] < end.t < ctrl.landings[0] + 0.05 and traj.t[-1] <= end.t
+    within = simulate(setup.params, ctrl, setup.initial_state, replace(setup.options, max_rhs_evals=200_000))
+    assert within.outcome == "completed" and len(ctrl.landings) == 2  # the budget was all that stopped it
+
+
+class _Predicted(Exception):
+    """Raised by the spy at the first prediction, which it records (the run need not go on)."""
+
+
+def test_the_predictions_take_the_runs_simulation_options(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each prediction runs with the spec's options (method, tolerances, max_step, sample rate, budget),
+    only its end time being its own: t + PREDICTIVE_CYCLE_TIME from the landing at t."""
+    spec = load_spec(PREDICTIVE, ["controller.gait.hops=2", "simulation.t_final=2", "simulation.method=RK45",
+                                  "simulation.rtol=1e-8", "simulation.atol=1e-9", "simulation.max_step=0.02",
+                                  "simulation.sample_rate=100", "simulation.max_rhs_evals=1500000"])
+    setup = build(spec)
+    seen = []
+
+    def spy(p, controller, state, options, t0=0.0, **kw):
+        seen.append((options, t0))
+        raise _Predicted
+
+    run = hybrid.simulate
+    monkeypatch.setattr(hybrid, "simulate", spy)  # the predictions look the simulator up when they run
+    with pytest.raises(_Predicted):
+        run(setup.params, setup.controller, setup.initial_state, setup.options)
+    ((options, t0),) = seen
+    assert t0 == pytest.approx(setup.controller.landings[0])
+    assert options == replace(setup.options, t_final=t0 + PREDICTIVE_CYCLE_TIME)
+    assert (options.method, options.rtol, options.atol, options.max_step, options.sample_rate,
+            options.max_rhs_evals) == ("RK45", 1e-8, 1e-9, 0.02, 100.0, 1_500_000)
+    assert hybrid.running_options() is None  # the run is over (it raised)

@@ -35,7 +35,11 @@ ways of repeating it:
   phase 2 pi k / `PREDICTIVE_PHASES` is tried in a simulation of the next cycle from the
   post-impact state, and the one whose next landing (post-impact) is nearest the run's first
   landing (`landing_distance`) is taken; an event-based controller acting once per hop, on
-  the gait's return map.
+  the gait's return map. Each prediction is the run's own simulation of that cycle: it takes
+  the run's options (tolerances, method, max_step, ...; only t_final differs) and its work
+  counts against the run's budget (`twolink.sim.hybrid.simulate`: nested simulations), so a
+  spec's ``max_rhs_evals`` bounds the predictions too; when the budget is spent the prediction
+  stops and the run ends with outcome ``budget_exceeded`` as any run does.
 
 The flight plan is made anew at every take-off. A failing hop (no solution of Eq. 6, a fall,
 an early touchdown) ends the run with that outcome; ``len(landings)`` hops were completed.
@@ -54,18 +58,24 @@ it would need and the remedy.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..model.contact import flight_dynamics, stance_dynamics
 from ..model.kinematics import velocities
+from ..model.parameters import RobotParameters
 from ..model.state import Mode
 from ..sim.events import Guard
 from ..sim.controller import ControllerFailure
+from ..sim.trajectory import Trajectory
 from .flight import ComputedTorque, FlightPlan, TrackedPolynomial, plan_flight
 from .stance import StanceRegulator, pinned_state, wrap_angle
 from .zero_dynamics import Orbit
+
+if TYPE_CHECKING:  # the simulator is imported where a prediction runs, not by 'twolink validate'
+    from ..sim.hybrid import SimulationOptions
 
 #: ``rejoin: predictive``: the orbit phases tried at a landing (2 pi k / PREDICTIVE_PHASES), the
 #: bound [s] on one predicted cycle, and the rate [rad/s] that counts as 1 rad in `landing_distance`.
@@ -90,6 +100,8 @@ GAITS = ("rest", "continuous")
 START_GROUND_TOL = 1e-12
 #: Outcome of a run ended on purpose after the last hop (``stop_after_hops``); not a failure.
 HOPS_COMPLETED = "hops_completed"
+#: The simulator's outcome of a run whose work budget ran out (`twolink.sim.hybrid.simulate`).
+BUDGET_EXCEEDED = "budget_exceeded"
 
 
 @dataclass(frozen=True)
@@ -216,6 +228,7 @@ class HopController:
         self._landed = recover if recovery_time == 0.0 else _copy(recover, entry_time=recovery_time)
         self.hops, self.gait, self.rest_time, self.rejoin = int(hops), gait, float(rest_time), rejoin
         self.start, self.stop_after_hops = start, stop_after_hops
+        self._run_options: SimulationOptions | None = None  # the simulation options of the run this controller is in (on_start)
         self.reset()
 
     def reset(self) -> None:
@@ -312,7 +325,11 @@ class HopController:
     # ------------------------------------------------------------------ transitions
 
     def on_start(self, t: float, state: np.ndarray) -> None:
-        """Forget earlier runs before the simulator asks for this run's first torque (`reset`)."""
+        """Forget earlier runs before the simulator asks for this run's first torque (`reset`), and
+        keep the run's simulation options (the predictive rejoin's predictions derive theirs from them)."""
+        from ..sim.hybrid import running_options  # the simulator is running: no import cost
+
+        self._run_options = running_options()
         self.reset()
 
     def on_transition(self, t: float, state: np.ndarray, before: Mode | None, after: Mode) -> None:
@@ -446,7 +463,10 @@ class HopController:
         best: tuple[float, float] | None = None
         for k in range(PREDICTIVE_PHASES):
             phase = 2.0 * math.pi * k / PREDICTIVE_PHASES
-            landing = self._predicted_landing(t, state, phase)
+            traj = self._predicted_cycle(t, state, phase)
+            if traj.outcome == BUDGET_EXCEEDED:  # the run's budget is spent: the run ends at its next step
+                break
+            landing = _landing(self.p, traj)
             if landing is not None:
                 d = landing_distance(landing, self._first_landing)
                 if best is None or d < best[0]:
@@ -456,10 +476,15 @@ class HopController:
         return best[1]
 
     def _predicted_landing(self, t: float, state: np.ndarray, phase: float) -> np.ndarray | None:
-        """The post-impact state of the next landing after rejoining at ``phase`` at (t, ``state``),
-        by simulating that cycle with a copy of this controller (compiled, at the spec's default
-        tolerances and max_step 0.01 s); None if it does not land."""
-        from ..model.impact import impact_map
+        """The post-impact state of the next landing after rejoining at ``phase`` at (t, ``state``)
+        (`_predicted_cycle`); None if it does not land."""
+        return _landing(self.p, self._predicted_cycle(t, state, phase))
+
+    def _predicted_cycle(self, t: float, state: np.ndarray, phase: float) -> Trajectory:
+        """The cycle after rejoining at ``phase`` at (t, ``state``) up to its next touchdown, simulated
+        with a copy of this controller and the run's options with t_final = t + `PREDICTIVE_CYCLE_TIME`
+        (the simulator's defaults for a controller that has not run). Started while the run runs, it is
+        nested in it: its work counts against the run's budget."""
         from ..sim.hybrid import SimulationOptions, simulate
 
         cycle = HopController(
@@ -467,11 +492,8 @@ class HopController:
             self.min_clearance, self.match_takeoff_acceleration, self.recovery_time,
             excitation_time=self.excitation_time, hops=1, gait="continuous", rejoin=phase, start="landed",
             stop_after_hops=True)
-        traj = simulate(self.p, cycle, state, SimulationOptions(t_final=t + PREDICTIVE_CYCLE_TIME, max_step=0.01),
-                        t0=t)
-        if traj.outcome != HOPS_COMPLETED:
-            return None
-        return impact_map(self.p, traj.state[-1]).state
+        run = self._run_options if self._run_options is not None else SimulationOptions(t_final=t)
+        return simulate(self.p, cycle, state, replace(run, t_final=t + PREDICTIVE_CYCLE_TIME), t0=t)
 
     def _in_gait(self, failure: ControllerFailure) -> ControllerFailure:
         """The failure with the number of completed hops in its message (gaits only)."""
@@ -513,6 +535,15 @@ class HopController:
         if self._law is None:
             return None
         return self._law.compiled_law(mode)
+
+
+def _landing(p: RobotParameters, cycle: Trajectory) -> np.ndarray | None:
+    """The post-impact state at the end of a one-hop ``cycle`` (`stop_after_hops`); None if it did not land."""
+    from ..model.impact import impact_map
+
+    if cycle.outcome != HOPS_COMPLETED:
+        return None
+    return impact_map(p, cycle.state[-1]).state
 
 
 def _copy(law: StanceRegulator, entry_time: float | None = None) -> StanceRegulator:
