@@ -93,7 +93,7 @@ def test_an_interrupt_inside_a_c_callback_prints_no_traceback_and_is_raised_at_t
         for _ in range(1000):  # the handler runs between these bytecodes and raises here
             pass
 
-    with pytest.raises(KeyboardInterrupt, match="interrupted"):
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
         with signals_as_interrupt():
             callback()  # the KeyboardInterrupt dies in the callback (unraisable)
             raise_if_interrupted()

@@ -245,17 +245,17 @@ def _umask() -> int:
     return mask
 
 
-_INTERRUPT = {"hit": False, "depth": 0}
+_INTERRUPT: dict[str, Any] = {"hit": False, "depth": 0, "signal": None}
 
 
 def raise_if_interrupted() -> None:
     """Raise KeyboardInterrupt if a signal arrived that some library swallowed (see below)."""
     if _INTERRUPT["hit"]:
-        raise KeyboardInterrupt("interrupted")
+        raise KeyboardInterrupt(_INTERRUPT["signal"] or "interrupted")
 
 
 @contextmanager
-def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
+def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], bool]]:
     """Turn SIGINT, SIGTERM and SIGHUP into KeyboardInterrupt and remember that one arrived.
 
     The staging directory is then removed on any of them, and an interrupt that some
@@ -265,13 +265,20 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
     "Exception ignored" traceback. A second signal does not interrupt the clean-up of the first. A signal the
     process ignores (``nohup``, background jobs) stays ignored. Only in the main thread.
     The interrupt's message is the signal's name, so callers can exit with 128 + its number.
+
+    ``deferred``: the handler only records the signal, and the interrupt is raised at the next
+    `raise_if_interrupted`. For a loop that waits on other threads or processes (the worker
+    pools, a Dask client): an exception raised at any instruction may leave a lock of theirs
+    held, and the clean-up would then wait on it for ever.
     """
 
     def handler(signum: int, frame: Any) -> None:
         if _INTERRUPT["hit"]:
             return  # already interrupted: let the clean-up finish
         _INTERRUPT["hit"] = True
-        raise KeyboardInterrupt(signal.Signals(signum).name)
+        _INTERRUPT["signal"] = signal.Signals(signum).name
+        if not deferred:
+            raise KeyboardInterrupt(_INTERRUPT["signal"])
 
     def unraisable(info: Any) -> None:
         if _INTERRUPT["hit"] and info.exc_type is not None and issubclass(info.exc_type, KeyboardInterrupt):
@@ -280,7 +287,7 @@ def signals_as_interrupt() -> Iterator[Callable[[], bool]]:
 
     previous = {}
     if _INTERRUPT["depth"] == 0:
-        _INTERRUPT["hit"] = False
+        _INTERRUPT["hit"], _INTERRUPT["signal"] = False, None
     _INTERRUPT["depth"] += 1
     previous_hook = sys.unraisablehook
     sys.unraisablehook = unraisable
