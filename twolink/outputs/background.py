@@ -44,7 +44,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ForkedCall", "can_fork", "ForkedCallError"]
+__all__ = ["ForkedCall", "can_fork", "die_with_parent", "ForkedCallError"]
 
 _SIGNALS = tuple(s for s in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)) if s is not None)
 
@@ -81,14 +81,22 @@ def can_fork() -> bool:
     return names is not None and all(name == me or name in FORK_SAFE_THREADS for name in names)
 
 
-def _die_with_parent() -> None:
-    """Ask the kernel to kill this (child) process when its parent dies (Linux prctl PR_SET_PDEATHSIG)."""
+def die_with_parent(parent: int, signum: int = signal.SIGKILL) -> None:
+    """In a child process: have ``signum`` sent to it when its parent (pid ``parent``) dies.
+
+    Linux: prctl ``PR_SET_PDEATHSIG``; elsewhere nothing (a child then notices when its pipe
+    to the parent closes). The kernel sends the signal when the *thread* that started the
+    child ends, and not at all if the parent died before this call, hence the check of the
+    parent's pid after it: a child already orphaned gets ``signum`` at once.
+    """
     try:
         import ctypes
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL)
+        ctypes.CDLL(None, use_errno=True).prctl(1, signum)  # PR_SET_PDEATHSIG
     except (OSError, AttributeError):
         pass
+    if os.getppid() != parent:
+        os.kill(os.getpid(), signum)
 
 
 class ForkedCall:
@@ -121,6 +129,7 @@ class ForkedCall:
             with warnings.catch_warnings():  # Python >= 3.12 warns of any thread; can_fork vetted them
                 warnings.filterwarnings("ignore", message=r".*use of fork\(\) may lead to deadlocks",
                                         category=DeprecationWarning)
+                parent = os.getpid()
                 pid = os.fork()
         except BaseException:  # e.g. no memory or process left for a child
             if freeze:
@@ -135,8 +144,8 @@ class ForkedCall:
             self._close_siblings()
             if fn is None:
                 os.close(self._go)
-                self._child(write, _prepare, lambda: self._receive(go_read, self._job))
-            self._child(write, None, lambda: (fn, args, kwargs))
+                self._child(write, parent, _prepare, lambda: self._receive(go_read, self._job))
+            self._child(write, parent, None, lambda: (fn, args, kwargs))
         if freeze:
             gc.unfreeze()
         os.close(write)
@@ -200,13 +209,13 @@ class ForkedCall:
         return pickle.loads(b"".join(parts))
 
     @staticmethod
-    def _child(write: int, prepare: Callable[[], Any] | None, job: Callable[[], tuple]) -> None:
+    def _child(write: int, parent: int, prepare: Callable[[], Any] | None, job: Callable[[], tuple]) -> None:
         code = 1
         try:
             for sig in _SIGNALS:  # die at once on an interrupt; the parent reports it and cleans up
                 if signal.getsignal(sig) is not signal.SIG_IGN:
                     signal.signal(sig, signal.SIG_DFL)
-            _die_with_parent()
+            die_with_parent(parent)
             with warnings.catch_warnings(record=True) as caught:  # the filters in force are kept
                 try:
                     failed = None
