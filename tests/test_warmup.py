@@ -69,8 +69,8 @@ def test_a_failing_warm_up_does_not_fail_the_run(tmp_path: Path, monkeypatch) ->
 
 
 def _spy_pool(order: list[str]):
-    def pool(*args, **kwargs):
-        order.append(f"pool of {kwargs['max_workers']}")
+    def pool(fn, tasks, workers, on_done):
+        order.append(f"pool of {workers}")
         raise _PoolStarted
 
     return pool
@@ -79,7 +79,7 @@ def _spy_pool(order: list[str]):
 def test_batch_warms_up_before_its_workers(tmp_path: Path, monkeypatch) -> None:
     order: list[str] = []
     monkeypatch.setattr(batch, "warm_before_workers", lambda workers: order.append(f"warm for {workers}"))
-    monkeypatch.setattr(batch, "ProcessPoolExecutor", _spy_pool(order))
+    monkeypatch.setattr(batch, "run_in_workers", _spy_pool(order))
     for i in (1, 2):
         (tmp_path / f"s{i}.yaml").write_text(SPEC.format(name=f"s{i}", metric="t_end", bound=1.0))
     with pytest.raises(_PoolStarted):
@@ -90,7 +90,7 @@ def test_batch_warms_up_before_its_workers(tmp_path: Path, monkeypatch) -> None:
 def test_map_pool_warms_up_before_its_workers(monkeypatch) -> None:
     order: list[str] = []
     monkeypatch.setattr(warmup, "warm_before_workers", lambda workers: order.append(f"warm for {workers}"))
-    monkeypatch.setattr(map_run, "ProcessPoolExecutor", _spy_pool(order))
+    monkeypatch.setattr(map_run, "run_in_workers", _spy_pool(order))
     with pytest.raises(_PoolStarted):
         map_run.run_points([(0, {}), (1, {}), (2, {})], lambda index, row: None, jobs=2)
     assert order == ["warm for 2", "pool of 2"]

@@ -2,8 +2,8 @@
 
 Directories expand to their ``*.yaml`` files (sorted). Every spec is validated first; the
 valid ones run through `run_experiment` into ``<out_root>/<name>/`` (a name used twice gets
-``-2``, ``-3`` ... in spec order), in-process for ``jobs == 1`` or in a
-`concurrent.futures.ProcessPoolExecutor` (spawned workers) otherwise, after compiling the
+``-2``, ``-3`` ... in spec order), in-process for ``jobs == 1`` or in spawned worker
+processes otherwise (`workers.run_in_workers`), after compiling the
 numba code once in this process when its cache is cold (`warm_before_workers`). A spec that is
 invalid, cannot be built, raises, or fails an expectation is recorded and the batch goes on.
 """
@@ -17,7 +17,6 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,8 +26,9 @@ from . import registry
 from .build import BuildError
 from .checks import check_buildable
 from .loader import SpecError, expand_specs, load_spec
-from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
+from .rundir import OutputDirError
 from .warmup import warm_before_workers
+from .workers import run_in_workers
 
 __all__ = ["BatchRow", "expand_specs", "run_batch", "format_table", "detail_lines", "exit_code",
            "compare_summaries", "compare_with", "COMPARE_RTOL", "COMPARE_ATOL"]
@@ -90,8 +90,8 @@ def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = Non
         result = run_experiment(spec, out_dir, quiet=True, spec_path=spec_path)
     except KeyboardInterrupt:
         if multiprocessing.parent_process() is not None:
-            # In a pool worker: leave at once, or the worker would go on with calls already
-            # queued to it (the run's staging directory has been removed on the way here).
+            # In a worker process: its parent stops it (SIGTERM, see workers.py); leave at once
+            # (the run's staging directory has been removed on the way here).
             os._exit(130)
         raise
     except SpecError as err:
@@ -182,34 +182,19 @@ def run_batch(
     else:
         workers = min(jobs, len(targets))
         warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
-        context = multiprocessing.get_context("spawn")
-        with signals_as_interrupt(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures: dict[Future[BatchRow], str] = {
-                pool.submit(_run_one, spec_path, out_dir, registry.registered(),
-                            logging.getLogger("twolink").getEffectiveLevel()): spec_path
-                for spec_path, out_dir in targets
-            }
-            try:
-                pending = set(futures)
-                while pending:  # polled, so that an interrupt swallowed by a callback is seen
-                    done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                    raise_if_interrupted()
-                    for future in done:
-                        spec_path = futures[future]
-                        try:
-                            row = future.result()
-                        except Exception as err:  # noqa: BLE001 - e.g. a worker process died
-                            row = BatchRow(spec=spec_path, status=ERROR, errors=[f"{type(err).__name__}: {err}"])
-                        results[spec_path] = row
-                        if on_result:
-                            on_result(row)
-            except BaseException:
-                # Stop the running workers too: SIGTERM makes each discard its staging directory
-                # (see rundir.signals_as_interrupt) instead of finishing and replacing a result.
-                for process in multiprocessing.active_children():
-                    process.terminate()
-                pool.shutdown(wait=True, cancel_futures=True)
-                raise
+        kinds, level = registry.registered(), logging.getLogger("twolink").getEffectiveLevel()
+
+        def done(spec_path: Any, row: Any, error: BaseException | None) -> None:
+            if error is not None:  # e.g. its worker process died
+                row = BatchRow(spec=spec_path, status=ERROR, errors=[f"{type(error).__name__}: {error}"])
+            results[spec_path] = row
+            if on_result:
+                on_result(row)
+
+        # An interrupt stops the workers with SIGTERM, which makes each discard its staging
+        # directory (rundir.staging) instead of finishing and replacing a result.
+        run_in_workers(_run_one, [(spec_path, (spec_path, out_dir, kinds, level)) for spec_path, out_dir in targets],
+                       workers, done)
     rows = [results[str(p)] for p in specs if str(p) in results]
     for row in rows:
         if row.spec in notes:

@@ -15,7 +15,8 @@
   arrive (Dask workers need no access to it). When a code version's directory is new, other
   versions' directories not written to for 30 days, or beyond the 4 most recently written
   and not written to for a day, are removed (`prune_point_cache`).
-* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool (the
+* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: spawned worker processes
+  (`workers.run_in_workers`: stopped within a bound on a signal, gone with this process; the
   numba code compiled once here first when its cache is cold, `warm_before_workers`); a
   ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
   The rows do not depend on the executor; a Dask worker running other code (another code
@@ -28,13 +29,11 @@ from __future__ import annotations
 
 import contextvars
 import json
-import multiprocessing
 import os
 import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,7 @@ from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
 from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key, prune_point_cache
 from .spec import ExperimentSpec
+from .workers import run_in_workers
 
 __all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
            "map_figures", "run_grid", "run_map", "run_points", "HEAT_METRICS"]
@@ -151,26 +151,17 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
         for index, spec in todo:
             on_result(index, evaluate_point(spec))
         return
-    from .rundir import raise_if_interrupted, signals_as_interrupt
     from .warmup import warm_before_workers
 
     workers = min(jobs, len(todo))
     warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
-    context = multiprocessing.get_context("spawn")
-    with signals_as_interrupt(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures: dict[Future, int] = {pool.submit(evaluate_point, spec): index for index, spec in todo}
-        try:
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                raise_if_interrupted()
-                for future in done:
-                    on_result(futures[future], future.result())
-        except BaseException:
-            for process in multiprocessing.active_children():
-                process.terminate()
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
+
+    def done(index: Any, row: Any, error: BaseException | None) -> None:
+        if error is not None:
+            raise error
+        on_result(index, row)
+
+    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done)
 
 
 def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
