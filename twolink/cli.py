@@ -198,6 +198,8 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
               help="kind: map: points run in N local worker processes [default: 1, in this process].")
 @click.option("--scheduler", metavar="ADDRESS", default=None,
               help="kind: map: run the points on this dask.distributed scheduler (pip install 'twolink[dask]').")
+@click.option("--no-workers-timeout", type=click.FloatRange(min=0, min_open=True), default=None, metavar="SECONDS",
+              help="With --scheduler: stop when the scheduler has had no worker for this long [default: 30].")
 @click.option("--no-cache", is_flag=True, help="kind: map: neither read nor write the point cache.")
 @click.option("--cache-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="kind: map: the point cache [default: $TWOLINK_CACHE_DIR or ~/.cache/twolink/points].")
@@ -205,8 +207,8 @@ def _internal_error(command: str, exc: BaseException, verbose: bool) -> None:
 @_verbose_option
 @click.pass_context
 def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path | None, point: int | None,
-        spawn: bool, jobs: int | None, scheduler: str | None, no_cache: bool, cache_dir: Path | None,
-        sub_quiet: bool, sub_verbose: bool) -> None:
+        spawn: bool, jobs: int | None, scheduler: str | None, no_workers_timeout: float | None, no_cache: bool,
+        cache_dir: Path | None, sub_quiet: bool, sub_verbose: bool) -> None:
     """Run an experiment and write its outputs.
 
     OVERRIDES are dotted.key=value with YAML values, e.g. controller.poles=[-4,-4,-4,-4].
@@ -225,17 +227,22 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
     from .experiment.build import BuildError
     from .experiment.loader import SpecError
     from .api import run_loaded
-    from .experiment.map_run import MapError, execution
+    from .experiment.map_run import NO_WORKERS_TIMEOUT, MapError, check_scheduler_address, execution
     from .experiment.rundir import OutputDirError, default_out_dir
 
     map_options = [name for name, given in (("--jobs", jobs is not None), ("--scheduler", scheduler is not None),
+                                            ("--no-workers-timeout", no_workers_timeout is not None),
                                             ("--no-cache", no_cache), ("--cache-dir", cache_dir is not None)) if given]
     if jobs is not None and scheduler is not None:
         raise click.UsageError("use at most one of --jobs and --scheduler")
+    if no_workers_timeout is not None and scheduler is None:
+        raise click.UsageError("--no-workers-timeout: only with --scheduler")
     try:
         loaded = _load_checked(spec, overrides, interpreted=True)  # compiled kernels load in the run, after it forks
         if map_options and loaded.kind != "map":
             raise click.UsageError(f"{', '.join(map_options)}: only for kind: map (this spec is kind: {loaded.kind})")
+        if scheduler is not None:
+            check_scheduler_address(scheduler)  # before anything runs: one line, exit 2
         name, run_overrides = loaded.name, tuple(overrides)
         if point is not None:  # one point of a sweep, as a run of its own
             from .experiment.kinds.sweep import sweep_point_run
@@ -245,6 +252,7 @@ def run(ctx: click.Context, spec: str, overrides: tuple[str, ...], out_dir: Path
         target = out_dir if out_dir is not None else default_out_dir(name, overrides)
         live = _spawned_recording() if spawn else None
         with execution(jobs=jobs or 1, scheduler=scheduler, use_cache=not no_cache,
+                       no_workers_timeout=NO_WORKERS_TIMEOUT if no_workers_timeout is None else no_workers_timeout,
                        cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
             result = run_loaded(loaded, target, spec_path=spec, overrides=run_overrides, recording=live,
                                 echo=not quiet, verbose=verbose)

@@ -18,7 +18,9 @@
 * **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: spawned worker processes
   (`workers.run_in_workers`: stopped within a bound on a signal, gone with this process; the
   numba code compiled once here first when its cache is cold, `warm_before_workers`); a
-  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
+  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
+  `map_dask`: a bad address, a server that is not a scheduler, no worker for
+  ``no_workers_timeout`` seconds are each one line, `MapError`, within a bound).
   The rows do not depend on the executor; a Dask worker running other code (another code
   version) is refused.
 * **Progress** on a terminal (stderr): points done / total, hops so far, time left; nothing
@@ -43,12 +45,14 @@ import click
 from ..outputs.dataset import read_json
 from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
-from .points import MAP_COLUMNS, code_version, evaluate_point, evaluate_remote, point_key, prune_point_cache
+from .map_dask import NO_WORKERS_TIMEOUT, MapError, check_scheduler_address, run_on_dask
+from .points import MAP_COLUMNS, code_version, evaluate_point, point_key, prune_point_cache
 from .spec import ExperimentSpec
 from .workers import run_in_workers
 
-__all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
-           "map_figures", "run_grid", "run_map", "run_points", "HEAT_METRICS"]
+__all__ = ["Execution", "MapError", "MapResult", "NO_WORKERS_TIMEOUT", "PointCache", "check_scheduler_address",
+           "current_execution", "default_cache_dir", "execution", "map_figures", "run_grid", "run_map", "run_points",
+           "HEAT_METRICS"]
 
 #: Metrics drawn as heat maps over the hopping points (name, unit).
 HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
@@ -57,12 +61,8 @@ HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
 FORCE_METRICS = [(n, MAP_COLUMNS[n][0]) for n in ("cone_exit_amplitude", "negative_fy_amplitude")]
 
 
-#: How long to wait for a Dask scheduler to answer.
+#: How long to wait for a Dask scheduler to answer: the connection and Dask's handshake.
 DASK_CONNECT_TIMEOUT = "10s"
-
-
-class MapError(Exception):
-    """The map cannot run (no Dask, no scheduler, a worker with other code); one line for the user."""
 
 
 # --------------------------------------------------------------------------- how points run
@@ -70,11 +70,13 @@ class MapError(Exception):
 
 @dataclass(frozen=True)
 class Execution:
-    """How a map's points run: ``jobs`` local processes or a Dask ``scheduler``; the cache;
-    whether the point count is printed before they start (``announce``)."""
+    """How a map's points run: ``jobs`` local processes or a Dask ``scheduler`` (given up on
+    after ``no_workers_timeout`` seconds without a worker); the cache; whether the point count
+    is printed before they start (``announce``)."""
 
     jobs: int = 1
     scheduler: str | None = None
+    no_workers_timeout: float = NO_WORKERS_TIMEOUT
     use_cache: bool = True
     cache_dir: str | None = None
     announce: bool = False
@@ -164,41 +166,13 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
     run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done)
 
 
-def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
-          on_result: Callable[[int, dict[str, Any]], None], version: str) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise MapError("--scheduler needs dask.distributed: pip install 'twolink[dask]'") from None
-    try:
-        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
-    except (OSError, TimeoutError) as err:
-        raise MapError(f"cannot connect to the Dask scheduler at {scheduler}: {err}") from None
-    try:
-        keys = [f"twolink-point-{point_key(spec)[:24]}-{index}" for index, spec in todo]
-        futures = client.map(evaluate_remote, [spec for _, spec in todo], key=keys, pure=False)
-        where = dict(zip((f.key for f in futures), (index for index, _ in todo)))
-        try:
-            with client.as_current():  # as_completed finds its client there, not in a global default
-                completed = as_completed(futures)
-            for future in completed:
-                row, worker_version = future.result()
-                if worker_version != version:
-                    raise MapError(f"a Dask worker runs other twolink code ({worker_version}, here {version}); "
-                                   "install the same twolink on every worker")
-                on_result(where[future.key], row)
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        client.close()
-
-
 def run_points(todo: Sequence[tuple[int, dict[str, Any]]], on_result: Callable[[int, dict[str, Any]], None], *,
-               jobs: int = 1, scheduler: str | None = None) -> None:
-    """Evaluate every ``(index, spec dict)`` and call ``on_result(index, row)`` as each finishes."""
-    if scheduler:
-        _dask(todo, scheduler, on_result, code_version())
+               jobs: int = 1, scheduler: str | None = None, no_workers_timeout: float = NO_WORKERS_TIMEOUT) -> None:
+    """Evaluate every ``(index, spec dict)`` and call ``on_result(index, row)`` as each finishes
+    (on the Dask ``scheduler`` when one is given, even an empty one: it is refused)."""
+    if scheduler is not None:
+        run_on_dask(todo, scheduler, on_result, code_version(), connect_timeout=DASK_CONNECT_TIMEOUT,
+                    no_workers_timeout=no_workers_timeout)
     else:
         _local(todo, jobs, on_result)
 
@@ -261,7 +235,7 @@ def _invalid_row(point: GridPoint) -> dict[str, Any]:
 
 def compute_rows(
     m: MapSpec, points: Sequence[GridPoint], *, jobs: int = 1, scheduler: str | None = None,
-    cache: PointCache | None = None, progress: bool = False,
+    cache: PointCache | None = None, progress: bool = False, no_workers_timeout: float = NO_WORKERS_TIMEOUT,
 ) -> tuple[list[dict[str, Any]], int, int]:
     """Rows of every point in grid order, and how many were computed and taken from the cache."""
     rows: dict[int, dict[str, Any]] = {}
@@ -289,7 +263,7 @@ def compute_rows(
         bar.step(row["outcome"] == HOPPED)
 
     try:
-        run_points(todo, on_result, jobs=jobs, scheduler=scheduler)
+        run_points(todo, on_result, jobs=jobs, scheduler=scheduler, no_workers_timeout=no_workers_timeout)
     finally:
         bar.close()
     by_index = {p.index: p for p in points}
@@ -311,7 +285,7 @@ def run_grid(m: MapSpec, points: Sequence[GridPoint], ex: Execution, *, progress
         click.echo(f"{m.name}: {sizes} = {len(points)} points over {', '.join(m.keys)} on {executor}"
                    + ("" if ex.use_cache else " (cache off)"))
     rows, computed, cached = compute_rows(m, points, jobs=ex.jobs, scheduler=ex.scheduler, cache=cache,
-                                          progress=progress)
+                                          progress=progress, no_workers_timeout=ex.no_workers_timeout)
     return rows, computed, cached, executor
 
 
@@ -376,6 +350,7 @@ def run_map(
     spec: ExperimentSpec, out_dir: str | os.PathLike[str], *, jobs: int = 1, scheduler: str | None = None,
     cache_dir: str | os.PathLike[str] | None = None, use_cache: bool = True, quiet: bool = False,
     spec_path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = (),
+    no_workers_timeout: float = NO_WORKERS_TIMEOUT,
 ) -> MapResult:
     """Run the ``kind: map`` spec into ``out_dir`` (`run_experiment` with these `Execution` options).
 
@@ -385,7 +360,7 @@ def run_map(
     from ..outputs.map_table import read_map_rows
     from .runner import run_experiment
 
-    with execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
+    with execution(jobs=jobs, scheduler=scheduler, no_workers_timeout=no_workers_timeout, use_cache=use_cache,
                    cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
         result = run_experiment(spec, out_dir, quiet=quiet, spec_path=spec_path, overrides=overrides)
     rows, _ = read_map_rows(Path(out_dir) / "map.parquet")
