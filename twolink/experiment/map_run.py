@@ -19,9 +19,12 @@
   (what the checksum does and does not prove: ``docs/map.md``). When a code version's
   directory is new, other versions' directories not written to for 30 days, or beyond the 4
   most recently written and not written to for a day, are removed (`prune_point_cache`).
-* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: a spawned process pool (the
+* **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: spawned worker processes
+  (`workers.run_in_workers`: stopped within a bound on a signal, gone with this process; the
   numba code compiled once here first when its cache is cold, `warm_before_workers`); a
-  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``).
+  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
+  `map_dask`: a bad address, a server that is not a scheduler, no worker for
+  ``no_workers_timeout`` seconds are each one line, `MapError`, within a bound).
   The rows do not depend on the executor; a Dask worker running other code (another code
   version) is refused.
 * **Progress** on a terminal (stderr): points done / total, hops so far, time left; nothing
@@ -34,13 +37,11 @@ import contextvars
 import hashlib
 import json
 import logging
-import multiprocessing
 import os
 import sys
 import tempfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager, suppress
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -50,21 +51,15 @@ import click
 from ..outputs.dataset import read_json
 from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
+from .map_dask import NO_WORKERS_TIMEOUT, MapError, check_scheduler_address, run_on_dask
 from .metrics import MAP_POINT_OUTCOMES
-from .points import (
-    MAP_COLUMNS,
-    ROW_FIELDS,
-    code_version,
-    evaluate_point,
-    evaluate_remote,
-    point_key,
-    prune_point_cache,
-    row_problem,
-)
+from .points import MAP_COLUMNS, ROW_FIELDS, code_version, evaluate_point, point_key, prune_point_cache, row_problem
 from .spec import ExperimentSpec
+from .workers import run_in_workers
 
-__all__ = ["Execution", "MapError", "MapResult", "PointCache", "current_execution", "default_cache_dir", "execution",
-           "map_figures", "run_grid", "run_map", "run_points", "HEAT_METRICS"]
+__all__ = ["Execution", "MapError", "MapResult", "NO_WORKERS_TIMEOUT", "PointCache", "check_scheduler_address",
+           "current_execution", "default_cache_dir", "execution", "map_figures", "run_grid", "run_map", "run_points",
+           "HEAT_METRICS"]
 
 #: Metrics drawn as heat maps over the hopping points (name, unit).
 HEAT_METRICS = [(n, MAP_COLUMNS[n][0]) for n in
@@ -75,12 +70,8 @@ FORCE_METRICS = [(n, MAP_COLUMNS[n][0]) for n in ("cone_exit_amplitude", "negati
 
 log = logging.getLogger("twolink")
 
-#: How long to wait for a Dask scheduler to answer.
+#: How long to wait for a Dask scheduler to answer: the connection and Dask's handshake.
 DASK_CONNECT_TIMEOUT = "10s"
-
-
-class MapError(Exception):
-    """The map cannot run (no Dask, no scheduler, a worker with other code); one line for the user."""
 
 
 # --------------------------------------------------------------------------- how points run
@@ -88,11 +79,13 @@ class MapError(Exception):
 
 @dataclass(frozen=True)
 class Execution:
-    """How a map's points run: ``jobs`` local processes or a Dask ``scheduler``; the cache;
-    whether the point count is printed before they start (``announce``)."""
+    """How a map's points run: ``jobs`` local processes or a Dask ``scheduler`` (given up on
+    after ``no_workers_timeout`` seconds without a worker); the cache; whether the point count
+    is printed before they start (``announce``)."""
 
     jobs: int = 1
     scheduler: str | None = None
+    no_workers_timeout: float = NO_WORKERS_TIMEOUT
     use_cache: bool = True
     cache_dir: str | None = None
     announce: bool = False
@@ -224,63 +217,26 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
         for index, spec in todo:
             on_result(index, evaluate_point(spec))
         return
-    from .rundir import raise_if_interrupted, signals_as_interrupt
     from .warmup import warm_before_workers
 
     workers = min(jobs, len(todo))
     warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
-    context = multiprocessing.get_context("spawn")
-    with signals_as_interrupt(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-        futures: dict[Future, int] = {pool.submit(evaluate_point, spec): index for index, spec in todo}
-        try:
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                raise_if_interrupted()
-                for future in done:
-                    on_result(futures[future], future.result())
-        except BaseException:
-            for process in multiprocessing.active_children():
-                process.terminate()
-            pool.shutdown(wait=True, cancel_futures=True)
-            raise
 
+    def done(index: Any, row: Any, error: BaseException | None) -> None:
+        if error is not None:
+            raise error
+        on_result(index, row)
 
-def _dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
-          on_result: Callable[[int, dict[str, Any]], None], version: str) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError:
-        raise MapError("--scheduler needs dask.distributed: pip install 'twolink[dask]'") from None
-    try:
-        client = Client(scheduler, timeout=DASK_CONNECT_TIMEOUT, set_as_default=False)
-    except (OSError, TimeoutError) as err:
-        raise MapError(f"cannot connect to the Dask scheduler at {scheduler}: {err}") from None
-    try:
-        keys = [f"twolink-point-{point_key(spec)[:24]}-{index}" for index, spec in todo]
-        futures = client.map(evaluate_remote, [spec for _, spec in todo], key=keys, pure=False)
-        where = dict(zip((f.key for f in futures), (index for index, _ in todo)))
-        try:
-            with client.as_current():  # as_completed finds its client there, not in a global default
-                completed = as_completed(futures)
-            for future in completed:
-                row, worker_version = future.result()
-                if worker_version != version:
-                    raise MapError(f"a Dask worker runs other twolink code ({worker_version}, here {version}); "
-                                   "install the same twolink on every worker")
-                on_result(where[future.key], row)
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        client.close()
+    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done)
 
 
 def run_points(todo: Sequence[tuple[int, dict[str, Any]]], on_result: Callable[[int, dict[str, Any]], None], *,
-               jobs: int = 1, scheduler: str | None = None) -> None:
-    """Evaluate every ``(index, spec dict)`` and call ``on_result(index, row)`` as each finishes."""
-    if scheduler:
-        _dask(todo, scheduler, on_result, code_version())
+               jobs: int = 1, scheduler: str | None = None, no_workers_timeout: float = NO_WORKERS_TIMEOUT) -> None:
+    """Evaluate every ``(index, spec dict)`` and call ``on_result(index, row)`` as each finishes
+    (on the Dask ``scheduler`` when one is given, even an empty one: it is refused)."""
+    if scheduler is not None:
+        run_on_dask(todo, scheduler, on_result, code_version(), connect_timeout=DASK_CONNECT_TIMEOUT,
+                    no_workers_timeout=no_workers_timeout)
     else:
         _local(todo, jobs, on_result)
 
@@ -343,7 +299,7 @@ def _invalid_row(point: GridPoint) -> dict[str, Any]:
 
 def compute_rows(
     m: MapSpec, points: Sequence[GridPoint], *, jobs: int = 1, scheduler: str | None = None,
-    cache: PointCache | None = None, progress: bool = False,
+    cache: PointCache | None = None, progress: bool = False, no_workers_timeout: float = NO_WORKERS_TIMEOUT,
 ) -> tuple[list[dict[str, Any]], int, int]:
     """Rows of every point in grid order, and how many were computed and taken from the cache."""
     rows: dict[int, dict[str, Any]] = {}
@@ -371,7 +327,7 @@ def compute_rows(
         bar.step(row["outcome"] == HOPPED)
 
     try:
-        run_points(todo, on_result, jobs=jobs, scheduler=scheduler)
+        run_points(todo, on_result, jobs=jobs, scheduler=scheduler, no_workers_timeout=no_workers_timeout)
     finally:
         bar.close()
     by_index = {p.index: p for p in points}
@@ -393,7 +349,7 @@ def run_grid(m: MapSpec, points: Sequence[GridPoint], ex: Execution, *, progress
         click.echo(f"{m.name}: {sizes} = {len(points)} points over {', '.join(m.keys)} on {executor}"
                    + ("" if ex.use_cache else " (cache off)"))
     rows, computed, cached = compute_rows(m, points, jobs=ex.jobs, scheduler=ex.scheduler, cache=cache,
-                                          progress=progress)
+                                          progress=progress, no_workers_timeout=ex.no_workers_timeout)
     return rows, computed, cached, executor
 
 
@@ -458,6 +414,7 @@ def run_map(
     spec: ExperimentSpec, out_dir: str | os.PathLike[str], *, jobs: int = 1, scheduler: str | None = None,
     cache_dir: str | os.PathLike[str] | None = None, use_cache: bool = True, quiet: bool = False,
     spec_path: str | os.PathLike[str] | None = None, overrides: Sequence[str] = (),
+    no_workers_timeout: float = NO_WORKERS_TIMEOUT,
 ) -> MapResult:
     """Run the ``kind: map`` spec into ``out_dir`` (`run_experiment` with these `Execution` options).
 
@@ -467,7 +424,7 @@ def run_map(
     from ..outputs.map_table import read_map_rows
     from .runner import run_experiment
 
-    with execution(jobs=jobs, scheduler=scheduler, use_cache=use_cache,
+    with execution(jobs=jobs, scheduler=scheduler, no_workers_timeout=no_workers_timeout, use_cache=use_cache,
                    cache_dir=None if cache_dir is None else str(cache_dir), announce=not quiet):
         result = run_experiment(spec, out_dir, quiet=quiet, spec_path=spec_path, overrides=overrides)
     rows, _ = read_map_rows(Path(out_dir) / "map.parquet")
