@@ -2,7 +2,8 @@
 
 Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m.
 Angle fields accept a number or a small arithmetic expression in ``pi``
-(``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` without ``eval``.
+(``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` (`twolink.experiment.expressions`)
+without ``eval``.
 
 Checks that involve several fields raise `FieldProblems`, a ``ValueError`` that
 carries the key path of each problem relative to the model that raised it, so the
@@ -11,11 +12,9 @@ loader can report ``initial.theta1`` rather than just ``initial``.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import json
 import math
-import operator
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
@@ -32,6 +31,7 @@ from pydantic_core import PydanticCustomError
 from ..model.parameters import RobotParameters
 from ..model.state import make_state
 from . import registry
+from .expressions import parse_angle
 
 __all__ = [
     "AnalysisSpec",
@@ -81,92 +81,6 @@ class FieldProblems(ValueError):
     def __init__(self, problems: list[tuple[str, str]]) -> None:
         self.problems = list(problems)
         super().__init__("; ".join(f"{k}: {m}" if k else m for k, m in self.problems))
-
-
-# --------------------------------------------------------------------------- angles
-
-_MAX_EXPRESSION_LENGTH = 200
-_BINARY_OPS = {
-    ast.Add: operator.add,
-    ast.Sub: operator.sub,
-    ast.Mult: operator.mul,
-    ast.Div: operator.truediv,
-    ast.Pow: operator.pow,
-}
-_UNARY_OPS = {ast.USub: operator.neg, ast.UAdd: operator.pos}
-_ALLOWED = "numbers, pi, + - * / ** and parentheses"
-
-
-def _eval_node(node: ast.AST) -> float:
-    if isinstance(node, ast.Expression):
-        return _eval_node(node.body)
-    if isinstance(node, ast.Constant):
-        if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-            raise ValueError(f"{node.value!r} is not a number")
-        return float(node.value)
-    if isinstance(node, ast.Name):
-        if node.id == "pi":
-            return math.pi
-        raise ValueError(f"unknown name {node.id!r} (only 'pi' is allowed)")
-    if isinstance(node, ast.BinOp) and type(node.op) in _BINARY_OPS:
-        result = _BINARY_OPS[type(node.op)](_eval_node(node.left), _eval_node(node.right))
-        if isinstance(result, complex):
-            raise ValueError("the result is not a real number")
-        return result
-    if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY_OPS:
-        return _UNARY_OPS[type(node.op)](_eval_node(node.operand))
-    raise ValueError(f"{type(node).__name__} is not allowed; use only {_ALLOWED}")
-
-
-def parse_angle(value: Any) -> float:
-    """Evaluate an angle given as a number or an expression in ``pi`` [rad].
-
-    Parameters
-    ----------
-    value : float, int or str
-        A number, or an expression made of numbers, ``pi``, ``+ - * / **``, unary
-        minus and parentheses, e.g. ``"pi - 0.5"``. Nothing else is accepted; the
-        expression is evaluated by walking its AST, never with ``eval``.
-
-    Returns
-    -------
-    float
-        The finite value [rad].
-
-    Raises
-    ------
-    ValueError
-        For any other input, a malformed expression, or a non-finite result.
-    """
-    if isinstance(value, bool):
-        raise ValueError(f"must be an angle (number or expression in pi), got {value!r}")
-    if isinstance(value, (int, float)):
-        result = float(value)
-    elif isinstance(value, str):
-        text = value.strip()
-        if not text:
-            raise ValueError("empty angle expression")
-        if len(text) > _MAX_EXPRESSION_LENGTH:
-            raise ValueError(f"angle expression longer than {_MAX_EXPRESSION_LENGTH} characters")
-        try:
-            tree = ast.parse(text, mode="eval")
-        except SyntaxError:
-            raise ValueError(f"invalid angle expression {text!r}: use only {_ALLOWED}") from None
-        try:
-            result = _eval_node(tree)
-        except ValueError as exc:
-            raise ValueError(f"invalid angle expression {text!r}: {exc}") from None
-        except ZeroDivisionError:
-            raise ValueError(f"invalid angle expression {text!r}: division by zero") from None
-        except (OverflowError, RecursionError, MemoryError):
-            raise ValueError(f"invalid angle expression {text!r}: too large or too deep") from None
-    else:
-        raise ValueError(
-            f"must be an angle (number or expression in pi), got {type(value).__name__}"
-        )
-    if not math.isfinite(result):
-        raise ValueError(f"angle must be finite (got {result})")
-    return result
 
 
 def _not_bool(value: Any) -> Any:
