@@ -24,7 +24,8 @@ from twolink.experiment.kinds import simulate as simulate_kind
 from twolink.experiment.build import BuildError
 from twolink.experiment.kinds.base import Progress
 from twolink.experiment.loader import load_spec
-from twolink.experiment.runner import OutputDirError, RunResult, metric_value, run_experiment
+from twolink.experiment.expectations import metric_value
+from twolink.experiment.runner import OutputDirError, RunResult, run_experiment
 from twolink.outputs import recording
 from twolink.outputs.dataset import COLUMNS, REFERENCE_COLUMNS, read_json
 

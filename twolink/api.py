@@ -28,6 +28,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .experiment.expectations import summary_failures
 from .experiment.loader import Problem, SpecError
 from .experiment.rundir import RunDirError
 from .experiment.spec import ExperimentSpec
@@ -348,10 +349,7 @@ class Result:
         """Why the run failed (empty when it passed): a broken outcome first (``integration_failed``,
         ``budget_exceeded``, ``chattering`` that ``expect`` does not name), then one message per
         failed ``expect`` check; a run with overrides does not fail on the spec's checks."""
-        s = self.summary
-        enforced = s.get("expectations_enforced", True)
-        failed = [e["message"] for e in s.get("expectations") or [] if not e["passed"] and enforced]
-        return ([s["outcome_failure"]] if s.get("outcome_failure") else []) + failed
+        return summary_failures(self.summary)
 
     @property
     def passed(self) -> bool:

@@ -26,6 +26,7 @@ from ..outputs.report import format_value
 from . import registry
 from .build import BuildError
 from .checks import check_buildable
+from .expectations import expectation_counts
 from .loader import SpecError, expand_specs, load_spec
 from .rundir import OutputDirError, raise_if_interrupted, signals_as_interrupt
 from .warmup import warm_before_workers
@@ -106,8 +107,7 @@ def _run_one(spec_path: str, out_dir: str, kinds: Mapping[str, Any] | None = Non
     else:
         row.outcome = result.outcome
         row.key_metrics = key_metrics(result.summary)
-        row.expectations = len(result.summary.get("expectations") or [])
-        row.expectations_failed = sum(not e["passed"] for e in result.summary.get("expectations") or [])
+        row.expectations, row.expectations_failed = expectation_counts(result.summary)
         row.failures = list(result.failures)
         row.status = PASSED if result.passed else FAILED
     row.wall_time = time.perf_counter() - start

@@ -324,13 +324,6 @@ SIMULATION_OUTCOMES = frozenset({
     "integration_failed", "budget_exceeded", "slid", "stood", "in_flight", "hopped", "hopped_repeatedly",
     "landed_off_configuration", "landed_not_recovered", "thrown_off", "hops_completed",
 })
-#: Outcomes of a run that broke rather than a physical result: the run fails (exit 1, a failed
-#: row in ``batch``) unless the spec's ``expect`` names the outcome; what each one means.
-FAILED_OUTCOMES: dict[str, str] = {
-    "integration_failed": "the integrator could not continue",
-    "budget_exceeded": "the work budget ran out before t_final",
-    "chattering": "contact events came too fast to resolve",
-}
 
 
 #: Keys below the top level of the metrics that hold a mapping (for ``expect: metric: a.b``).

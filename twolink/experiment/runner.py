@@ -45,9 +45,9 @@ import yaml
 from ..model.parameters import RobotParameters
 from ..outputs.dataset import read_json, write_json
 from ..outputs.report import METRIC_UNITS, format_value, render_report
+from .expectations import check_expectations, expectations_follow, outcome_failure, summary_failures
 from .kinds.base import Kind, KindResult, Progress, RunContext, normalize
 from .loader import SpecError, dump_resolved_yaml, load_spec
-from .metrics import FAILED_OUTCOMES
 from .registry import get_kind
 from .rundir import (
     PROVENANCE_PACKAGES,
@@ -82,8 +82,6 @@ __all__ = [
     "load_run",
     "SavedRun",
     "key_metrics",
-    "metric_value",
-    "outcome_failure",
     "provenance",
     "PROVENANCE_PACKAGES",
 ]
@@ -124,64 +122,7 @@ class RunResult:
         return not self.failures
 
 
-# --------------------------------------------------------------------------- expectations
-
-
-def metric_value(metrics: Mapping[str, Any], outcome: str, name: str) -> Any:
-    """Value of an expectation's metric: ``outcome`` or a dotted path into ``metrics``.
-
-    Path parts index nested mappings (``plan.n``) and, when numeric, lists
-    (``orbits.0.min_Fy``). Missing values are None.
-    """
-    if name == "outcome":
-        return outcome
-    node: Any = metrics
-    for part in name.split("."):
-        if isinstance(node, Mapping) and part in node:
-            node = node[part]
-        elif isinstance(node, list) and part.lstrip("-").isdigit() and -len(node) <= int(part) < len(node):
-            node = node[int(part)]
-        else:
-            return None
-    return node
-
-
-def _condition(e: Any) -> str:
-    if e.equals is not None:
-        return f"= {format_value(e.equals)}"
-    if e.approx is not None:
-        return f"{format_value(e.approx)} ± {format_value(e.tol)}"
-    if e.min is not None and e.max is not None:
-        return f"in [{format_value(e.min)}, {format_value(e.max)}]"
-    return f">= {format_value(e.min)}" if e.min is not None else f"<= {format_value(e.max)}"
-
-
-def _check_expectations(spec: ExperimentSpec, metrics: Mapping[str, Any], outcome: str) -> list[dict[str, Any]]:
-    results = []
-    for e in spec.expect:
-        value = metric_value(metrics, outcome, e.metric)
-        message = e.check(value)
-        results.append({"metric": e.metric, "condition": _condition(e), "value": value,
-                        "passed": message is None, "message": message})
-    return results
-
-
-def outcome_failure(spec: ExperimentSpec, outcome: str, metrics: Mapping[str, Any]) -> str | None:
-    """Why a run that ended with a broken outcome (`FAILED_OUTCOMES`) failed; None otherwise.
-
-    A spec whose ``expect`` names the outcome (``{metric: outcome, equals: <outcome>}``)
-    asked for it, and the run does not fail on it.
-    """
-    if outcome not in FAILED_OUTCOMES:
-        return None
-    if any(e.metric == "outcome" and e.equals == outcome for e in spec.expect):
-        return None
-    text = f"outcome {outcome}: {FAILED_OUTCOMES[outcome]}"
-    t_end = metrics.get("t_end")
-    if outcome == "budget_exceeded" and isinstance(t_end, (int, float)):
-        text += (f"; the partial trajectory (to t = {format_value(t_end, 6)} s of t_final = "
-                 f"{format_value(spec.simulation.t_final)} s) was written")
-    return text + f" (the run fails unless the spec expects it: {{metric: outcome, equals: {outcome}}})"
+# --------------------------------------------------------------------------- summaries
 
 
 def key_metrics(summary: Mapping[str, Any]) -> dict[str, Any]:
@@ -204,7 +145,7 @@ def _summary(
     spec_path: str | None, overrides: Sequence[str], wall: float, started: datetime,
 ) -> dict[str, Any]:
     metrics = normalize(metrics)
-    expectations = _check_expectations(spec, metrics, outcome)
+    expectations = check_expectations(spec, metrics, outcome)
     return normalize({
         "name": spec.name,
         "description": spec.description,
@@ -399,11 +340,8 @@ def run_experiment(
         if not quiet:
             for line in caught.lines():  # recorded in summary.json; here one line each, not a library's trace
                 click.echo(f"{spec.name}: warning: {line}", err=True)
-    enforced = summary.get("expectations_enforced", True)
-    failures = [e["message"] for e in summary["expectations"] if not e["passed"] and enforced]
-    if summary.get("outcome_failure"):
-        failures.insert(0, summary["outcome_failure"])
-    result = RunResult(out_dir, summary["outcome"], summary, failures, list(kind_result.events), kind_result.data)
+    result = RunResult(out_dir, summary["outcome"], summary, summary_failures(summary), list(kind_result.events),
+                       kind_result.data)
     if not quiet:
         _echo_summary(result, verbose)
     return result
@@ -476,12 +414,7 @@ def _check_agreement(run_dir: Path, spec: ExperimentSpec, summary: Mapping[str, 
     if summary.get("expectations_enforced", True) is not (not overrides):
         raise RunDirError(f"{where}: expectations_enforced does not follow from the overrides "
                           "(a run with overrides does not enforce the spec's expectations)")
-    saved = summary.get("expectations") or []
-    recomputed = _check_expectations(spec, normalize(metrics), outcome)
-    if not isinstance(saved, list) or len(saved) != len(recomputed) or any(
-            not isinstance(s, Mapping) or s.get("metric") != r["metric"] or s.get("passed") != r["passed"]
-            or s.get("message") != r["message"]
-            for s, r in zip(saved, recomputed)):
+    if not expectations_follow(summary.get("expectations") or [], spec, normalize(metrics), outcome):
         raise RunDirError(f"{where}: expectations do not follow from {SPEC_FILE}'s expect and the saved "
                           "metrics; the run directory's files disagree (re-run the spec)")
     if summary.get("outcome_failure") != outcome_failure(spec, outcome, normalize(metrics)):

@@ -31,6 +31,7 @@ from pydantic_core import PydanticCustomError
 from ..model.parameters import RobotParameters
 from ..model.state import make_state
 from . import registry
+from .expectations import check_value
 from .expressions import parse_angle
 
 __all__ = [
@@ -484,28 +485,11 @@ class OutputsSpec(_Spec):
 # --------------------------------------------------------------------------- expectations
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, bool) or value is None:
-        return str(value).lower() if value is not None else "null"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def _as_number(value: Any) -> float | None:
-    if isinstance(value, bool) or value is None:
-        return None
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        return None
-    return number
-
-
 class Expectation(_Spec):
-    """A check on one summary metric: ``equals``, ``approx`` + ``tol``, or ``min``/``max``."""
+    """A check on one summary metric: ``equals``, ``approx`` + ``tol``, or ``min``/``max``.
+
+    Evaluated against a run's result by `twolink.experiment.expectations`.
+    """
 
     metric: Annotated[str, Field(min_length=1)]
     equals: Any = None
@@ -540,46 +524,9 @@ class Expectation(_Spec):
         return self
 
     def check(self, value: Any) -> str | None:
-        """Check a metric value.
-
-        Parameters
-        ----------
-        value : Any
-            The measured value of ``metric`` (``None`` if the run did not produce it).
-
-        Returns
-        -------
-        str or None
-            ``None`` if the expectation holds, else a message naming the metric, the
-            value and the bound.
-        """
-        name = self.metric
-        if value is None:
-            return f"{name}: no value (metric missing)"
-        if self.equals is not None:
-            if isinstance(self.equals, str) or isinstance(value, str):
-                ok = isinstance(value, str) and isinstance(self.equals, str) and value == self.equals
-            else:
-                ok = bool(value == self.equals)
-            if ok:
-                return None
-            shown, wanted = _fmt(value), _fmt(self.equals)
-            if shown == wanted:  # floats equal to 6 digits: show them in full, and the remedy
-                shown, wanted = repr(value), repr(self.equals)
-                return f"{name} = {shown}, expected exactly {wanted} (use approx and tol for floats)"
-            return f"{name} = {shown}, expected {wanted}"
-        number = _as_number(value)
-        if number is None:
-            return f"{name} = {_fmt(value)} is not a number"
-        if self.approx is not None and self.tol is not None:
-            if abs(number - self.approx) <= self.tol:
-                return None
-            return f"{name} = {_fmt(number)}, expected {_fmt(self.approx)} ± {_fmt(self.tol)}"
-        if self.min is not None and not number >= self.min:
-            return f"{name} = {_fmt(number)}, expected >= {_fmt(self.min)}"
-        if self.max is not None and not number <= self.max:
-            return f"{name} = {_fmt(number)}, expected <= {_fmt(self.max)}"
-        return None
+        """Check a metric value: ``None`` if the expectation holds, else a message naming the
+        metric, the value and the bound (`twolink.experiment.expectations.check_value`)."""
+        return check_value(self, value)
 
 
 # --------------------------------------------------------------------------- experiment
