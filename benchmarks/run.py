@@ -94,7 +94,8 @@ def _warm_worker(points: list) -> None:
 
 def sweep_throughput(workers: int, rounds: int) -> float:
     """Points per second of the hop-amplitudes sweep, metrics only, on warm spawned workers."""
-    from twolink.experiment.loader import load_spec, sweep_points
+    from twolink.experiment.kinds.sweep import sweep_points
+    from twolink.experiment.loader import load_spec
 
     one_round = sweep_points(load_spec(SWEEP), str(SWEEP))
     points = one_round * rounds

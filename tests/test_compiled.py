@@ -33,7 +33,8 @@ from twolink.control.elliptic import ellipj
 from twolink.control.stance import Approach, StanceRegulator, design_regulator
 from twolink.control.zero_dynamics import equilibrium, make_orbit
 from twolink.experiment.build import build
-from twolink.experiment.loader import load_spec, sweep_points
+from twolink.experiment.kinds.sweep import sweep_points
+from twolink.experiment.loader import load_spec
 from twolink.model.contact import flight_dynamics
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode, make_state

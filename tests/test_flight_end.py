@@ -22,7 +22,8 @@ from numpy.polynomial import Polynomial
 from twolink.control.flight import TrackedPolynomial
 from twolink.model.contact import flight_joint_response
 from twolink.experiment.build import build
-from twolink.experiment.loader import load_spec, sweep_points
+from twolink.experiment.kinds.sweep import sweep_points
+from twolink.experiment.loader import load_spec
 from twolink.model.state import Mode
 from twolink.sim.compiled import LAW_OUT_SIZE
 from twolink.sim.hybrid import simulate

@@ -16,8 +16,9 @@ import pytest
 from click.testing import CliRunner
 
 from twolink.cli import main
-from twolink.experiment.loader import MAX_DEPTH, MAX_VALUES, load_spec
+from twolink.experiment.loader import load_spec
 from twolink.experiment.spec import MAX_SAMPLES_LIMIT, MIN_RTOL
+from twolink.experiment.yaml_reader import MAX_DEPTH, MAX_VALUES
 from helpers import QUICK_DROP_SPEC
 
 DROP = QUICK_DROP_SPEC

@@ -18,7 +18,8 @@ import planner_reference as ref
 import twolink.control.hop as hop
 from twolink.control.flight import FlightPlan, effort, plan_flight, predicted_torque
 from twolink.experiment.build import build
-from twolink.experiment.loader import load_spec, sweep_points
+from twolink.experiment.kinds.sweep import sweep_points
+from twolink.experiment.loader import load_spec
 from twolink.model.contact import flight_joint_response
 from twolink.model.parameters import RobotParameters
 from twolink.sim.controller import ControllerFailure

@@ -15,9 +15,9 @@ from twolink.experiment.loader import (
     dump_resolved_yaml,
     load_spec,
     parse_override,
-    sweep_points,
     validate_mapping,
 )
+from twolink.experiment.kinds.sweep import sweep_points
 from twolink.experiment.spec import (
     Expectation,
     ExperimentSpec,

@@ -95,7 +95,7 @@ def load_spec(source: SpecSource, overrides: str | Sequence[str] = ()) -> Experi
     >>> twolink.load_spec(text, ["robot.m1=-1"])
     Traceback (most recent call last):
     ...
-    twolink.experiment.loader.SpecError: <spec>: robot.m1: must be > 0 (got -1) (from override 'robot.m1=-1')
+    twolink.experiment.problems.SpecError: <spec>: robot.m1: must be > 0 (got -1) (from override 'robot.m1=-1')
     """
     from .experiment import loader
     from .model.jit import interpreted

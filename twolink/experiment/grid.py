@@ -34,7 +34,9 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
-from .loader import Problem, SpecError, _describe, apply_override, load_spec, validate_mapping, yaml_scalar
+from .loader import load_spec, validate_mapping
+from .overrides import apply_override, yaml_scalar
+from .problems import Problem, SpecError, describe
 from .spec import MAX_NAME_LENGTH, Expectation, ExperimentSpec, _field_walk, parse_angle
 
 __all__ = [
@@ -297,7 +299,7 @@ def _value_problems(axis: GridAxis, values: list[Any], written: Any, file: str, 
         except TypeError:  # unhashable: not a YAML value
             continue
         if j != i:
-            problems.append(Problem(file, at(i), f"repeats {at(j)} ({_describe(v)}); give each value once"))
+            problems.append(Problem(file, at(i), f"repeats {at(j)} ({describe(v)}); give each value once"))
     return problems
 
 

@@ -21,6 +21,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
 from ...model.parameters import RobotParameters
 from ...outputs.report import (
     METRIC_UNITS,
@@ -35,13 +37,14 @@ from ...outputs.report import (
     sweep_section,
 )
 from ..build import BuildError
-from ..loader import Problem, SpecError, sweep_points
 from ..metrics import SWEEP_METRICS, SWEEP_POINT_OUTCOMES
+from ..overrides import OverrideError, apply_override
+from ..problems import Problem, SpecError, describe, pydantic_problems
 from ..rundir import SUMMARY_FILE, RunDirError, child_run_dir, raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
 from .base import BaseKind, Figures, KindResult, RunContext, normalize
 
-__all__ = ["KIND", "SweepKind", "sweep_figures", "SWEEP_COLUMNS", "sweep_point_run", "point_override"]
+__all__ = ["KIND", "SweepKind", "sweep_figures", "SWEEP_COLUMNS", "sweep_point_run", "sweep_points", "point_override"]
 
 #: Point metrics copied into each row of ``sweep.json`` / ``sweep.csv`` (None when absent).
 SWEEP_COLUMNS = ("reason", "takeoff_time", "advance", "n", "landing_error_theta1", "landing_error_theta2",
@@ -111,6 +114,44 @@ def _mark_swept(tree: Mapping[str, Any], parameter: str) -> dict[str, Any]:
     if parameter.startswith("robot.") and isinstance(out.get("robot"), dict) and parts[-1] in out["robot"]:
         out["robot"][parts[-1]] = SweptValue("swept (see the sweep row)")
     return out
+
+
+def sweep_points(spec: ExperimentSpec, file: str = "<spec>") -> list[ExperimentSpec]:
+    """The specs of a sweep: one per value, with ``kind: simulate`` and no ``sweep``.
+
+    Each point is the resolved spec with ``sweep.parameter`` set to the value (as by
+    `apply_override`); names are unchanged.
+
+    Raises
+    ------
+    ValueError
+        If ``spec`` is not a sweep.
+    SpecError
+        If some value makes an invalid spec (key path ``sweep.values[i]``).
+    """
+    if spec.kind != "sweep" or spec.sweep is None:
+        raise ValueError("not a sweep spec")
+    base = spec.resolved_dict()
+    base["kind"] = "simulate"
+    base["sweep"] = None
+    points: list[ExperimentSpec] = []
+    problems: list[Problem] = []
+    parameter = spec.sweep.parameter
+    for i, value in enumerate(spec.sweep.values):
+        try:
+            points.append(ExperimentSpec.model_validate(apply_override(base, parameter, value)))
+        except OverrideError as exc:
+            problems.append(Problem(file, f"sweep.values[{i}]", str(exc)))
+        except ValidationError as exc:
+            for p in pydantic_problems(exc, file):
+                where = f"{p.key_path}: " if p.key_path else ""
+                problems.append(Problem(
+                    file, f"sweep.values[{i}]",
+                    f"with {parameter} = {describe(value)}: {where}{p.message}",
+                ))
+    if problems:
+        raise SpecError(problems)
+    return points
 
 
 def _time_left(started: float, done: int, total: int) -> str:
