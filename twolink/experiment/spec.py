@@ -1,6 +1,7 @@
 """Pydantic models of the YAML experiment spec (format: ``docs/spec-format.md``).
 
-Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m.
+Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m; the fields'
+value types and their bounds are in `twolink.experiment.spec_types`.
 Angle fields accept a number or a small arithmetic expression in ``pi``
 (``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` (`twolink.experiment.expressions`)
 without ``eval``.
@@ -33,6 +34,26 @@ from ..model.state import make_state
 from . import registry
 from .expectations import check_value
 from .expressions import parse_angle
+from .spec_types import (
+    Amplitude,
+    Angle,
+    Count,
+    FieldProblems,
+    Flag,
+    Friction,
+    Gain,
+    Gravity,
+    Length,
+    Mass,
+    NonNegative,
+    Pole,
+    Position,
+    Positive,
+    Rate,
+    Real,
+    Torque,
+    not_bool,
+)
 
 __all__ = [
     "AnalysisSpec",
@@ -67,55 +88,6 @@ __all__ = [
     "MIN_RTOL",
     "SWEEP_FORBIDDEN_ROOTS",
 ]
-
-
-class FieldProblems(ValueError):
-    """Validation problems found by a model validator, each with a relative key path.
-
-    Parameters
-    ----------
-    problems : list of (str, str)
-        ``(key_path, message)`` pairs; ``key_path`` is dotted and relative to the model
-        that raised (``""`` for the model itself).
-    """
-
-    def __init__(self, problems: list[tuple[str, str]]) -> None:
-        self.problems = list(problems)
-        super().__init__("; ".join(f"{k}: {m}" if k else m for k, m in self.problems))
-
-
-def _not_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError(f"must be a number, not a boolean ({str(value).lower()})")
-    return value
-
-
-def _amplitude_range(value: float) -> float:
-    if not 0.0 <= value < math.pi:
-        raise ValueError(f"must be in [0, pi) (got {value:g})")
-    return value
-
-
-Angle = Annotated[float, BeforeValidator(parse_angle)]
-"""An angle [rad]: a number or an expression in ``pi``."""
-Amplitude = Annotated[Angle, AfterValidator(_amplitude_range)]
-Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
-Positive = Annotated[Real, Field(gt=0)]
-NonNegative = Annotated[Real, Field(ge=0)]
-Negative = Annotated[Real, Field(lt=0)]
-# Physical magnitudes [SI]: far beyond any two-link robot, yet safe from floating-point overflow
-# in the model (l1 = 1e300 overflowed l1**2 inside validation; m2 = m3 = 1e-300 divided by zero).
-Mass = Annotated[Positive, Field(ge=1e-6, le=1e6)]                 # [kg]
-Length = Annotated[Positive, Field(ge=1e-6, le=1e3)]               # [m]
-Gravity = Annotated[Positive, Field(ge=1e-6, le=1e3)]              # [m/s^2]
-Friction = Annotated[NonNegative, Field(le=100)]                  # [-]
-Position = Annotated[Real, Field(ge=-1e6, le=1e6)]                 # [m]
-Rate = Annotated[Real, Field(ge=-1e6, le=1e6)]                     # [m/s, rad/s]
-Torque = Annotated[Real, Field(ge=-1e9, le=1e9)]                   # [N m]
-Gain = Annotated[Positive, Field(le=1e6)]                          # [1/s, 1/s^2]
-Pole = Annotated[Negative, Field(ge=-1e6)]                         # [1/s]
-Count = Annotated[int, BeforeValidator(_not_bool), Field(ge=1)]
-Flag = Annotated[bool, Field(strict=True)]
 
 
 class _Spec(BaseModel):
@@ -229,7 +201,7 @@ class FlightSpec(_Spec):
     n_max: Count = 3
     alpha1: Gain = 10.0
     alpha2: Gain = 25.0
-    coefficients: Annotated[int, BeforeValidator(_not_bool), Field(ge=1, le=4)] = 1
+    coefficients: Annotated[int, BeforeValidator(not_bool), Field(ge=1, le=4)] = 1
     min_clearance: NonNegative = 0.01
 
 
@@ -389,7 +361,7 @@ class ScanSpec(_Spec):
 
     min: Amplitude = 0.01
     max: Amplitude = 1.0
-    steps: Annotated[int, BeforeValidator(_not_bool), Field(ge=2)] = 100
+    steps: Annotated[int, BeforeValidator(not_bool), Field(ge=2)] = 100
 
     @model_validator(mode="after")
     def _ordered(self) -> ScanSpec:
@@ -429,7 +401,7 @@ class ReturnMapSpec(_Spec):
     fd_steps: Annotated[list[Annotated[Positive, Field(le=0.1)]], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [1.0e-4, 3.0e-5])
     central: Flag = False
-    perturbed_starts: Annotated[int, BeforeValidator(_not_bool), Field(ge=0, le=10)] = 2
+    perturbed_starts: Annotated[int, BeforeValidator(not_bool), Field(ge=0, le=10)] = 2
     perturbation: Annotated[Positive, Field(le=1.0)] = 1.0e-3
     perturbed_hops: Annotated[Count, Field(le=50)] = 3
     cycle_time: Annotated[Positive, Field(le=1e3)] = 6.0
