@@ -1,8 +1,10 @@
 """Pydantic models of the YAML experiment spec (format: ``docs/spec-format.md``).
 
-Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m.
+Every model forbids unknown keys and is frozen. Units are SI: m, kg, s, rad, N m; the fields'
+value types and their bounds are in `twolink.experiment.spec_types`.
 Angle fields accept a number or a small arithmetic expression in ``pi``
-(``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` without ``eval``.
+(``pi - 0.5``, ``-2*pi/3``), evaluated by `parse_angle` (`twolink.experiment.expressions`)
+without ``eval``.
 
 Checks that involve several fields raise `FieldProblems`, a ``ValueError`` that
 carries the key path of each problem relative to the model that raised it, so the
@@ -11,11 +13,9 @@ loader can report ``initial.theta1`` rather than just ``initial``.
 
 from __future__ import annotations
 
-import ast
 import hashlib
 import json
 import math
-import operator
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
@@ -32,6 +32,28 @@ from pydantic_core import PydanticCustomError
 from ..model.parameters import RobotParameters
 from ..model.state import make_state
 from . import registry
+from .expectations import check_value
+from .expressions import parse_angle
+from .spec_types import (
+    Amplitude,
+    Angle,
+    Count,
+    FieldProblems,
+    Flag,
+    Friction,
+    Gain,
+    Gravity,
+    Length,
+    Mass,
+    NonNegative,
+    Pole,
+    Position,
+    Positive,
+    Rate,
+    Real,
+    Torque,
+    not_bool,
+)
 
 __all__ = [
     "AnalysisSpec",
@@ -66,141 +88,6 @@ __all__ = [
     "MIN_RTOL",
     "SWEEP_FORBIDDEN_ROOTS",
 ]
-
-
-class FieldProblems(ValueError):
-    """Validation problems found by a model validator, each with a relative key path.
-
-    Parameters
-    ----------
-    problems : list of (str, str)
-        ``(key_path, message)`` pairs; ``key_path`` is dotted and relative to the model
-        that raised (``""`` for the model itself).
-    """
-
-    def __init__(self, problems: list[tuple[str, str]]) -> None:
-        self.problems = list(problems)
-        super().__init__("; ".join(f"{k}: {m}" if k else m for k, m in self.problems))
-
-
-# --------------------------------------------------------------------------- angles
-
-_MAX_EXPRESSION_LENGTH = 200
-_BINARY_OPS = {
-    ast.Add: operator.add,
-    ast.Sub: operator.sub,
-    ast.Mult: operator.mul,
-    ast.Div: operator.truediv,
-    ast.Pow: operator.pow,
-}
-_UNARY_OPS = {ast.USub: operator.neg, ast.UAdd: operator.pos}
-_ALLOWED = "numbers, pi, + - * / ** and parentheses"
-
-
-def _eval_node(node: ast.AST) -> float:
-    if isinstance(node, ast.Expression):
-        return _eval_node(node.body)
-    if isinstance(node, ast.Constant):
-        if isinstance(node.value, bool) or not isinstance(node.value, (int, float)):
-            raise ValueError(f"{node.value!r} is not a number")
-        return float(node.value)
-    if isinstance(node, ast.Name):
-        if node.id == "pi":
-            return math.pi
-        raise ValueError(f"unknown name {node.id!r} (only 'pi' is allowed)")
-    if isinstance(node, ast.BinOp) and type(node.op) in _BINARY_OPS:
-        result = _BINARY_OPS[type(node.op)](_eval_node(node.left), _eval_node(node.right))
-        if isinstance(result, complex):
-            raise ValueError("the result is not a real number")
-        return result
-    if isinstance(node, ast.UnaryOp) and type(node.op) in _UNARY_OPS:
-        return _UNARY_OPS[type(node.op)](_eval_node(node.operand))
-    raise ValueError(f"{type(node).__name__} is not allowed; use only {_ALLOWED}")
-
-
-def parse_angle(value: Any) -> float:
-    """Evaluate an angle given as a number or an expression in ``pi`` [rad].
-
-    Parameters
-    ----------
-    value : float, int or str
-        A number, or an expression made of numbers, ``pi``, ``+ - * / **``, unary
-        minus and parentheses, e.g. ``"pi - 0.5"``. Nothing else is accepted; the
-        expression is evaluated by walking its AST, never with ``eval``.
-
-    Returns
-    -------
-    float
-        The finite value [rad].
-
-    Raises
-    ------
-    ValueError
-        For any other input, a malformed expression, or a non-finite result.
-    """
-    if isinstance(value, bool):
-        raise ValueError(f"must be an angle (number or expression in pi), got {value!r}")
-    if isinstance(value, (int, float)):
-        result = float(value)
-    elif isinstance(value, str):
-        text = value.strip()
-        if not text:
-            raise ValueError("empty angle expression")
-        if len(text) > _MAX_EXPRESSION_LENGTH:
-            raise ValueError(f"angle expression longer than {_MAX_EXPRESSION_LENGTH} characters")
-        try:
-            tree = ast.parse(text, mode="eval")
-        except SyntaxError:
-            raise ValueError(f"invalid angle expression {text!r}: use only {_ALLOWED}") from None
-        try:
-            result = _eval_node(tree)
-        except ValueError as exc:
-            raise ValueError(f"invalid angle expression {text!r}: {exc}") from None
-        except ZeroDivisionError:
-            raise ValueError(f"invalid angle expression {text!r}: division by zero") from None
-        except (OverflowError, RecursionError, MemoryError):
-            raise ValueError(f"invalid angle expression {text!r}: too large or too deep") from None
-    else:
-        raise ValueError(
-            f"must be an angle (number or expression in pi), got {type(value).__name__}"
-        )
-    if not math.isfinite(result):
-        raise ValueError(f"angle must be finite (got {result})")
-    return result
-
-
-def _not_bool(value: Any) -> Any:
-    if isinstance(value, bool):
-        raise ValueError(f"must be a number, not a boolean ({str(value).lower()})")
-    return value
-
-
-def _amplitude_range(value: float) -> float:
-    if not 0.0 <= value < math.pi:
-        raise ValueError(f"must be in [0, pi) (got {value:g})")
-    return value
-
-
-Angle = Annotated[float, BeforeValidator(parse_angle)]
-"""An angle [rad]: a number or an expression in ``pi``."""
-Amplitude = Annotated[Angle, AfterValidator(_amplitude_range)]
-Real = Annotated[float, BeforeValidator(_not_bool), Field(allow_inf_nan=False)]
-Positive = Annotated[Real, Field(gt=0)]
-NonNegative = Annotated[Real, Field(ge=0)]
-Negative = Annotated[Real, Field(lt=0)]
-# Physical magnitudes [SI]: far beyond any two-link robot, yet safe from floating-point overflow
-# in the model (l1 = 1e300 overflowed l1**2 inside validation; m2 = m3 = 1e-300 divided by zero).
-Mass = Annotated[Positive, Field(ge=1e-6, le=1e6)]                 # [kg]
-Length = Annotated[Positive, Field(ge=1e-6, le=1e3)]               # [m]
-Gravity = Annotated[Positive, Field(ge=1e-6, le=1e3)]              # [m/s^2]
-Friction = Annotated[NonNegative, Field(le=100)]                  # [-]
-Position = Annotated[Real, Field(ge=-1e6, le=1e6)]                 # [m]
-Rate = Annotated[Real, Field(ge=-1e6, le=1e6)]                     # [m/s, rad/s]
-Torque = Annotated[Real, Field(ge=-1e9, le=1e9)]                   # [N m]
-Gain = Annotated[Positive, Field(le=1e6)]                          # [1/s, 1/s^2]
-Pole = Annotated[Negative, Field(ge=-1e6)]                         # [1/s]
-Count = Annotated[int, BeforeValidator(_not_bool), Field(ge=1)]
-Flag = Annotated[bool, Field(strict=True)]
 
 
 class _Spec(BaseModel):
@@ -314,7 +201,7 @@ class FlightSpec(_Spec):
     n_max: Count = 3
     alpha1: Gain = 10.0
     alpha2: Gain = 25.0
-    coefficients: Annotated[int, BeforeValidator(_not_bool), Field(ge=1, le=4)] = 1
+    coefficients: Annotated[int, BeforeValidator(not_bool), Field(ge=1, le=4)] = 1
     min_clearance: NonNegative = 0.01
 
 
@@ -474,7 +361,7 @@ class ScanSpec(_Spec):
 
     min: Amplitude = 0.01
     max: Amplitude = 1.0
-    steps: Annotated[int, BeforeValidator(_not_bool), Field(ge=2)] = 100
+    steps: Annotated[int, BeforeValidator(not_bool), Field(ge=2)] = 100
 
     @model_validator(mode="after")
     def _ordered(self) -> ScanSpec:
@@ -514,7 +401,7 @@ class ReturnMapSpec(_Spec):
     fd_steps: Annotated[list[Annotated[Positive, Field(le=0.1)]], Field(min_length=2, max_length=2)] = Field(
         default_factory=lambda: [1.0e-4, 3.0e-5])
     central: Flag = False
-    perturbed_starts: Annotated[int, BeforeValidator(_not_bool), Field(ge=0, le=10)] = 2
+    perturbed_starts: Annotated[int, BeforeValidator(not_bool), Field(ge=0, le=10)] = 2
     perturbation: Annotated[Positive, Field(le=1.0)] = 1.0e-3
     perturbed_hops: Annotated[Count, Field(le=50)] = 3
     cycle_time: Annotated[Positive, Field(le=1e3)] = 6.0
@@ -570,28 +457,11 @@ class OutputsSpec(_Spec):
 # --------------------------------------------------------------------------- expectations
 
 
-def _fmt(value: Any) -> str:
-    if isinstance(value, str):
-        return repr(value)
-    if isinstance(value, bool) or value is None:
-        return str(value).lower() if value is not None else "null"
-    if isinstance(value, float):
-        return f"{value:.6g}"
-    return str(value)
-
-
-def _as_number(value: Any) -> float | None:
-    if isinstance(value, bool) or value is None:
-        return None
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        return None
-    return number
-
-
 class Expectation(_Spec):
-    """A check on one summary metric: ``equals``, ``approx`` + ``tol``, or ``min``/``max``."""
+    """A check on one summary metric: ``equals``, ``approx`` + ``tol``, or ``min``/``max``.
+
+    Evaluated against a run's result by `twolink.experiment.expectations`.
+    """
 
     metric: Annotated[str, Field(min_length=1)]
     equals: Any = None
@@ -626,46 +496,9 @@ class Expectation(_Spec):
         return self
 
     def check(self, value: Any) -> str | None:
-        """Check a metric value.
-
-        Parameters
-        ----------
-        value : Any
-            The measured value of ``metric`` (``None`` if the run did not produce it).
-
-        Returns
-        -------
-        str or None
-            ``None`` if the expectation holds, else a message naming the metric, the
-            value and the bound.
-        """
-        name = self.metric
-        if value is None:
-            return f"{name}: no value (metric missing)"
-        if self.equals is not None:
-            if isinstance(self.equals, str) or isinstance(value, str):
-                ok = isinstance(value, str) and isinstance(self.equals, str) and value == self.equals
-            else:
-                ok = bool(value == self.equals)
-            if ok:
-                return None
-            shown, wanted = _fmt(value), _fmt(self.equals)
-            if shown == wanted:  # floats equal to 6 digits: show them in full, and the remedy
-                shown, wanted = repr(value), repr(self.equals)
-                return f"{name} = {shown}, expected exactly {wanted} (use approx and tol for floats)"
-            return f"{name} = {shown}, expected {wanted}"
-        number = _as_number(value)
-        if number is None:
-            return f"{name} = {_fmt(value)} is not a number"
-        if self.approx is not None and self.tol is not None:
-            if abs(number - self.approx) <= self.tol:
-                return None
-            return f"{name} = {_fmt(number)}, expected {_fmt(self.approx)} ± {_fmt(self.tol)}"
-        if self.min is not None and not number >= self.min:
-            return f"{name} = {_fmt(number)}, expected >= {_fmt(self.min)}"
-        if self.max is not None and not number <= self.max:
-            return f"{name} = {_fmt(number)}, expected <= {_fmt(self.max)}"
-        return None
+        """Check a metric value: ``None`` if the expectation holds, else a message naming the
+        metric, the value and the bound (`twolink.experiment.expectations.check_value`)."""
+        return check_value(self, value)
 
 
 # --------------------------------------------------------------------------- experiment
