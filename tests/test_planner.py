@@ -207,7 +207,7 @@ def test_the_planners_brent_is_scipys_brentq_to_the_last_bit():
     roots and its refusal of a bracket without a sign change are scipy's."""
     from scipy.optimize import brentq
 
-    from twolink.control.flight import _brentq
+    from twolink.sim.roots import brentq as _brentq
 
     rng = np.random.default_rng(5)
     functions = [

@@ -32,7 +32,6 @@ References
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property, lru_cache
 
@@ -45,6 +44,7 @@ from ..model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, g
 from ..model.kinematics import positions, velocities
 from ..model.parameters import RobotParameters
 from ..sim.controller import ControllerFailure
+from ..sim.roots import brentq
 
 TWO_PI = 2.0 * math.pi
 _GL_POINTS = 160
@@ -708,53 +708,6 @@ def _minimise_effort(
 _SCAN = np.linspace(-600.0, 600.0, 1201)
 
 
-def _brentq(f: Callable[[float], float], xa: float, xb: float, xtol: float, rtol: float, maxiter: int = 100) -> float:
-    """Root of ``f`` in [xa, xb] (f(xa) f(xb) <= 0) by Brent's method: scipy's ``brentq``, operation for operation.
-
-    The algorithm of scipy's C ``brentq`` (Brent 1973, as `twolink.sim.compiled` ports it for
-    the event search), here so that planning a flight does not import scipy.optimize (~0.3 s
-    of every run); tests/test_planner.py checks it gives scipy's roots to the last bit. After
-    ``maxiter`` iterations it returns its last iterate (scipy's ``disp=False``).
-    """
-    xpre, xcur = xa, xb
-    xblk = fblk = spre = scur = 0.0
-    fpre, fcur = f(xpre), f(xcur)
-    if fpre * fcur > 0.0:
-        raise ValueError("f(a) and f(b) must have different signs")
-    if fpre == 0.0:
-        return xpre
-    if fcur == 0.0:
-        return xcur
-    for _ in range(maxiter):
-        if fpre != 0.0 and fcur != 0.0 and (math.copysign(1.0, fpre) != math.copysign(1.0, fcur)):
-            xblk, fblk = xpre, fpre
-            spre = scur = xcur - xpre
-        if abs(fblk) < abs(fcur):
-            xpre, xcur, xblk = xcur, xblk, xcur
-            fpre, fcur, fblk = fcur, fblk, fcur
-        delta = (xtol + rtol * abs(xcur)) / 2.0
-        sbis = (xblk - xcur) / 2.0
-        if fcur == 0.0 or abs(sbis) < delta:
-            return xcur
-        if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:  # interpolate
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)
-            else:  # extrapolate
-                dpre = (fpre - fcur) / (xpre - xcur)
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
-                spre, scur = scur, stry  # good short step
-            else:
-                spre = scur = sbis  # bisect
-        else:
-            spre = scur = sbis  # bisect
-        xpre, fpre = xcur, fcur
-        xcur += scur if abs(scur) > delta else (delta if sbis > 0 else -delta)
-        fcur = f(xcur)
-    return xcur
-
-
 def plan_flight(
     p: RobotParameters, t: float, state: np.ndarray, n_max: int = 3, coefficients: int = 1,
     min_clearance: float = 0.01, ddtheta2_0: float | None = None, max_torque: float | None = None,
@@ -826,7 +779,7 @@ def plan_flight(
 
         vals = scanned - target
         roots = [
-            np.r_[_brentq(residual, _SCAN[i], _SCAN[i + 1], xtol=1e-13, rtol=1e-14), extra]
+            np.r_[brentq(residual, _SCAN[i], _SCAN[i + 1], xtol=1e-13, rtol=1e-14), extra]
             for i in np.nonzero(np.sign(vals[:-1]) * np.sign(vals[1:]) <= 0)[0]
         ]
         feasible = []  # (effort, clearance, c), least effort first

@@ -4,9 +4,10 @@ This is scipy's ``RK45`` (the reference method of `twolink.sim.hybrid`) and the 
 ``t_eval`` logic of ``solve_ivp`` written in numba, step for step: the same initial step
 selection (Hairer, Norsett & Wanner, Sec. II.4), the same error norm and step-size
 controller, the same 4th-order dense output (scipy's own coefficient arrays), guards
-located by the same Brent method (scipy's ``brentq``, xtol = rtol = 4 eps) on the dense
-interpolant between two accepted steps, directional and terminal, with the one rule of
-`twolink.sim.events` that differs from solve_ivp's, as the reference path has it (a guard
+located by the same Brent method (scipy's ``brentq``, xtol = rtol = 4 eps; its iteration is
+`twolink.sim.roots.brent_step`) on the dense interpolant between two accepted steps,
+directional and terminal, with the one rule of `twolink.sim.events` that differs from
+solve_ivp's, as the reference path has it (a guard
 exactly zero at a step's start that leaves zero away from its crossing is searched from the
 probe just after the start; ``ws[_Z]`` records the first such guard). It follows the reference
 step for step (the compiled torque laws match the Python controllers to ~1e-10, so states
@@ -45,6 +46,7 @@ from .events import (
     GUARD_CONE_MINUS, GUARD_CONE_PLUS, GUARD_FELL_JOINT, GUARD_FELL_TIP, GUARD_LIFTOFF,
     GUARD_SLIP_STOP, GUARD_TOUCHDOWN, leaves_zero_away, start_probe_time,
 )
+from .roots import FCUR, XCUR, brent_state, brent_step
 
 __all__ = ["LAW_SIGNATURE", "LAW_OUT_SIZE", "phase_advance"]
 
@@ -175,60 +177,25 @@ def _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, t, y
 def _brentq(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xa, xb, yb, out):
     """Root of one guard on the dense output in [xa, xb]: scipy's brentq (xtol = rtol = 4 eps, 100 iterations).
 
-    Where the guard has the same sign at both ends on the dense output (scipy's brentq raises
-    there), xb, as `twolink.sim.hybrid._reference_phase` does.
+    The iterations are `twolink.sim.roots.brent_step`'s. Where the guard has the same sign at both
+    ends on the dense output (scipy's brentq raises there), xb, as `twolink.sim.hybrid._reference_phase` does.
     """
-    xtol = 4.0 * _EPS
-    rtol = 4.0 * _EPS
-    xpre, xcur = xa, xb
-    xblk, fblk, spre, scur = 0.0, 0.0, 0.0, 0.0
-    fpre = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xpre, yb, out)
-    fcur = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xcur, yb, out)
+    fpre = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xa, yb, out)
+    fcur = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xb, yb, out)
     if fpre == 0.0:
-        return xpre
+        return xa
     if fcur == 0.0:
-        return xcur
+        return xb
     if np.signbit(fpre) == np.signbit(fcur):
         # scipy raises "f(a) and f(b) must have different signs"; the guard changed sign between the
         # step's end points but not on the dense output (rounding): the event is at the step's end
         return xb
+    w = brent_state(xa, fpre, xb, fcur)
     for _ in range(100):
-        if fpre != 0.0 and fcur != 0.0 and (np.signbit(fpre) != np.signbit(fcur)):
-            xblk = xpre
-            fblk = fpre
-            spre = xcur - xpre
-            scur = spre
-        if abs(fblk) < abs(fcur):
-            xpre, xcur, xblk = xcur, xblk, xcur
-            fpre, fcur, fblk = fcur, fblk, fcur
-        delta = (xtol + rtol * abs(xcur)) / 2.0
-        sbis = (xblk - xcur) / 2.0
-        if fcur == 0.0 or abs(sbis) < delta:
-            return xcur
-        if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)
-            else:
-                dpre = (fpre - fcur) / (xpre - xcur)
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-            if 2.0 * abs(stry) < min(abs(spre), 3.0 * abs(sbis) - delta):
-                spre = scur
-                scur = stry
-            else:
-                spre = sbis
-                scur = sbis
-        else:
-            spre = sbis
-            scur = sbis
-        xpre = xcur
-        fpre = fcur
-        if abs(scur) > delta:
-            xcur += scur
-        else:
-            xcur += delta if sbis > 0 else -delta
-        fcur = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, xcur, yb, out)
-    return xcur
+        if brent_step(w, 4.0 * _EPS, 4.0 * _EPS):
+            break
+        w[FCUR] = _guard_on_dense(law, pa, lp, mode, direction, code, t_old, h, y_old, Q, w[XCUR], yb, out)
+    return w[XCUR]
 
 
 @jit
