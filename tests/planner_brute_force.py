@@ -17,7 +17,7 @@ from scipy.integrate import quad
 from scipy.optimize import brentq
 
 from helpers import point_kinematics
-from twolink.control.flight import _theta2_polynomial as _family
+from twolink.control.leg_motion import theta2_polynomial as _family
 
 TWO_PI = 2 * math.pi
 

@@ -4,7 +4,8 @@
 as this implementation on the committed experiments' take-off states. Copied from
 twolink/control/flight.py at commit ec581f6, the tracker left out; not used by twolink. The
 definitions that are still the planner's own (`time_of_flight`, `dynamic_phase_bounds`,
-`DriftCancellation`, `interior_minima`) are imported from it rather than copied.
+`DriftCancellation` from `twolink.control.holonomy`, `interior_minima` from
+`twolink.control.prediction`) are imported from it rather than copied.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from numpy.polynomial import Polynomial
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
-from twolink.control.flight import DriftCancellation, dynamic_phase_bounds, interior_minima, time_of_flight
+from twolink.control.holonomy import DriftCancellation, dynamic_phase_bounds, time_of_flight
+from twolink.control.prediction import interior_minima
 from twolink.model.contact import flight_joint_response
 from twolink.model.dynamics import angular_momentum_com, eq5_rates, geometric_phase, geometric_phase_quadrature
 from twolink.model.kinematics import positions, velocities

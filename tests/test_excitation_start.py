@@ -28,7 +28,7 @@ from click.testing import CliRunner
 
 import twolink
 from twolink.cli import main
-from twolink.control.flight import ComputedTorque
+from twolink.control.tracker import ComputedTorque
 from twolink.control.hop import HopController
 from twolink.control.return_map import one_cycle_controller
 from twolink.control.stance import Approach, StanceRegulator, alpha, design_regulator, pinned_state

@@ -7,17 +7,17 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from twolink.control.base import ControllerFailure
-from twolink.control.flight import (
-    ComputedTorque,
+from twolink.control.flight import plan_flight
+from twolink.control.holonomy import (
     MAX_J_PER_N,
     DriftCancellation,
     drift_cancellations,
     dynamic_phase_bounds,
-    plan_flight,
     time_of_flight,
 )
 from twolink.control.hop import HopController
 from twolink.control.stance import StanceRegulator, design_regulator
+from twolink.control.tracker import ComputedTorque
 from twolink.control.zero_dynamics import equilibrium, make_orbit
 from twolink.experiment.metrics import hop_metrics
 from twolink.model.contact import flight_dynamics
@@ -346,7 +346,7 @@ def test_predicted_torque_matches_the_tracked_flight_and_limits_refuse_plans(hop
     plan = ctrl.plans[0]
     landing = next(e for e in tr.events if e.kind == "touchdown")
     flight = np.array([m is Mode.FLIGHT for m in tr.mode]) & (tr.t < landing.t)
-    from twolink.control.flight import predicted_torque
+    from twolink.control.prediction import predicted_torque
 
     fine = predicted_torque(P, plan.poly, plan.T, plan.p_theta1, plan.theta1_0, samples=4001)
     s = (tr.t[flight] - plan.t_takeoff) / plan.T

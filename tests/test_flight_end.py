@@ -19,7 +19,7 @@ import pytest
 import scipy.integrate
 from numpy.polynomial import Polynomial
 
-from twolink.control.flight import TrackedPolynomial
+from twolink.control.leg_motion import TrackedPolynomial
 from twolink.model.contact import flight_joint_response
 from twolink.experiment.build import build
 from twolink.experiment.loader import load_spec, sweep_points

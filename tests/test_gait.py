@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from twolink.control.flight import ComputedTorque
+from twolink.control.tracker import ComputedTorque
 from twolink.control.gait import gait_metrics, hop_events, hop_table
 from twolink.control.hop import HopController, nearest_orbit_phase
 from twolink.control.stance import StanceRegulator, design_regulator, pinned_state, wrap_angle

@@ -293,7 +293,8 @@ def test_a_continuous_gait_ends_at_the_takeoff_whose_p_theta1_T_leaves_every_win
 
 def test_the_drift_windows_are_where_eq6_has_its_solutions():
     """A p_theta1 T inside a listed window of (n, j) is exactly where the planner's Eq. 6 search finds (n, j)."""
-    from twolink.control.flight import drift_cancellations, dynamic_phase_bounds, geometric_phase
+    from twolink.control.holonomy import drift_cancellations, dynamic_phase_bounds
+    from twolink.model.dynamics import geometric_phase
     from twolink.experiment.kinds.gait import drift_windows
 
     windows = drift_windows(P, 3)

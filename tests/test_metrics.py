@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from twolink.control.flight import interior_minima
+from twolink.control.prediction import interior_minima
 from twolink.control.gait import lowest
 
 

@@ -26,7 +26,7 @@ from scipy.optimize import brentq
 from helpers import energy_independent, point_kinematics
 from planner_brute_force import brute_force_plan, takeoff_quantities
 from twolink.control.base import ConstantTorque
-from twolink.control.flight import ComputedTorque
+from twolink.control.tracker import ComputedTorque
 from twolink.control.hop import HopController
 from twolink.control.orbit_forces import amplitude_scan, force_stats
 from twolink.control.stance import StanceRegulator, alpha, design_regulator, orbit_ground_force

@@ -16,7 +16,9 @@ from scipy.integrate import quad
 
 import planner_reference as ref
 import twolink.control.hop as hop
-from twolink.control.flight import FlightPlan, effort, plan_flight, predicted_torque
+from twolink.control.effort import effort
+from twolink.control.flight import FlightPlan, plan_flight
+from twolink.control.prediction import predicted_torque
 from twolink.experiment.build import build
 from twolink.experiment.loader import load_spec, sweep_points
 from twolink.model.contact import flight_joint_response
@@ -93,7 +95,7 @@ def test_same_plan_as_the_polynomial_reference(takeoff):
 
 def test_the_capped_eq6_list_is_the_whole_list_at_every_case(takeoff):
     """`drift_cancellations` keeps a few j per n; at these take-offs it drops none of the reference's."""
-    from twolink.control.flight import drift_cancellations
+    from twolink.control.holonomy import drift_cancellations
     from twolink.model.dynamics import angular_momentum_com
     from twolink.model.kinematics import velocities
 
@@ -107,10 +109,11 @@ def test_the_capped_eq6_list_is_the_whole_list_at_every_case(takeoff):
 
 def test_the_reference_shares_the_unchanged_definitions():
     """The reference imports what the planner did not change, so the comparison cannot drift from it."""
-    import twolink.control.flight as flight
+    from twolink.control import holonomy, prediction
 
-    for name in ("time_of_flight", "dynamic_phase_bounds", "DriftCancellation", "interior_minima"):
-        assert getattr(ref, name) is getattr(flight, name), name
+    for module, name in ((holonomy, "time_of_flight"), (holonomy, "dynamic_phase_bounds"),
+                         (holonomy, "DriftCancellation"), (prediction, "interior_minima")):
+        assert getattr(ref, name) is getattr(module, name), name
 
 
 def test_power_coefficients_are_theta2_d_and_meet_the_boundary_conditions():
@@ -154,9 +157,13 @@ def test_predicted_torque_inverts_the_flight_joint_response():
 def test_multi_coefficient_pieces_are_the_effort_the_dynamic_phase_the_clearance_and_their_derivatives():
     """The pieces SLSQP is given with 2-4 coefficients equal the planner's own functions, and their
     gradients equal central differences of them (effort quadratic, D of Eq. 6, the three height margins)."""
-    from twolink.control.flight import (
-        _bump, _ClearanceWithJacobian, _dynamic_phase, _DynamicPhaseWithGradient, _EffortQuadratic,
-        _theta2_polynomial, clearance_margins)
+    from twolink.control.effort import EffortQuadratic as _EffortQuadratic
+    from twolink.control.holonomy import DynamicPhaseWithGradient as _DynamicPhaseWithGradient
+    from twolink.control.holonomy import dynamic_phase as _dynamic_phase
+    from twolink.control.leg_motion import bump as _bump
+    from twolink.control.leg_motion import theta2_polynomial as _theta2_polynomial
+    from twolink.control.prediction import ClearanceWithJacobian as _ClearanceWithJacobian
+    from twolink.control.prediction import clearance_margins
 
     p = RobotParameters()
     rng = np.random.default_rng(5)

@@ -26,7 +26,8 @@ import numpy as np
 import pytest
 
 from twolink.control.base import ConstantTorque
-from twolink.control.flight import ComputedTorque, TrackedPolynomial
+from twolink.control.leg_motion import TrackedPolynomial
+from twolink.control.tracker import ComputedTorque
 from twolink.control.hop import HopController
 from twolink.control.laws import plan_law
 from twolink.control.stance import Approach, StanceRegulator, design_regulator

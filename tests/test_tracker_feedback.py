@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from twolink.control.flight import ComputedTorque, FlightPlan, _theta2_polynomial
+from twolink.control.flight import FlightPlan
+from twolink.control.leg_motion import theta2_polynomial as _theta2_polynomial
+from twolink.control.tracker import ComputedTorque
 from twolink.model.contact import flight_dynamics
 from twolink.model.dynamics import angular_momentum_com
 from twolink.model.parameters import RobotParameters

@@ -63,8 +63,10 @@ from ..model.kinematics import velocities
 from ..model.state import Mode
 from ..sim.events import Guard
 from ..sim.controller import ControllerFailure
-from .flight import ComputedTorque, FlightPlan, TrackedPolynomial, plan_flight
+from .flight import FlightPlan, plan_flight
+from .leg_motion import TrackedPolynomial
 from .stance import StanceRegulator, pinned_state, wrap_angle
+from .tracker import ComputedTorque
 from .zero_dynamics import Orbit
 
 #: ``rejoin: predictive``: the orbit phases tried at a landing (2 pi k / PREDICTIVE_PHASES), the
@@ -144,7 +146,7 @@ class HopController:
     coefficients : int
         Number of bump coefficients of theta2_d (see `plan_flight`).
     min_clearance : float
-        Clearance [m] a flight plan must keep (see `twolink.control.flight.clearance_margins`).
+        Clearance [m] a flight plan must keep (see `twolink.control.prediction.clearance_margins`).
     match_takeoff_acceleration : bool
         Plan theta2_d with the joint acceleration of the last stance torque at take-off, so the
         torque is continuous there (otherwise it jumps to whatever the plan's curvature needs).

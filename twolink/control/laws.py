@@ -15,7 +15,7 @@ equations are the ones of their Python form:
 * computed-torque tracker (Section 2.2): u = (theta2_d'' - alpha1 e' - alpha2 e - f) / g,
   theta2_d from power-basis coefficients in s = (t - t_takeoff) / T, for every s: the plan's
   polynomial before the planned landing, its extension (a line) after it
-  (`twolink.control.flight.TrackedPolynomial`; the hop controller switches at a law change).
+  (`twolink.control.leg_motion.TrackedPolynomial`; the hop controller switches at a law change).
 
 The Python controllers stay the reference: `tests/test_compiled.py` checks that both forms
 give the same torque and reference.
@@ -260,7 +260,7 @@ def tracker_law(alpha1: float, alpha2: float, torque_limit: float | None, t_take
 def plan_law(tracker, phase) -> tuple:
     """(kernel, parameters) of the computed-torque tracker ``tracker`` following ``phase`` for every s.
 
-    ``phase``: a `twolink.control.flight.TrackedPolynomial`, one phase of a flight
+    ``phase``: a `twolink.control.leg_motion.TrackedPolynomial`, one phase of a flight
     (`FlightPlan.polynomial` or `FlightPlan.extension`), whose polynomial holds for every s, as
     in its Python form. A `FlightPlan` itself is refused: its ``theta2_d`` switches to the
     extension after s = 1, a branch the compiled law does not have.

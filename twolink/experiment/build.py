@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..control.base import ConstantTorque, Controller, ZeroTorque
-from ..control.flight import ComputedTorque
+from ..control.tracker import ComputedTorque
 from ..control.hop import HopController
 from ..control.stance import RegulatorDesign, StanceRegulator, design_regulator
 from ..control.zero_dynamics import Equilibrium, Orbit, OrbitError, equilibrium, make_orbit

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ...control.flight import drift_cancellations, dynamic_phase_bounds, geometric_phase, time_of_flight
+from ...control.holonomy import drift_cancellations, dynamic_phase_bounds, time_of_flight
 from ...control.gait import gait_metrics, hop_events, hop_table
 from ...control.hop import PREDICTIVE_PHASES
 from ...control.return_map import (
@@ -42,7 +42,7 @@ from ...control.return_map import (
     stability,
     step_sizes,
 )
-from ...model.dynamics import angular_momentum_com
+from ...model.dynamics import angular_momentum_com, geometric_phase
 from ...model.kinematics import velocities
 from ...model.parameters import RobotParameters
 from ...model.state import Mode
