@@ -179,6 +179,15 @@ def test_render_report_is_deterministic_and_hides_wall_time() -> None:
     assert a.endswith("\n")
 
 
+def test_markdown_table_escapes_header_and_cells() -> None:
+    """One table writer for every report (the gait kind's headers hold |λ|): pipes and newlines are
+    escaped in the header as in the cells, and a non-text cell is shown by `format_value`."""
+    from twolink.outputs.report import markdown_table
+
+    assert markdown_table(["#", "|λ|"], [[1, "a|b\nc"], [None, 0.1234567891]]) == [
+        "| # | \\|λ\\| |", "| --- | --- |", "| 1 | a\\|b c |", "| — | 0.123457 |"]
+
+
 def test_flatten_metrics() -> None:
     flat = dict(flatten_metrics({"a": {"b": 1, "c": {"d": 2}}, "l": [1, 2], "o": [{"x": 1}], "e": {}}))
     assert flat == {"a.b": 1, "a.c.d": 2, "l": [1, 2], "o.0.x": 1, "e": {}}

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from .report import _table, format_value
+from .report import format_value, markdown_table
 
 __all__ = ["map_sections"]
 
@@ -44,31 +44,31 @@ def map_sections(summary: Mapping[str, Any]) -> list[tuple[str, list[str]]]:
              f"{summary.get('controller')}), {stats.get('invalid', 0)} invalid. How they ran (computed or "
              "from the point cache, the executor) and the code version that keys the cache are in "
              "`summary.json` (`points`, `executor`, `code_version`).", ""]
-    lines += _table(["key", "unit", "values", "count"],
-                    [[a["key"], units.get(a["key"], "") or "—", _values_text(a["values"]), len(a["values"])]
-                     for a in grid])
+    lines += markdown_table(["key", "unit", "values", "count"],
+                            [[a["key"], units.get(a["key"], "") or "—", _values_text(a["values"]), len(a["values"])]
+                             for a in grid])
     lines += ["", "The first key varies slowest; every other spec value is the spec's own."]
     sections.append(("Grid", lines))
 
     rc = summary.get("category_counts") or {}
-    sections.append(("Outcomes", _table(["outcome: reason", "points"], [[c, n] for c, n in rc.items()])))
+    sections.append(("Outcomes", markdown_table(["outcome: reason", "points"], [[c, n] for c, n in rc.items()])))
 
     if not m.get("hop_count"):
         lines = ["No point hopped."]
     else:
         lines = [f"{m['hop_count']} of {m['n_points']} points hopped (outcome `hopped`: took off, landed in "
                  "the take-off configuration and returned to the equilibrium).", ""]
-        lines += _table(["key", "smallest hopping value", "largest hopping value"],
-                        [[e["key"], _with_unit(e["min"], units.get(e["key"], "")),
-                          _with_unit(e["max"], units.get(e["key"], ""))] for e in m["hop_extent"]])
+        lines += markdown_table(["key", "smallest hopping value", "largest hopping value"],
+                                [[e["key"], _with_unit(e["min"], units.get(e["key"], "")),
+                                  _with_unit(e["max"], units.get(e["key"], ""))] for e in m["hop_extent"]])
         band = [b for b in m.get("hop_band") or [] if b["hops"]]
         if band and len(keys) >= 2:
             lines += ["", f"Along {keys[1]} for each {keys[0]} with a hop:", ""]
-            lines += _table([keys[0], f"{keys[1]} from", "to", "hops / points"],
-                            [[_with_unit(b["value"], units.get(keys[0], "")),
-                              _with_unit(b["min"], units.get(keys[1], "")),
-                              _with_unit(b["max"], units.get(keys[1], "")), f"{b['hops']} / {b['points']}"]
-                             for b in band])
+            lines += markdown_table([keys[0], f"{keys[1]} from", "to", "hops / points"],
+                                    [[_with_unit(b["value"], units.get(keys[0], "")),
+                                      _with_unit(b["min"], units.get(keys[1], "")),
+                                      _with_unit(b["max"], units.get(keys[1], "")), f"{b['hops']} / {b['points']}"]
+                                     for b in band])
     sections.append(("Hopping region", lines))
 
     best = m.get("best") or {}

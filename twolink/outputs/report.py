@@ -38,6 +38,7 @@ __all__ = [
     "spec_key_unit",
     "flatten_metrics",
     "format_value",
+    "markdown_table",
     "render_report",
 ]
 
@@ -134,8 +135,9 @@ def _cell(text: Any) -> str:
     return s.replace("|", "\\|").replace("\n", " ")
 
 
-def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
-    lines = ["| " + " | ".join(header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
+    """A markdown table's lines: the header, the rule, one line per row (each cell through `_cell`)."""
+    lines = ["| " + " | ".join(_cell(h) for h in header) + " |", "| " + " | ".join("---" for _ in header) + " |"]
     lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
     return lines
 
@@ -498,7 +500,7 @@ def _events_section(events: Sequence[Mapping[str, Any]]) -> list[str]:
         after = e.get("mode_after") or "end"
         rows.append((format_value(e.get("t"), 6), e.get("kind", ""), f"{before} → {after}",
                      _event_details(e.get("detail") or {})))
-    return _table(["t [s]", "event", "mode before → after", "details"], rows)
+    return markdown_table(["t [s]", "event", "mode before → after", "details"], rows)
 
 
 def sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
@@ -516,7 +518,7 @@ def sweep_section(m: Mapping[str, Any], with_reports: bool) -> list[str]:
         link = f"[{d}]({d}/report.md)" if d and with_reports and p.get("outcome") != "build_error" else d
         rows.append([p.get("index"), format_value(p.get("value")), p.get("outcome"),
                      *[format_value(p.get(k), 4) for k in keys], link])
-    return _table(header, rows)
+    return markdown_table(header, rows)
 
 
 # --------------------------------------------------------------------------- report
@@ -559,7 +561,7 @@ def render_report(
         out += [str(description).strip(), ""]
 
     out += ["## What was run", ""]
-    out += _table(["", ""], _run_rows(summary, spec_dict, parts))
+    out += markdown_table(["", ""], _run_rows(summary, spec_dict, parts))
     out.append("")
 
     out += ["## Outcome", ""]
@@ -589,7 +591,7 @@ def render_report(
     out += ["## Compared with the paper", ""]
     if comparison:
         out += [f"Paper: {section}. Criteria in the last column are this report's tolerances.", ""]
-        out += _table(["paper", "this run", "verdict", "criterion"], comparison)
+        out += markdown_table(["paper", "this run", "verdict", "criterion"], comparison)
         counts = {v: sum(1 for r in comparison if r[2] == v) for v in (AGREES, DIFFERS, NA)}
         out += ["", f"{counts[AGREES]} agree, {counts[DIFFERS]} differ, {counts[NA]} not applicable."]
     else:
@@ -610,7 +612,7 @@ def render_report(
     skip = parts.hidden_metrics
     rows = [(n, format_value(v), _unit_of(n)) for n, v in flatten_metrics(
         {k: v for k, v in metrics.items() if k not in skip and k != "message"})]
-    out += _table(["metric", "value", "unit"], rows) if rows else ["No metrics."]
+    out += markdown_table(["metric", "value", "unit"], rows) if rows else ["No metrics."]
     out.append("")
 
     if figures:
@@ -622,7 +624,7 @@ def render_report(
     if expectations:
         rows = [(e.get("metric"), e.get("condition"), format_value(e.get("value")),
                  "pass" if e.get("passed") else f"**FAIL**: {e.get('message')}") for e in expectations]
-        out += _table(["metric", "expected", "value", "result"], rows)
+        out += markdown_table(["metric", "expected", "value", "result"], rows)
     else:
         out.append("None in the spec.")
     out.append("")
@@ -634,7 +636,7 @@ def render_report(
     rows = [("twolink", format_value(prov.get("twolink"))), ("python", format_value(prov.get("python")))]
     for pkg, version in (prov.get("packages") or {}).items():
         rows.append((pkg, format_value(version)))
-    out += _table(["", ""], rows)
+    out += markdown_table(["", ""], rows)
     out += ["", "The git commit (and whether the checkout was dirty), the wall time and the "
                 "timestamp of the run are in `summary.json` (`provenance`), not here, so that the report "
                 "depends only on the code and the spec."]
