@@ -38,7 +38,7 @@ from ...outputs.report import (
 )
 from ..build import BuildError
 from ..metrics import SWEEP_METRICS, SWEEP_POINT_OUTCOMES
-from ..overrides import OverrideError, apply_override
+from ..overrides import OverrideError, apply_override, yaml_scalar
 from ..problems import Problem, SpecError, describe, pydantic_problems
 from ..rundir import SUMMARY_FILE, RunDirError, child_run_dir, raise_if_interrupted, read_run_file
 from ..spec import ExperimentSpec
@@ -173,7 +173,7 @@ def _point_spec(point: ExperimentSpec, full: bool) -> ExperimentSpec:
 
 def point_override(spec: ExperimentSpec, index: int) -> str:
     """The override ``<parameter>=<value>`` that makes point ``index`` of the sweep ``spec``."""
-    return f"{spec.sweep.parameter}={json.dumps(normalize(spec.sweep.values[index]))}"
+    return f"{spec.sweep.parameter}={yaml_scalar(normalize(spec.sweep.values[index]))}"
 
 
 def sweep_point_run(spec: ExperimentSpec, index: int, file: str) -> tuple[ExperimentSpec, str]:
