@@ -181,6 +181,13 @@ def _amplitude_range(value: float) -> float:
     return value
 
 
+def _restitution_range(value: float) -> float:
+    if not 0.0 <= value < 1.0:
+        raise ValueError(f"must be in [0, 1) (got {value:g}; 0 is the paper's inelastic impact, 1 a perfectly "
+                         "elastic one that never stops bouncing)")
+    return value
+
+
 Angle = Annotated[float, BeforeValidator(parse_angle)]
 """An angle [rad]: a number or an expression in ``pi``."""
 Amplitude = Annotated[Angle, AfterValidator(_amplitude_range)]
@@ -194,6 +201,7 @@ Mass = Annotated[Positive, Field(ge=1e-6, le=1e6)]                 # [kg]
 Length = Annotated[Positive, Field(ge=1e-6, le=1e3)]               # [m]
 Gravity = Annotated[Positive, Field(ge=1e-6, le=1e3)]              # [m/s^2]
 Friction = Annotated[NonNegative, Field(le=100)]                  # [-]
+Restitution = Annotated[Real, AfterValidator(_restitution_range)]  # [-]
 Position = Annotated[Real, Field(ge=-1e6, le=1e6)]                 # [m]
 Rate = Annotated[Real, Field(ge=-1e6, le=1e6)]                     # [m/s, rad/s]
 Torque = Annotated[Real, Field(ge=-1e9, le=1e9)]                   # [N m]
@@ -218,7 +226,8 @@ _PAPER = RobotParameters()  # the defaults live in one place: the model's parame
 class RobotSpec(_Spec):
     """Physical parameters; defaults are the paper's Section 3 values.
 
-    Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-].
+    Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-], the foot's coefficient of
+    restitution [-] (0: the paper's inelastic impact; `twolink.model.impact.impact_map`).
     """
 
     m1: Mass = _PAPER.m1
@@ -229,6 +238,7 @@ class RobotSpec(_Spec):
     g: Gravity = _PAPER.g
     mu_s: Friction = _PAPER.mu_s
     mu_d: Friction = _PAPER.mu_d
+    restitution: Restitution = _PAPER.restitution
 
     @model_validator(mode="after")
     def _friction_order(self) -> RobotSpec:
@@ -388,7 +398,7 @@ class HopControllerSpec(RegulatorControllerSpec):
 #: Keys added to the spec after results were committed, with the default that reproduces the earlier
 #: behaviour: a spec leaving one at that default has the spec_hash it had before the key existed (so
 #: the committed reports, ``batch --compare``, still match it); any other value is hashed.
-HASH_NEUTRAL_DEFAULTS: dict[str, Any] = {"controller.excitation_time": 0.0}
+HASH_NEUTRAL_DEFAULTS: dict[str, Any] = {"controller.excitation_time": 0.0, "robot.restitution": 0.0}
 
 
 ControllerSpec = Annotated[

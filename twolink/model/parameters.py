@@ -29,6 +29,10 @@ class RobotParameters:
         Gravitational acceleration [m/s^2].
     mu_s, mu_d : float
         Static and dynamic Coulomb friction coefficients of foot on ground [-].
+    restitution : float
+        Newton's coefficient of restitution e of the foot's normal velocity at touchdown,
+        0 <= e < 1 [-] (`twolink.model.impact.impact_map`). The default, 0, is the paper's
+        inelastic impact. Only the impact map (Python) uses it, so it is not in `array`.
     """
 
     m1: float = 2.0
@@ -39,6 +43,7 @@ class RobotParameters:
     g: float = 9.8
     mu_s: float = 0.5
     mu_d: float = 0.4
+    restitution: float = 0.0
 
     @property
     def total_mass(self) -> float:
@@ -79,4 +84,14 @@ class RobotParameters:
         return np.array([self.m1, self.m2, self.m3, self.l1, self.l2, self.g, self.mu_s, self.mu_d], dtype=float)
 
     def as_dict(self) -> dict[str, float]:
-        return asdict(self)
+        """The parameters by name; ``restitution`` only when it is not 0.
+
+        Runs saved before the coefficient existed (every one of them inelastic) list the other
+        eight parameters; leaving the paper's 0 out keeps their summaries and datasets what a
+        run with the same parameters writes today (as the spec's ``HASH_NEUTRAL_DEFAULTS``
+        keeps their spec_hash), so a saved run still agrees with its spec.
+        """
+        out = asdict(self)
+        if out["restitution"] == 0.0:
+            del out["restitution"]
+        return out

@@ -19,6 +19,9 @@ searched from just after the start (`twolink.sim.events`). The event that ends s
 carries detail ``grazing`` (the guard's kind). solve_ivp's rule took the zero as the event, at the
 phase's start, and the same transition repeated there until the run ended ``chattering``.
 
+With a coefficient of restitution (``robot.restitution`` > 0) a touchdown can bounce: the impact
+leaves the foot moving up and the flight goes on (detail ``bounce``).
+
 A controller may schedule a change of its torque law (``next_law_change()``, e.g. the end of
 a gait's rest): the torque, and so the right-hand side, jumps there, so both integrators end
 the integration interval exactly at that time, the controller changes its law
@@ -42,7 +45,7 @@ import numpy as np
 
 from .controller import Controller, ControllerFailure
 from ..model.contact import consistent_ground_mode, mode_dynamics
-from ..model.impact import impact_map
+from ..model.impact import ImpactResult, impact_map
 from ..model.kinematics import heights
 from ..model.parameters import RobotParameters
 from ..model.state import DX, DY, Y, Mode
@@ -158,13 +161,24 @@ def _initial_mode(
         on_touchdown = getattr(controller, "on_touchdown", None)
         if on_touchdown is not None:
             on_touchdown(t, res.state)
-        events.append(
-            Event(t, "touchdown", Mode.FLIGHT, res.mode, res.state, {"impulse": list(res.impulse)})
-        )
+        events.append(Event(t, "touchdown", Mode.FLIGHT, res.mode, res.state,
+                            _impact_detail(p, res, {"impulse": list(res.impulse)})))
         state = res.state
+        if res.mode is Mode.FLIGHT:  # it bounces (restitution > 0)
+            return Mode.FLIGHT, 0, state, events
     u = float(controller(t, state, Mode.STANCE))
     mode, direction = consistent_ground_mode(p, state, u)
     return mode, direction, state, events
+
+
+def _impact_detail(p: RobotParameters, res: ImpactResult, detail: dict) -> dict:
+    """``detail`` of a touchdown with ``bounce`` (the foot leaves the ground moving up) and the
+    ``restitution`` applied where `impact_map` lowered it to create no energy."""
+    if res.mode is Mode.FLIGHT:
+        detail["bounce"] = True
+    if res.restitution != p.restitution:
+        detail["restitution"] = res.restitution
+    return detail
 
 
 def _chattering(switch_times: list[float], t: float, options: SimulationOptions) -> int | None:
@@ -209,10 +223,13 @@ def _after_event(
         state[Y] = 0.0
         res = impact_map(p, state)
         detail["impulse"] = list(res.impulse)
+        _impact_detail(p, res, detail)
         post = res.state
         on_touchdown = getattr(controller, "on_touchdown", None)
         if on_touchdown is not None:  # lets the controller switch before the contact mode is chosen
             on_touchdown(t, post)
+        if res.mode is Mode.FLIGHT:  # it bounces (restitution > 0)
+            return Mode.FLIGHT, 0, post, detail
         u = float(controller(t, post, res.mode))
         new_mode, new_dir = consistent_ground_mode(p, post, u)
         if new_mode is Mode.SLIDE:
