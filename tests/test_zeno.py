@@ -34,12 +34,19 @@ import pytest
 
 from helpers import energy_independent, point_momenta
 from test_impact import _random_robot, random_pre_impact
+from twolink.control.base import ZeroTorque
+from twolink.experiment.build import build
 from twolink.experiment.loader import SpecError, load_spec
+from twolink.experiment.metrics import simulate_metrics, zeno_resolved
+from twolink.model.contact import consistent_ground_mode
 from twolink.model.dynamics import mass_matrix_and_bias
 from twolink.model.impact import impact_map
 from twolink.model.parameters import RobotParameters
 from twolink.model.state import Mode
+from twolink.sim.hybrid import SimulationOptions, simulate
+from twolink.sim.zeno import accumulation
 
+METHODS = ("compiled", "RK45")
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -237,3 +244,177 @@ def test_spec_default_restitution_keeps_the_spec_hash_and_summary_of_committed_r
     bouncy = load_spec(ROOT / "experiments" / "drop.yaml", ["robot.restitution=0.5"])
     assert bouncy.spec_hash() != spec.spec_hash()
     assert bouncy.robot.to_parameters().as_dict()["restitution"] == 0.5
+
+
+# ----------------------------------------------------------------------------------------------
+# The detector
+# ----------------------------------------------------------------------------------------------
+
+
+def test_accumulation_of_a_geometric_sequence_is_its_sum() -> None:
+    r, t1, d1 = 0.6, 0.3, 0.2
+    times = [t1 + d1 * (1 - r**k) / (1 - r) for k in range(8)]  # t1, t1 + d1, t1 + d1 + d1 r, ...
+    acc = accumulation(times)
+    assert acc is not None
+    assert acc.t_limit == pytest.approx(t1 + d1 / (1 - r), abs=1e-14)
+    assert acc.ratio == pytest.approx(r, rel=1e-12) and acc.impacts == 8
+    assert acc.remainder == pytest.approx(d1 * r**7 / (1 - r), rel=1e-10)
+    assert accumulation(times[:4]) is None  # three flights: one fewer than the default four
+    assert accumulation(times[:4], flights=3) is not None
+
+
+def test_accumulation_refuses_sequences_that_are_not_geometric() -> None:
+    harmonic = np.cumsum([1.0 / k for k in range(1, 12)])  # flights 1/k: no accumulation at all
+    assert accumulation(list(harmonic)) is None
+    growing = np.cumsum([0.1 * 1.1**k for k in range(8)])
+    assert accumulation(list(growing)) is None
+    drifting = np.cumsum([0.1, 0.05, 0.04, 0.034, 0.03])  # ratios 0.5, 0.8, 0.85, 0.88
+    assert accumulation(list(drifting)) is None
+    with pytest.raises(ValueError, match="at least 3"):
+        accumulation([0.0, 1.0, 1.5, 1.75], flights=2)
+
+
+# ----------------------------------------------------------------------------------------------
+# The simulator: the bouncing robot
+# ----------------------------------------------------------------------------------------------
+
+
+E, H0 = 0.5, 0.1
+
+
+def _upright_drop(method: str, t_after: float = 1.0):
+    p = RobotParameters(restitution=E)
+    v1, t1 = math.sqrt(2 * p.g * H0), math.sqrt(2 * H0 / p.g)
+    t_inf = t1 + (2 * E * v1 / p.g) / (1 - E)
+    start = np.array([0.0, H0, 0.0, math.pi, 0.0, 0.0, 0.0, 0.0])
+    traj = simulate(p, ZeroTorque(), start, SimulationOptions(t_final=t_inf + t_after, method=method))
+    return p, traj, t1, v1, t_inf
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_bouncing_upright_robot_accumulates_at_the_closed_form_time_and_then_stands(method: str) -> None:
+    p, traj, t1, v1, t_inf = _upright_drop(method)
+    assert traj.outcome == "completed", traj.message
+    touchdowns = [e for e in traj.events if e.kind == "touchdown"]
+    (zeno,) = [e for e in traj.events if e.kind == "zeno"]
+    assert zeno_resolved(traj) == 1
+    # every touchdown at the bouncing ball's time, each a vertical impact that turns nothing
+    for k, e in enumerate(touchdowns):
+        assert e.t == pytest.approx(t1 + sum(2 * E**j * v1 / p.g for j in range(1, k + 1)), abs=1e-12)
+        lx, ly = e.detail["impulse"]
+        assert e.detail["bounce"] is True and e.mode_after is Mode.FLIGHT
+        assert abs(lx) <= 1e-12 * ly
+        assert e.state[5] == pytest.approx(E**(k + 1) * v1, rel=1e-9)
+        np.testing.assert_allclose(e.state[[2, 3, 4, 6, 7]], [0.0, math.pi, 0.0, 0.0, 0.0], atol=1e-12)
+    assert len(touchdowns) == zeno.detail["impacts"] >= 20
+    # the accumulation: at t_inf, from the last impact, the ground mode there
+    assert zeno.t == pytest.approx(t_inf, abs=1e-12)
+    assert zeno.detail["t_last_impact"] == touchdowns[-1].t < zeno.t <= touchdowns[-1].t + 1e-9
+    assert zeno.detail["ratio"] == pytest.approx(E, rel=1e-6)
+    assert zeno.mode_before is Mode.FLIGHT and zeno.mode_after is Mode.STANCE
+    assert zeno.state[1] == 0.0 and zeno.state[5] == 0.0
+    np.testing.assert_allclose(zeno.state, [0.0, 0.0, 0.0, math.pi, 0.0, 0.0, 0.0, 0.0], atol=1e-12)
+    assert traj.events[-1] is zeno  # nothing after it: it stands
+    # it stands, exactly balanced (up to the rounding of pi), until t_final
+    after = traj.t > zeno.t
+    assert all(m is Mode.STANCE for m, a in zip(traj.mode, after) if a) and traj.mode[-1] is Mode.STANCE
+    assert traj.t[-1] == pytest.approx(t_inf + 1.0, abs=1e-12)
+    np.testing.assert_allclose(traj.state[-1], [0.0, 0.0, 0.0, math.pi, 0.0, 0.0, 0.0, 0.0], atol=1e-9)
+    # rows each side of the limit: flight (the limit of the flights) then stance
+    rows = np.nonzero(traj.t == zeno.t)[0]
+    assert [traj.mode[i] for i in rows] == [Mode.FLIGHT, Mode.STANCE]
+
+
+def test_bouncing_upright_robot_same_on_both_integrators() -> None:
+    (_, a, *_), (_, b, *_) = _upright_drop("compiled", 0.1), _upright_drop("RK45", 0.1)
+    assert [e.kind for e in a.events] == [e.kind for e in b.events]
+    np.testing.assert_allclose([e.t for e in a.events], [e.t for e in b.events], rtol=0, atol=1e-12)
+
+
+def _lean_drop(method: str, theta1: float, dx: float, horizon: float | None = None, t_final: float = 0.5):
+    p = RobotParameters(restitution=E)
+    start = np.array([0.0, 0.05, theta1, math.pi, dx, 0.0, 0.0, 0.0])
+    options = SimulationOptions(t_final=t_final, method=method)
+    if horizon is not None:
+        options = dataclasses.replace(options, zeno_horizon=horizon)
+    return p, simulate(p, ZeroTorque(), start, options)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("theta1, dx, ground", [(0.05, 0.0, Mode.STANCE), (0.02, 1.0, Mode.SLIDE)])
+def test_leaning_robot_continues_from_the_limit_in_the_consistent_ground_mode(method, theta1, dx, ground):
+    """A leaning robot (its impacts turn it, so the flights are not exactly geometric) dropped still,
+    or moving sideways: the accumulation is found, and the run continues from its limit in the mode
+    the contact logic gives there (stance, or a slide along the foot's velocity); the limit does not
+    depend on when the detector jumps (a 100 times smaller horizon)."""
+    p, traj = _lean_drop(method, theta1, dx)
+    (zeno,) = [e for e in traj.events if e.kind == "zeno"]
+    i = traj.events.index(zeno)
+    last = traj.events[i - 1]
+    assert last.kind == "touchdown" and last.detail["bounce"] and zeno.detail["t_last_impact"] == last.t
+    assert 0.0 < zeno.t - last.t <= 1e-9
+    flights = np.diff([e.t for e in traj.events[:i] if e.kind == "touchdown"])
+    assert np.all(flights[1:] < flights[:-1])  # they shrink
+    assert zeno.detail["ratio"] == pytest.approx(E, abs=1e-4)  # e at the limit, where the robot barely moves
+    # the limit: the last bounce's state on the ground, in the mode the contact logic gives there
+    expected = last.state.copy()
+    expected[1] = expected[5] = 0.0
+    np.testing.assert_array_equal(zeno.state, expected)
+    mode, direction = consistent_ground_mode(p, zeno.state, 0.0)
+    assert (zeno.mode_after, zeno.detail.get("direction", 0)) == (mode, direction) and mode is ground
+    if ground is Mode.SLIDE:
+        assert direction == np.sign(zeno.state[4]) != 0
+    row = np.nonzero(traj.t == zeno.t)[0][-1]
+    assert traj.mode[row] is ground and traj.mode[row - 1] is Mode.FLIGHT
+    assert zeno_resolved(traj) == 1
+    # the same limit when the detector follows the bounces 100 times further
+    _, fine = _lean_drop(method, theta1, dx, horizon=1e-11, t_final=zeno.t + 0.01)
+    (zeno_fine,) = [e for e in fine.events if e.kind == "zeno"]
+    assert zeno_fine.detail["impacts"] > zeno.detail["impacts"]
+    assert zeno_fine.t == pytest.approx(zeno.t, abs=1e-10)
+    np.testing.assert_allclose(zeno_fine.state, zeno.state, rtol=0, atol=1e-8)
+    assert zeno_fine.mode_after is zeno.mode_after
+
+
+class _PullsTheFootUp:
+    """No torque in flight, so a dropped robot falls back after every bounce; a strong torque whenever
+    the simulator asks what it would do on the ground, one that would need Fy < 0 to keep the foot
+    there in stance and in either slide. No ground mode is consistent at the bounces' limit."""
+
+    def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
+        return 0.0 if mode is Mode.FLIGHT else -500.0
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_accumulation_without_a_consistent_ground_mode_ends_chattering(method: str) -> None:
+    p = RobotParameters(restitution=E)
+    start = np.array([0.0, 0.05, 0.3, 2.0, 0.0, 0.0, 0.0, 0.0])
+    traj = simulate(p, _PullsTheFootUp(), start, SimulationOptions(t_final=1.0, method=method))
+    assert traj.outcome == "chattering"
+    assert "impacts accumulate" in traj.message and "no ground contact mode is consistent" in traj.message
+    assert zeno_resolved(traj) == 0
+    last = traj.events[-1]
+    assert last.kind == "touchdown" and last.detail["bounce"]
+    limit = last.state.copy()
+    limit[1] = limit[5] = 0.0
+    assert consistent_ground_mode(p, limit, -500.0)[0] is Mode.FLIGHT
+
+
+# ----------------------------------------------------------------------------------------------
+# The paper's inelastic impact: nothing bounces, the band point still hops
+# ----------------------------------------------------------------------------------------------
+
+
+def test_hop_map_band_point_still_hops_without_any_accumulation() -> None:
+    """(0.52, 3.125) of experiments/hop-map.yaml, run as the map runs it (tests/test_grazing_start.py):
+    it ended ``chattering`` before commit 871f88f; with e = 0 no impact bounces, so nothing here is
+    an accumulation and it hops."""
+    spec = load_spec(ROOT / "experiments" / "hop-map.yaml", [
+        "kind=simulate", "grid=null", "expect=[]", "controller.orbit.amplitude=0.52", "controller.orbit.phase=3.125"])
+    setup = build(spec)
+    traj = simulate(setup.params, setup.controller, setup.initial_state, setup.options)
+    metrics, outcome = simulate_metrics(spec, setup, traj)
+    assert traj.outcome == "completed", traj.message
+    assert outcome == "hopped"
+    assert metrics["zeno_resolved"] == 0 and metrics["event_counts"]["zeno"] == 0
+    assert not any(e.detail.get("bounce") for e in traj.events)

@@ -38,7 +38,7 @@ class BuiltRun(Protocol):
 
 
 #: Kinds of events the simulator reports (see twolink.sim.events).
-EVENT_KINDS = ("start", "cone_exit", "slip_stop", "liftoff", "touchdown", "fell", "controller_singular")
+EVENT_KINDS = ("start", "cone_exit", "slip_stop", "liftoff", "touchdown", "zeno", "fell", "controller_singular")
 
 #: Distance from the equilibrium (max of wrapped angle errors [rad]) below which a hop has recovered.
 RECOVERED_TOL = 0.05
@@ -58,6 +58,13 @@ def grazing_resolved(traj: Trajectory) -> int:
     solve_ivp's event rule fires each such guard at the phase's start, where the same transition is
     taken again at the same instant (in hop-map: until the run ended ``chattering``)."""
     return sum(1 for e in traj.events if "grazing" in e.detail)
+
+
+def zeno_resolved(traj: Trajectory) -> int:
+    """Accumulations of impacts (a foot bouncing with restitution > 0, its flights shrinking
+    geometrically toward a time) that the simulator continued from their limit on the ground:
+    its ``zeno`` events (`twolink.sim.zeno`). 0 for the paper's inelastic impact, which never bounces."""
+    return sum(1 for e in traj.events if e.kind == "zeno")
 
 
 def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
@@ -83,6 +90,7 @@ def common_metrics(traj: Trajectory, p: RobotParameters) -> dict[str, Any]:
         "energy_final": _f(energy(p, s[-1])),
         "left_ground": bool(any(m is Mode.FLIGHT for m in traj.mode)),
         "grazing_resolved": grazing_resolved(traj),
+        "zeno_resolved": zeno_resolved(traj),
     }
 
 
@@ -294,6 +302,7 @@ COMMON_METRICS = frozenset({
     "sim_outcome", "message", "reason", "t_end", "event_counts", "time_in_mode", "x_initial",
     "x_final", "max_foot_height", "min_joint_height", "min_tip_height", "energy_initial",
     "energy_final", "energy_change", "left_ground", "torque_saturated_fraction", "grazing_resolved",
+    "zeno_resolved",
 })
 TRACKING_METRICS = frozenset({
     "tracking_window_start", "tracking_window_end", "max_tracking_error_theta1",

@@ -42,8 +42,11 @@ The repeated events this rule removes all fell at one instant, with zero impulse
 accumulation (impacts converging to a time) was involved. With the paper's plastic impact (the
 foot's velocity is zero after it) a Zeno sequence of impacts would need every flight between
 them to start from a foot at rest accelerating upward (no ground force can hold it), so its limit
-would be a contact whose normal force is zero; the simulator has no treatment for that beyond
-the chatter guard.
+would be a contact whose normal force is zero. With a coefficient of restitution the foot bounces
+and a genuine accumulation exists (the bouncing ball); `twolink.sim.zeno` detects it and the
+simulator continues from its limit. Its late bounces, whose flights are shorter than the first
+integration step, start on their own touchdown guard (y = 0, moving up) and so end with an event
+marked ``grazing``, like the cases above.
 
 Event kinds by mode:
 

@@ -20,7 +20,12 @@ carries detail ``grazing`` (the guard's kind). solve_ivp's rule took the zero as
 phase's start, and the same transition repeated there until the run ended ``chattering``.
 
 With a coefficient of restitution (``robot.restitution`` > 0) a touchdown can bounce: the impact
-leaves the foot moving up and the flight goes on (detail ``bounce``).
+leaves the foot moving up and the flight goes on (detail ``bounce``). Bounces that shrink
+geometrically toward a time t_inf (a Zeno accumulation of impacts, the bouncing ball's) are
+followed until the flights still to come add up to less than ``options.zeno_horizon``; the run
+then continues from their limit on the ground, in the contact mode the contact logic finds there
+(event ``zeno``), or ends ``chattering`` where no ground mode is consistent. `twolink.sim.zeno`
+says what the detector can and cannot find.
 
 A controller may schedule a change of its torque law (``next_law_change()``, e.g. the end of
 a gait's rest): the torque, and so the right-hand side, jumps there, so both integrators end
@@ -51,6 +56,7 @@ from ..model.parameters import RobotParameters
 from ..model.state import DX, DY, Y, Mode
 from .events import GUARD_LAW, Guard, leaves_zero_away, mode_guards, start_probe_time
 from .trajectory import Event, Trajectory
+from .zeno import ZENO_FLIGHTS, ZENO_HORIZON, ZENO_RATIO_TOL, accumulation
 
 #: Height below which a foot counts as on the ground at the start of a run [m].
 GROUND_TOL = 1e-12
@@ -94,7 +100,14 @@ class SimulationOptions:
         whose controller has no compiled law (``compiled_law``) runs on ``RK45``.
     chatter_window, chatter_count : float, int
         More than ``chatter_count`` mode changes within ``chatter_window`` seconds end the
-        run with outcome ``chattering`` instead of looping.
+        run with outcome ``chattering`` instead of looping (the bounces of a geometric
+        accumulation of impacts are not counted: `twolink.sim.zeno`).
+    zeno_flights, zeno_ratio_tol, zeno_horizon : int, float, float
+        An accumulation of impacts (`twolink.sim.zeno`): the last ``zeno_flights`` flights
+        between bounces shrinking with ratios within ``zeno_ratio_tol`` of each other make it
+        geometric; once its extrapolated remainder is below ``zeno_horizon`` [s], the run
+        continues from its limit on the ground (event ``zeno``). ``zeno_horizon = 0`` never
+        jumps: the bounces are followed down to where rounding can no longer separate them.
     max_rhs_evals : int
         Work budget: right-hand-side evaluations of the whole run (all phases). When the
         integration reaches it the run ends with outcome ``budget_exceeded`` at the time
@@ -115,6 +128,9 @@ class SimulationOptions:
     method: str = "compiled"
     chatter_window: float = 1e-6
     chatter_count: int = 8
+    zeno_flights: int = ZENO_FLIGHTS
+    zeno_ratio_tol: float = ZENO_RATIO_TOL
+    zeno_horizon: float = ZENO_HORIZON
     max_rhs_evals: int = 2_000_000
     max_steps: int | None = None
     max_wall_time: float | None = None
@@ -122,6 +138,11 @@ class SimulationOptions:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {self.method!r}")
+        if self.zeno_flights < 3:
+            raise ValueError(f"zeno_flights must be at least 3, got {self.zeno_flights}")
+        if not (self.zeno_horizon >= 0.0 and self.zeno_ratio_tol >= 0.0):
+            raise ValueError(f"zeno_horizon and zeno_ratio_tol must be >= 0, got {self.zeno_horizon!r}, "
+                             f"{self.zeno_ratio_tol!r}")
 
 
 class _Phase:
@@ -179,6 +200,20 @@ def _impact_detail(p: RobotParameters, res: ImpactResult, detail: dict) -> dict:
     if res.restitution != p.restitution:
         detail["restitution"] = res.restitution
     return detail
+
+
+def _accumulation_limit(
+    p: RobotParameters, controller: Controller, t: float, state: np.ndarray
+) -> tuple[np.ndarray, Mode, int]:
+    """(limit state, mode, direction) at the limit t [s] of an accumulation of bounces whose last
+    post-impact state is ``state``: the foot on the ground (y = dy = 0), the rest as it was, in the
+    contact mode consistent there (``FLIGHT``: none is; `twolink.sim.zeno`)."""
+    limit = state.copy()
+    limit[Y] = 0.0
+    limit[DY] = 0.0
+    u = float(controller(t, limit, Mode.STANCE))
+    mode, direction = consistent_ground_mode(p, limit, u)
+    return limit, mode, direction
 
 
 def _chattering(switch_times: list[float], t: float, options: SimulationOptions) -> int | None:
@@ -599,7 +634,9 @@ def simulate(
 
     Returns a `Trajectory` whose ``outcome`` is ``completed`` when t_final is reached,
     ``fell`` when the joint or tip touches the ground, ``chattering`` when modes switch
-    faster than ``options.chatter_*`` allow, ``budget_exceeded`` when the work budget of
+    faster than ``options.chatter_*`` allow or impacts accumulate where no ground contact mode
+    is consistent (an accumulation with a consistent limit is continued from it: event
+    ``zeno``, `twolink.sim.zeno`), ``budget_exceeded`` when the work budget of
     ``options`` runs out first (the trajectory then ends at the time reached),
     ``integration_failed`` when the step size underflows, or the outcome of a
     `ControllerFailure`. ``on_segment``, when given, receives the run as it is computed:
@@ -642,6 +679,8 @@ def simulate(
 
     start_row = True
     grazing: str | None = None  # the guard whose zero at a phase start was no event, until an event carries it
+    bounces: list[float] = []  # touchdown times of the current run of consecutive bounces (zeno.py)
+    zeno = None  # the geometric accumulation those bounces form, if they do
     while True:
         rec.send(events)
         pending: tuple[float, np.ndarray, Mode] | None = None
@@ -719,6 +758,32 @@ def simulate(
             if on_transition is not None:
                 on_transition(t_ev, new_state, mode, new_mode)
             pending = None
+            if detail.get("bounce"):
+                bounces.append(t_ev)
+            else:
+                bounces = []
+            zeno = accumulation(bounces, options.zeno_flights, options.zeno_ratio_tol) if bounces else None
+            if zeno is not None and zeno.remainder <= options.zeno_horizon and zeno.t_limit < options.t_final:
+                t_lim = zeno.t_limit
+                limit, z_mode, z_dir = _accumulation_limit(p, controller, t_lim, new_state)
+                if z_mode is Mode.FLIGHT:
+                    outcome = "chattering"
+                    message = (f"{zeno.impacts} impacts accumulate at t = {t_lim:.9g} s (each flight {zeno.ratio:.4g} "
+                               "times the one before) and no ground contact mode is consistent at their limit")
+                    break
+                # the rows each side of the last bounce's post-impact state and of the limit, still in flight
+                rec.add(_Phase(p, controller, Mode.FLIGHT, 0), np.array([t_ev, t_lim]),
+                        np.column_stack([new_state, limit]))
+                z_detail: dict = {"impacts": zeno.impacts, "ratio": zeno.ratio, "t_last_impact": t_ev}
+                if z_mode is Mode.SLIDE:
+                    z_detail["direction"] = z_dir
+                events.append(Event(t_lim, "zeno", Mode.FLIGHT, z_mode, limit.copy(), z_detail))
+                pending = (t_lim, limit, z_mode)
+                if on_transition is not None:
+                    on_transition(t_lim, limit, Mode.FLIGHT, z_mode)
+                pending = None
+                t_ev, new_state, new_mode, new_dir = t_lim, limit, z_mode, z_dir
+                bounces, zeno = [], None
         except ControllerFailure as failure:
             outcome, message, reason = failure.outcome, failure.message, failure.reason
             if located is not None:  # the controller failed while the event was being resolved
@@ -730,7 +795,8 @@ def simulate(
             elif not rec.n:
                 rec.add_unevaluated(t, state, mode)
             break
-        switch_times.append(t_ev)
+        if zeno is None:  # the bounces of a geometric accumulation are left to it, not to the chatter guard
+            switch_times.append(t_ev)
         if (many := _chattering(switch_times, t_ev, options)) is not None:
             outcome = "chattering"
             message = (
