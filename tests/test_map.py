@@ -423,7 +423,7 @@ def test_cli_map_problems_are_one_line_each(tmp_path):
     result = _cli("validate", str(bad))
     assert result.exit_code == 2
     assert result.output.strip() == f"{bad}: grid.robot.m4: 'robot.m4' is not a spec key (valid here: " \
-        "m1, m2, m3, l1, l2, g, mu_s, mu_d)"
+        "m1, m2, m3, l1, l2, g, mu_s, mu_d, restitution)"
     good = _write(tmp_path, _map(DROP_BASE, {"robot.m1": [1.0], "robot.m3": [2.0]}), "good.yaml")
     for args, words in [
         (("run", "experiments/drop.yaml", "--jobs", "2"), "--jobs: only for kind: map"),
