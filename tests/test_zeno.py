@@ -266,6 +266,8 @@ def test_accumulation_of_a_geometric_sequence_is_its_sum() -> None:
 def test_accumulation_refuses_sequences_that_are_not_geometric() -> None:
     harmonic = np.cumsum([1.0 / k for k in range(1, 12)])  # flights 1/k: no accumulation at all
     assert accumulation(list(harmonic)) is None
+    squares = np.cumsum([1.0 / k**2 for k in range(1, 12)])  # accumulates, but not geometrically
+    assert accumulation(list(squares)) is None
     growing = np.cumsum([0.1 * 1.1**k for k in range(8)])
     assert accumulation(list(growing)) is None
     drifting = np.cumsum([0.1, 0.05, 0.04, 0.034, 0.03])  # ratios 0.5, 0.8, 0.85, 0.88
@@ -383,6 +385,12 @@ class _PullsTheFootUp:
 
     def __call__(self, t: float, state: np.ndarray, mode: Mode) -> float:
         return 0.0 if mode is Mode.FLIGHT else -500.0
+
+    def compiled_law(self, mode: Mode) -> tuple:
+        """The flights on the compiled integrator (u = 0); no ground phase is ever integrated."""
+        from twolink.control.laws import constant_law
+
+        return constant_law(0.0 if mode is Mode.FLIGHT else -500.0)
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -35,9 +35,10 @@ velocity e times the landing's, and over a flight of duration Delta the state, h
 normal acceleration, moves by O(Delta), so the ratio of consecutive flights tends to e (the
 robot's rotation changes it by O(Delta); an impact whose coefficient `impact_map` lowered to
 create no energy changes it too).
-It cannot find an accumulation that is not geometric (flights shrinking like 1/k, a ratio
-that drifts by more than ``ratio_tol`` over ``flights`` flights); the chatter guard still ends
-such a run. It does not treat accumulations of other transitions (slip starts and stops, cone
+It cannot find an accumulation that is not geometric (a ratio that drifts by more than
+``ratio_tol`` over ``flights`` flights); the chatter guard still ends such a run. One whose ratio
+drifts more slowly (flights like 1/k^2 far out, ratios creeping toward 1) is taken as geometric,
+and its t_inf is then off by the order of the remainder, i.e. of ``zeno_horizon``. It does not treat accumulations of other transitions (slip starts and stops, cone
 exits), which are not impacts; those end ``chattering`` too. The limit state is the state of the
 last bounce, not extrapolated: its error is the motion during the remainder, below
 ``zeno_horizon`` times the rates (1e-9 s by default, far below the integration tolerances),
