@@ -51,6 +51,7 @@ from .spec_types import (
     Positive,
     Rate,
     Real,
+    Restitution,
     Torque,
     not_bool,
 )
@@ -105,7 +106,8 @@ _PAPER = RobotParameters()  # the defaults live in one place: the model's parame
 class RobotSpec(_Spec):
     """Physical parameters; defaults are the paper's Section 3 values.
 
-    Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-].
+    Masses [kg], lengths [m], ``g`` [m/s^2], friction coefficients [-], the foot's coefficient of
+    restitution [-] (0: the paper's inelastic impact; `twolink.model.impact.impact_map`).
     """
 
     m1: Mass = _PAPER.m1
@@ -116,6 +118,7 @@ class RobotSpec(_Spec):
     g: Gravity = _PAPER.g
     mu_s: Friction = _PAPER.mu_s
     mu_d: Friction = _PAPER.mu_d
+    restitution: Restitution = _PAPER.restitution
 
     @model_validator(mode="after")
     def _friction_order(self) -> RobotSpec:
@@ -275,7 +278,7 @@ class HopControllerSpec(RegulatorControllerSpec):
 #: Keys added to the spec after results were committed, with the default that reproduces the earlier
 #: behaviour: a spec leaving one at that default has the spec_hash it had before the key existed (so
 #: the committed reports, ``batch --compare``, still match it); any other value is hashed.
-HASH_NEUTRAL_DEFAULTS: dict[str, Any] = {"controller.excitation_time": 0.0}
+HASH_NEUTRAL_DEFAULTS: dict[str, Any] = {"controller.excitation_time": 0.0, "robot.restitution": 0.0}
 
 
 ControllerSpec = Annotated[

@@ -34,6 +34,7 @@ __all__ = [
     "Positive",
     "Rate",
     "Real",
+    "Restitution",
     "Torque",
     "not_bool",
 ]
@@ -69,6 +70,13 @@ def _amplitude_range(value: float) -> float:
 
 Angle = Annotated[float, BeforeValidator(parse_angle)]
 """An angle [rad]: a number or an expression in ``pi``."""
+def _restitution_range(value: float) -> float:
+    if not 0.0 <= value < 1.0:
+        raise ValueError(f"must be in [0, 1) (got {value:g}; 0 is the paper's inelastic impact, 1 a perfectly "
+                         "elastic one that never stops bouncing)")
+    return value
+
+
 Amplitude = Annotated[Angle, AfterValidator(_amplitude_range)]
 Real = Annotated[float, BeforeValidator(not_bool), Field(allow_inf_nan=False)]
 Positive = Annotated[Real, Field(gt=0)]
@@ -80,6 +88,7 @@ Mass = Annotated[Positive, Field(ge=1e-6, le=1e6)]                 # [kg]
 Length = Annotated[Positive, Field(ge=1e-6, le=1e3)]               # [m]
 Gravity = Annotated[Positive, Field(ge=1e-6, le=1e3)]              # [m/s^2]
 Friction = Annotated[NonNegative, Field(le=100)]                  # [-]
+Restitution = Annotated[Real, AfterValidator(_restitution_range)]  # [-]
 Position = Annotated[Real, Field(ge=-1e6, le=1e6)]                 # [m]
 Rate = Annotated[Real, Field(ge=-1e6, le=1e6)]                     # [m/s, rad/s]
 Torque = Annotated[Real, Field(ge=-1e9, le=1e9)]                   # [N m]
