@@ -16,6 +16,7 @@ robot:
   g: 9.8
   mu_s: 0.5
   mu_d: 0.4
+  restitution: 0.0
 initial:
   equilibrium: true
   on_orbit: false
