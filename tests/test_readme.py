@@ -78,6 +78,7 @@ def test_the_readme_has_the_commands_it_documents() -> None:
     assert {c[0] if c[0] != "-v" else c[1] for c in commands} >= {"validate", "show", "run", "report", "batch"}
 
 
+@pytest.mark.timeout(300)  # it runs every README command, the 3645-point hop-map among them (about 90 s with a cold point cache)
 def test_every_readme_command_and_example_succeeds(tmp_path: Path) -> None:
     for name in ("experiments", "reports"):
         shutil.copytree(ROOT / name, tmp_path / name)
