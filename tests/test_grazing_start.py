@@ -222,3 +222,14 @@ def test_the_report_events_table_says_what_a_grazing_start_was():
 
     text = _event_details({"direction": 1, "grazing": "touchdown"})
     assert text.startswith("slides +x, grazing start: the touchdown guard was zero where the phase began")
+
+
+@pytest.mark.parametrize("t_old, h", [(0.0, 1e-3), (1.0, 1e-6), (4e4, 1e-9), (1e5, 1e-9)])
+def test_the_start_probe_lies_inside_the_first_half_of_the_step(t_old: float, h: float) -> None:
+    """A step shorter than the probe interval (a late time and a tiny step) is probed at its middle,
+    not beyond its end, where the dense output would be extrapolated and the bracket reversed."""
+    from twolink.sim.events import start_probe_time
+
+    t = t_old + h
+    tp = start_probe_time(t_old, t)
+    assert t_old < tp <= t_old + 0.5 * (t - t_old)

@@ -90,8 +90,14 @@ _EPS = 2.220446049250313e-16  # float64 machine epsilon
 
 @jit
 def start_probe_time(t_old: float, t: float) -> float:
-    """Time [s] just inside the step [t_old, t] where a guard exactly zero at t_old is probed."""
-    return t_old + START_PROBE_EPS * _EPS * (abs(t_old) + abs(t - t_old))
+    """Time [s] just inside the step [t_old, t] where a guard exactly zero at t_old is probed.
+
+    `START_PROBE_EPS` epsilons of |t_old| + |h| into the step, and never past its middle: a step
+    shorter than that (|t| of 4e4 s or more at the Zeno horizon) is probed at its midpoint, inside
+    the dense output and ahead of the bracket's end.
+    """
+    h = t - t_old
+    return t_old + min(START_PROBE_EPS * _EPS * (abs(t_old) + abs(h)), 0.5 * h)
 
 
 @jit
