@@ -99,3 +99,57 @@ def test_an_interrupt_inside_a_c_callback_prints_no_traceback_and_is_raised_at_t
             raise_if_interrupted()
     assert printed == []
     assert sys.unraisablehook == printed.append  # restored
+
+
+def _race_before_rename(monkeypatch, out: Path, act) -> None:
+    """Simulate another process acting on ``out`` just before `staging` renames it away."""
+    from twolink.experiment import rundir
+
+    real = os.rename
+    done = []
+
+    def rename(src, dst, *args, **kwargs):
+        if Path(src) == out and not done:
+            done.append(True)
+            act()
+        return real(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(rundir.os, "rename", rename)
+
+
+def test_a_file_put_into_the_old_run_just_before_the_swap_is_kept(tmp_path: Path, monkeypatch) -> None:
+    """The last refusal check runs on the directory once it is renamed away, not before."""
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text('{"old": 1}')
+    _race_before_rename(monkeypatch, out, lambda: (out / "user-notes.txt").write_text("mine"))
+    with pytest.raises(OutputDirError, match="user-notes.txt"):
+        with staging(out) as tmp:
+            (tmp / "summary.json").write_text('{"new": 1}')
+    monkeypatch.undo()
+    assert (out / "user-notes.txt").read_text() == "mine" and (out / "summary.json").read_text() == '{"old": 1}'
+    assert sorted(p.name for p in out.iterdir()) == [".twolink-run.json", "summary.json", "user-notes.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_the_owner_record_is_never_written_through_a_link(tmp_path: Path, monkeypatch) -> None:
+    from twolink.experiment import rundir
+
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text("{}")
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    real = rundir.replace_refusal
+
+    def racing(path):  # a link put there after the check before the run
+        why = real(path)
+        if Path(path) == out and not os.path.lexists(out / rundir.OWNER_FILE):
+            os.symlink(victim, out / rundir.OWNER_FILE)
+        return why
+
+    monkeypatch.setattr(rundir, "replace_refusal", racing)
+    with pytest.raises(OutputDirError, match="cannot be replaced"):
+        with staging(out) as tmp:
+            (tmp / "summary.json").write_text("{}")
+    assert victim.read_text() == "precious" and os.path.islink(out / rundir.OWNER_FILE)

@@ -12,8 +12,8 @@ makes (a run, each child run of a sweep, each run of a batch) holds a run record
 id, and the SHA-256 of every file twolink wrote into the directory, its child runs' included),
 written last (`write_run_record`). An existing ``<out>`` is replaced only when it is empty, or
 when every entry in it is a file its record lists with the content recorded (a file may be
-missing: deleting loses nothing), checked before and again just before the swap
-(`replace_refusal`). A directory without a record, made by twolink before records existed
+missing: deleting loses nothing), checked before the run and again once it has been renamed
+away, just before the new one goes in (`replace_refusal`; refused then, it is renamed back). A directory without a record, made by twolink before records existed
 (such as the committed ``reports/*``), is replaced only when it holds twolink's
 ``summary.json`` (with its ``spec_hash`` and ``provenance``), ``spec.yaml`` and nothing but
 files that twolink wrote then (`LEGACY_RUN_FILES`, and ``points/<point>/`` holding only such
@@ -372,7 +372,12 @@ def _owner_record() -> dict[str, Any]:
 
 
 def _write_owner(directory: Path) -> None:
-    (directory / OWNER_FILE).write_text(json.dumps(_owner_record()), encoding="utf-8")
+    """Create ``directory``'s owner record; one already there (or a link there) is never
+    written through: FileExistsError."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(directory / OWNER_FILE, flags, 0o666)
+    with open(fd, "w", encoding="utf-8") as f:
+        f.write(json.dumps(_owner_record()))
 
 
 def _remove_owner(directory: Path) -> None:
@@ -573,7 +578,7 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
 
     The block writes the run into the directory it is given; its run record (`RUN_RECORD`) is
     written after the block. An existing ``out_dir`` is replaced only when `replace_refusal`
-    allows it, checked before the block and again before the swap; never the current directory
+    allows it, checked before the block and again once renamed away (put back if refused); never the current directory
     or one that contains it. A symbolic link ``out_dir`` is followed: the directory it points to
     is replaced (under the same conditions) and the link stays.
 
@@ -613,15 +618,25 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
             # later run can tell what is left of this one (see `clean_stale`).
             old = None
             if os.path.lexists(out):
-                _check_target(out, out_dir)  # again: something may have been put there during the run
                 old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
                 try:
                     _write_owner(out)
+                except OSError as err:  # FileExistsError: another run is swapping it, or a link was put there
+                    raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                try:
                     os.rename(out, old)
                 except OSError as err:
                     with contextlib.suppress(OSError):
                         _remove_owner(out)
                     raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                # Checked again now that it is out of the way: something may have been put there
+                # during the run, and nothing written into ``out`` by name from here on is lost.
+                try:
+                    _check_target(old, out_dir)
+                except OutputDirError:
+                    os.rename(old, out)
+                    _remove_owner(out)
+                    raise
             try:
                 os.rename(tmp, out)
             except BaseException as exc:
