@@ -153,3 +153,47 @@ def test_the_owner_record_is_never_written_through_a_link(tmp_path: Path, monkey
         with staging(out) as tmp:
             (tmp / "summary.json").write_text("{}")
     assert victim.read_text() == "precious" and os.path.islink(out / rundir.OWNER_FILE)
+
+
+def test_an_interrupt_is_forgotten_when_the_outermost_block_ends() -> None:
+    """A later in-memory run in the same process (a notebook) must not stop at its first checkpoint."""
+    import signal
+
+    from twolink.experiment.rundir import raise_if_interrupted, signals_as_interrupt
+
+    with pytest.raises(KeyboardInterrupt, match="SIGINT"):
+        with signals_as_interrupt():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(10**6):  # the handler raises between these bytecodes
+                pass
+    raise_if_interrupted()  # no stale interrupt
+    with signals_as_interrupt(deferred=True) as interrupted:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(10**6):
+            pass
+    assert interrupted() == "SIGTERM"  # what the block saw stays readable after it (the worker pools)
+    raise_if_interrupted()
+
+
+def test_in_a_thread_the_block_installs_nothing_and_keeps_the_main_threads_record() -> None:
+    import signal
+    import threading
+
+    from twolink.experiment.rundir import signals_as_interrupt
+
+    seen: list = []
+
+    def in_thread() -> None:
+        with signals_as_interrupt() as interrupted:
+            seen.append((sys.unraisablehook, interrupted()))
+
+    with signals_as_interrupt(deferred=True) as interrupted:
+        hook = sys.unraisablehook
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(10**6):
+            pass
+        thread = threading.Thread(target=in_thread)
+        thread.start()
+        thread.join(60)
+        assert seen == [(hook, "SIGTERM")]
+        assert interrupted() == "SIGTERM"

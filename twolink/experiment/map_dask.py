@@ -191,7 +191,7 @@ def _run(client: Any, distributed: Any, todo: Sequence[tuple[int, dict[str, Any]
     from distributed.scheduler import KilledWorker
 
     keys = [f"twolink-point-{point_key(spec)[:24]}-{index}" for index, spec in todo]
-    with signals_as_interrupt(deferred=True):
+    with signals_as_interrupt(deferred=True) as interrupted:
         futures = client.map(evaluate_remote, [spec for _, spec in todo], key=keys, pure=False)
         where = dict(zip((f.key for f in futures), (index for index, _ in todo)))
         completed = distributed.as_completed(futures, loop=client.loop, with_results=True, raise_errors=False)
@@ -228,4 +228,5 @@ def _run(client: Any, distributed: Any, todo: Sequence[tuple[int, dict[str, Any]
                     raise MapError(f"a Dask worker runs other twolink code ({worker_version}, here {version}); "
                                    "install the same twolink on every worker")
                 on_result(index, row)
-    raise_if_interrupted()
+    if interrupted():  # a signal after the last look
+        raise KeyboardInterrupt(interrupted())

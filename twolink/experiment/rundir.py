@@ -482,7 +482,7 @@ def raise_if_interrupted() -> None:
 
 
 @contextmanager
-def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], bool]]:
+def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], str | None]]:
     """Turn SIGINT, SIGTERM and SIGHUP into KeyboardInterrupt and remember that one arrived.
 
     The staging directory is then removed on any of them, and an interrupt that some
@@ -490,8 +490,14 @@ def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], boo
     at the next `raise_if_interrupted` checkpoint and before the result is moved into
     place; one raised inside a C callback (numba compiling, ctypes) is not printed as an
     "Exception ignored" traceback. A second signal does not interrupt the clean-up of the first. A signal the
-    process ignores (``nohup``, background jobs) stays ignored. Only in the main thread.
-    The interrupt's message is the signal's name, so callers can exit with 128 + its number.
+    process ignores (``nohup``, background jobs) stays ignored. Only in the main thread
+    (elsewhere it installs nothing and leaves the main thread's record alone). The interrupt's
+    message is the signal's name, so callers can exit with 128 + its number.
+
+    Yields a function returning the name of the signal that arrived (None if none did); after
+    the block, the name of one that arrived before the handlers were restored. When the
+    outermost such block ends, the record is cleared: a later run in the same process (a
+    notebook) starts uninterrupted.
 
     ``deferred``: the handler only records the signal, and the interrupt is raised at the next
     `raise_if_interrupted`. For a loop that waits on other threads or processes (the worker
@@ -512,24 +518,32 @@ def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], boo
             return  # our interrupt, raised inside a C callback (numba's compiler); re-raised at a checkpoint
         previous_hook(info)
 
+    if threading.current_thread() is not threading.main_thread():
+        # Signals are delivered to the main thread only: nothing to install, and the flag is the
+        # main thread's (a run in a thread must not clear a signal it recorded).
+        yield lambda: _INTERRUPT["signal"] if _INTERRUPT["hit"] else None
+        return
     previous = {}
     if _INTERRUPT["depth"] == 0:
         _INTERRUPT["hit"], _INTERRUPT["signal"] = False, None
     _INTERRUPT["depth"] += 1
     previous_hook = sys.unraisablehook
     sys.unraisablehook = unraisable
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-            if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
-                previous[sig] = signal.signal(sig, handler)
+    for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, handler)
+    after: list[str | None] = []
     try:
-        yield lambda: _INTERRUPT["hit"]
+        yield lambda: after[0] if after else _INTERRUPT["signal"] if _INTERRUPT["hit"] else None
     finally:
-        _INTERRUPT["depth"] -= 1
-        sys.unraisablehook = previous_hook
         for sig, old in previous.items():
             if old is not None:  # None: installed outside Python, cannot be restored from here
                 signal.signal(sig, old)
+        sys.unraisablehook = previous_hook
+        after.append(_INTERRUPT["signal"] if _INTERRUPT["hit"] else None)
+        _INTERRUPT["depth"] -= 1
+        if _INTERRUPT["depth"] == 0:  # nothing is left to notice it: a later run starts clean
+            _INTERRUPT["hit"], _INTERRUPT["signal"] = False, None
 
 
 #: Longest file name [bytes] (Linux's NAME_MAX, that of ext4, XFS, btrfs, tmpfs ...).

@@ -166,7 +166,7 @@ def run_in_workers(fn: Callable[..., Any], tasks: Iterable[tuple[Hashable, tuple
     pool: list[_Worker] = []
     deaths = 0  # worker deaths since the last reply
     orderly = False
-    with signals_as_interrupt(deferred=True):
+    with signals_as_interrupt(deferred=True) as interrupted:
         try:
             for _ in range(min(workers, len(queue))):
                 pool.append(_Worker(context))
@@ -204,4 +204,5 @@ def run_in_workers(fn: Callable[..., Any], tasks: Iterable[tuple[Hashable, tuple
             orderly = True
         finally:
             _stop(pool, orderly)
-    raise_if_interrupted()  # a signal after the last look (the handlers in force now raise at once)
+    if interrupted():  # a signal after the last look (the handlers in force now raise at once)
+        raise KeyboardInterrupt(interrupted())
