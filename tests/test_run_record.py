@@ -325,3 +325,27 @@ def test_a_killed_reports_staging_is_twolinks_and_the_next_report_removes_it(tmp
     (alive / OWNER_FILE).write_text(json.dumps({"program": "twolink", "pid": os.getpid(), "start": None,
                                                 "boot_id": None, "host": os.uname().nodename}))
     assert replace_refusal(out).startswith("holds .twolink-files.tmp-live, a directory twolink did not write")
+
+
+def test_a_failed_report_of_a_sweep_still_records_its_rewritten_points(tmp_path: Path, made, monkeypatch) -> None:
+    """The points' reports are rewritten first; the sweep's own report failing afterwards must
+    not leave its record listing the points' old bytes (it would be refused for ever)."""
+    from twolink.experiment import runner
+
+    out = copy_of(made, "sweep", tmp_path)
+    point = out / "points" / "0-2"
+    (point / "report.md").write_text("an older twolink's report\n")
+    assert rundir.update_run_record(point, ["report.md"])
+    assert rundir.update_run_record(out, ["points/0-2/report.md", f"points/0-2/{RUN_RECORD}"])
+    real = runner._write_report
+
+    def write_report(kind, dest, *args):
+        if Path(dest).parent == out:  # the sweep's own staging directory
+            raise RuntimeError("the sweep's figure failed")
+        real(kind, dest, *args)
+
+    monkeypatch.setattr(runner, "_write_report", write_report)
+    result = invoke("report", out)
+    assert result.exit_code == 1 and "RuntimeError: the sweep's figure failed" in result.output, result.output
+    assert (point / "report.md").read_text() != "an older twolink's report\n"  # the point was rewritten
+    assert replace_refusal(point) is None and replace_refusal(out) is None

@@ -29,6 +29,7 @@ to the run's.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
@@ -52,6 +53,7 @@ from .registry import get_kind
 from .rundir import (
     PROVENANCE_PACKAGES,
     REPORT_FILE,
+    RUN_RECORD,
     SPEC_FILE,
     SUMMARY_FILE,
     OutputDirError,
@@ -513,28 +515,44 @@ def _child_inside(run_dir: Path, child: Path) -> Path:
     return child
 
 
-def _rerender(run_dir: Path) -> list[str]:
+def _rerender(run_dir: Path, written: list[str] | None = None) -> list[str]:
     """`rerender_report`: returns the files it wrote, relative to ``run_dir``, its run record
-    (when it has one, brought up to date with them) and its child runs' included."""
+    (when it has one, brought up to date with them) and its child runs' included.
+
+    ``written`` collects them as they are written, so that a caller still learns them when this
+    fails midway: a run whose child runs were rewritten but whose own report failed still has
+    its record brought up to date with them (else it would be refused for ever as changed).
+    """
+    written = [] if written is None else written
     saved = load_run(run_dir)
     run_dir, kind, data = saved.run_dir, saved.kind, saved.data
-    written: list[str] = []
+    done = False
     try:
         for child in kind.child_runs(run_dir, data):
             child = _child_inside(run_dir, child)
             if (child / REPORT_FILE).is_file():  # e.g. a sweep's points only with outputs.points: full
                 rel = Path(os.path.relpath(child, run_dir)).as_posix()
-                written += [f"{rel}/{name}" for name in _rerender(child)]
+                theirs: list[str] = []
+                try:
+                    _rerender(child, theirs)
+                finally:
+                    written += [f"{rel}/{name}" for name in theirs]
 
         def write(tmp: Path) -> None:
             _write_report(kind, tmp, data, saved.summary, saved.spec_dict)
             update_run_record(run_dir, written, staged=tmp)  # renamed in last, with the report
 
         written += replace_files(run_dir, write)
+        done = True
     except (KeyError, TypeError, ValueError) as err:
         if isinstance(err, RunDirError):
             raise
         raise RunDirError(f"{run_dir}: a saved file is incomplete ({type(err).__name__}: {err})") from None
+    finally:
+        if not done and written:  # child runs rewritten, this run's own report not: record them still
+            with contextlib.suppress(OSError):
+                if update_run_record(run_dir, written):
+                    written.append(RUN_RECORD)
     return written
 
 
