@@ -197,6 +197,22 @@ def test_a_run_without_a_record_is_replaced_only_when_it_holds_nothing_but_twoli
     assert invoke("run", spec, "--out", out).exit_code == 0 and (out / RUN_RECORD).is_file()
 
 
+def test_a_directory_without_a_record_whose_summary_is_not_of_its_spec_is_refused(tmp_path: Path) -> None:
+    """A user's directory with a summary.json shaped like twolink's, any spec.yaml and their own report.md."""
+    spec = drop_spec(tmp_path, DROP_WITH_REPORT)
+    out = tmp_path / "drop"
+    assert invoke("run", spec, "--out", out).exit_code == 0
+    (out / RUN_RECORD).unlink()  # as an earlier twolink left it
+    assert replace_refusal(out) is None
+    summary = json.loads((out / "summary.json").read_text())
+    (out / "summary.json").write_text(json.dumps({**summary, "spec_hash": "0" * 64}))
+    why = "is not a twolink run directory (its summary.json's spec_hash is not that of the spec.yaml beside it)"
+    assert replace_refusal(out) == why
+    (out / "summary.json").write_text(json.dumps(summary))
+    (out / "spec.yaml").write_text("openapi: 3.0.0\n")
+    assert replace_refusal(out) == why
+
+
 # --------------------------------------------------------------------------- directories that cannot be written
 
 

@@ -15,7 +15,7 @@ when every entry in it is a file its record lists with the content recorded (a f
 missing: deleting loses nothing), checked before the run and again once it has been renamed
 away, just before the new one goes in (`replace_refusal`; refused then, it is renamed back). A directory without a record, made by twolink before records existed
 (such as the committed ``reports/*``), is replaced only when it holds twolink's
-``summary.json`` (with its ``spec_hash`` and ``provenance``), ``spec.yaml`` and nothing but
+``summary.json`` (with its ``provenance`` and the ``spec_hash`` of the ``spec.yaml`` beside it), that ``spec.yaml`` and nothing but
 files that twolink wrote then (`LEGACY_RUN_FILES`, and ``points/<point>/`` holding only such
 files). Anything else (a project that has a ``spec.yaml``, a run directory a file was added
 to or edited in, a symbolic link inside it, the current directory or one containing it, a
@@ -265,6 +265,16 @@ def update_run_record(directory: str | os.PathLike[str], written: Iterable[str] 
     return True
 
 
+def _spec_hash(path: Path) -> str | None:
+    """The spec_hash of the spec file ``path``, None when it is not a valid spec."""
+    from .loader import load_spec  # the spec loader (pydantic) only for a directory without a record
+
+    try:
+        return load_spec(path).spec_hash()
+    except Exception:  # noqa: BLE001 - whatever the loader makes of it, it is not a twolink spec
+        return None
+
+
 def _legacy_refusal(path: Path, entries: Sequence[os.DirEntry[str]]) -> str | None:
     """`replace_refusal` for a directory without a run record (see the module docstring)."""
     summary = path / SUMMARY_FILE
@@ -277,8 +287,12 @@ def _legacy_refusal(path: Path, entries: Sequence[os.DirEntry[str]]) -> str | No
     if not (isinstance(saved, dict) and isinstance(saved.get("spec_hash"), str)
             and isinstance(saved.get("provenance"), dict) and "twolink" in saved["provenance"]):
         return f"is not a twolink run directory (its {SUMMARY_FILE} was not written by twolink)"
-    if not (path / SPEC_FILE).is_file():
+    spec_file = path / SPEC_FILE
+    if not spec_file.is_file() or spec_file.is_symlink():
         return f"is not a twolink run directory (no {SPEC_FILE})"
+    if _spec_hash(spec_file) != saved["spec_hash"]:
+        return (f"is not a twolink run directory (its {SUMMARY_FILE}'s spec_hash is not that of the "
+                f"{SPEC_FILE} beside it)")
     for entry in entries:
         if _bookkeeping(entry.name, entry):
             continue
@@ -313,7 +327,7 @@ def replace_refusal(path: str | os.PathLike[str]) -> str | None:
             entries = sorted(it, key=lambda e: e.name)
     except OSError as err:
         return f"cannot be read ({err.strerror or err})"
-    if not entries:
+    if all(_bookkeeping(entry.name, entry) for entry in entries):  # empty (`staging` may have put its owner record in)
         return None
     if not os.path.lexists(path / RUN_RECORD):
         return _legacy_refusal(path, entries)
