@@ -365,3 +365,21 @@ def test_a_failed_report_of_a_sweep_still_records_its_rewritten_points(tmp_path:
     assert result.exit_code == 1 and "RuntimeError: the sweep's figure failed" in result.output, result.output
     assert (point / "report.md").read_text() != "an older twolink's report\n"  # the point was rewritten
     assert replace_refusal(point) is None and replace_refusal(out) is None
+
+
+def test_only_twolinks_own_bookkeeping_is_passed_over(tmp_path: Path, made) -> None:
+    """A file at the owner record's or run record's name that is not one, and a record listing
+    paths outside the run, make the directory a user's."""
+    out = copy_of(made, "drop", tmp_path)
+    (out / OWNER_FILE).write_text("my precious notes")
+    assert replace_refusal(out) == (f"holds {OWNER_FILE}, a file twolink did not write "
+                                    f"({RUN_RECORD} does not list it)")
+    (out / OWNER_FILE).unlink()
+    record = json.loads((out / RUN_RECORD).read_text())
+    for name in ("../victim.txt", "/etc/passwd", "report.md/../report.md", "a\\b"):
+        (out / RUN_RECORD).write_text(json.dumps({**record, "files": {**record["files"], name: "0"}}))
+        assert replace_refusal(out) == f"is not a twolink run directory (its {RUN_RECORD} is not a twolink run record)"
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / RUN_RECORD).write_text("my notes, under an unlucky name")
+    assert replace_refusal(lone) is not None  # not an empty directory

@@ -187,8 +187,13 @@ def _bookkeeping(rel: str, entry: os.DirEntry[str]) -> bool:
     of a `replace_files` whose process is gone."""
     if "/" in rel:
         return False
-    if rel in (RUN_RECORD, OWNER_FILE):
-        return entry.is_file(follow_symlinks=False)
+    if rel == RUN_RECORD:
+        return entry.is_file(follow_symlinks=False) and _read_record(Path(entry.path).parent) is not None
+    if rel == OWNER_FILE:
+        try:
+            return entry.is_file(follow_symlinks=False) and bool(_read_owner(Path(entry.path).parent))
+        except (OSError, ValueError):
+            return False
     return (rel.startswith(_FILES_PREFIX) and entry.is_dir(follow_symlinks=False)
             and _owner_state(Path(entry.path))[0] == "dead")
 
@@ -235,7 +240,7 @@ def _read_record(directory: Path) -> dict[str, Any] | None:
     files = rec.get("files") if isinstance(rec, dict) else None
     if (not isinstance(files, dict) or rec.get("program") != "twolink" or rec.get("format") != _RECORD_FORMAT
             or not isinstance(rec.get("version"), str) or not isinstance(rec.get("run_id"), str)
-            or not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items())):
+            or not all(_plain_relative(k) and isinstance(v, str) for k, v in files.items())):
         return None
     return rec
 
@@ -411,13 +416,24 @@ def _pid_running(pid: int) -> bool:
     return True
 
 
+def _read_owner(directory: Path) -> dict[str, Any]:
+    """``directory``'s owner record; FileNotFoundError when there is none, ValueError (or
+    OSError) when it is not a twolink owner record (a link, not JSON, another program's)."""
+    path = directory / OWNER_FILE
+    if path.is_symlink():
+        raise ValueError(f"{OWNER_FILE} is a symbolic link")
+    rec = json.loads(path.read_text(encoding="utf-8"))
+    if not (isinstance(rec, dict) and rec.get("program") == "twolink" and isinstance(rec.get("host"), str)
+            and isinstance(rec.get("pid"), int) and not isinstance(rec.get("pid"), bool)):
+        raise ValueError("not twolink's")
+    return rec
+
+
 def _owner_state(directory: Path) -> tuple[str, str]:
     """("dead" | "alive" | "unknown", why) for a staging or replaced directory."""
     try:
-        rec = json.loads((directory / OWNER_FILE).read_text(encoding="utf-8"))
-        pid, host = int(rec["pid"]), rec["host"]
-        if rec.get("program") != "twolink":
-            raise ValueError("not twolink's")
+        rec = _read_owner(directory)
+        pid, host = rec["pid"], rec["host"]
     except FileNotFoundError:
         return "unknown", f"it has no {OWNER_FILE}"
     except (OSError, ValueError, KeyError, TypeError):
@@ -743,6 +759,16 @@ def read_run_file(run_dir: str | os.PathLike[str], name: str, reader: Callable[[
         raise RunDirError(f"{path}: cannot be read: {type(err).__name__}: {err}") from None
 
 
+def _plain_relative(entry: Any) -> bool:
+    """``entry`` is a string naming a path of plain names strictly inside a directory: not
+    empty, not absolute, no empty, ``.`` or ``..`` part, no backslash, no control character."""
+    if not isinstance(entry, str):
+        return False
+    parts = entry.split("/")
+    return not (not entry or entry.startswith("/") or "\\" in entry or not entry.isprintable()
+                or any(part in ("", ".", "..") for part in parts))
+
+
 def child_run_dir(run_dir: str | os.PathLike[str], entry: Any, file: str) -> Path:
     """``run_dir / entry`` for the directory of a child run that the saved run's ``file`` names.
 
@@ -753,13 +779,11 @@ def child_run_dir(run_dir: str | os.PathLike[str], entry: Any, file: str) -> Pat
     recursion without end): it raises `RunDirError` naming ``file`` and the entry.
     """
     where = Path(run_dir) / file
-    parts = entry.split("/") if isinstance(entry, str) else []
-    if (not parts or entry.startswith("/") or "\\" in entry or not entry.isprintable()
-            or any(part in ("", ".", "..") for part in parts)):
+    if not _plain_relative(entry):
         raise RunDirError(f"{where}: child run directory {entry!r} is not a plain relative path inside "
                           f"the run directory (such as points/0-1.5); refusing it")
     path = Path(run_dir)
-    for part in parts:
+    for part in entry.split("/"):
         path = path / part
         if path.is_symlink():
             raise RunDirError(f"{where}: child run directory {entry!r} passes through the symbolic link "
