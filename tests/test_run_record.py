@@ -383,3 +383,17 @@ def test_only_twolinks_own_bookkeeping_is_passed_over(tmp_path: Path, made) -> N
     lone.mkdir()
     (lone / RUN_RECORD).write_text("my notes, under an unlucky name")
     assert replace_refusal(lone) is not None  # not an empty directory
+
+
+@pytest.mark.parametrize("name", ["a.tmp-b", "a.old-12345678"])
+def test_an_out_named_like_a_staging_sibling_is_refused(tmp_path: Path, name: str) -> None:
+    """``a.tmp-b`` would be taken for a staging directory of ``a`` (and removed by its runs)."""
+    spec = drop_spec(tmp_path)
+    out = tmp_path / name
+    refused(invoke("run", spec, "--out", out), out, "which twolink keeps for the temporary directories")
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]
+    link = tmp_path / "latest"
+    (tmp_path / name).mkdir()
+    link.symlink_to(tmp_path / name)
+    refused(invoke("run", spec, "--out", link), link, "which twolink keeps for the temporary directories")
+    assert list((tmp_path / name).iterdir()) == []

@@ -596,6 +596,15 @@ def _check_name_lengths(out: Path, out_dir: str | os.PathLike[str]) -> None:
                              f"(the name + {_STAGING_INFIX}XXXXXXXX) fits in a file name ({NAME_MAX} bytes)")
 
 
+def _check_name_infixes(out: Path, out_dir: str | os.PathLike[str]) -> None:
+    """Refuse an output directory named like a staging sibling (``a.tmp-b`` would be taken for
+    one of ``a``'s by `clean_stale` and `leftovers`)."""
+    for infix in (_STAGING_INFIX, _OLD_INFIX):
+        if infix in out.name:
+            raise OutputDirError(f"{out_dir}: the name {out.name!r} holds {infix!r}, which twolink keeps for the "
+                                 f"temporary directories it makes beside a run directory; choose another name")
+
+
 def _check_target(out: Path, out_dir: str | os.PathLike[str]) -> None:
     """Raise `OutputDirError` unless the existing ``out`` may be replaced by a run (see the module docstring)."""
     if not out.is_dir():
@@ -634,10 +643,12 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """
     out = Path(os.path.abspath(out_dir))
     _check_name_lengths(out, out_dir)
+    _check_name_infixes(out, out_dir)
     if out.is_symlink():  # a link to a run directory (reports/latest): replace what it points to
         out = Path(os.path.realpath(out))
         if not out.exists():
             raise OutputDirError(f"{out_dir}: is a symbolic link to {out}, which does not exist")
+        _check_name_infixes(out, out_dir)
     if out.parent == out:
         raise OutputDirError(f"{out_dir}: cannot write a run into the filesystem root")
     if os.path.lexists(out):
