@@ -197,3 +197,55 @@ def test_in_a_thread_the_block_installs_nothing_and_keeps_the_main_threads_recor
         thread.join(60)
         assert seen == [(hook, "SIGTERM")]
         assert interrupted() == "SIGTERM"
+
+
+def test_a_signal_after_the_new_run_is_in_place_does_not_interrupt_it(tmp_path: Path, monkeypatch) -> None:
+    """SIGTERM while the replaced run is being deleted: the new result is in place, the run is done."""
+    import signal
+
+    from twolink.experiment import rundir
+
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text('{"old": 1}')
+    real = rundir.shutil.rmtree
+
+    def rmtree(path, *args, **kwargs):
+        if ".old-" in Path(path).name:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10**6):  # a handler that raises does so between these bytecodes
+                pass
+        return real(path, *args, **kwargs)
+
+    monkeypatch.setattr(rundir.shutil, "rmtree", rmtree)
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text('{"new": 1}')
+    monkeypatch.undo()
+    assert (out / "summary.json").read_text() == '{"new": 1}'
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+    rundir.raise_if_interrupted()
+
+
+def test_a_signal_before_the_new_run_is_in_place_interrupts_it_and_keeps_the_old_one(
+        tmp_path: Path, monkeypatch) -> None:
+    import signal
+
+    from twolink.experiment import rundir
+
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text('{"old": 1}')
+
+    def signal_now() -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(10**6):
+            pass
+
+    _race_before_rename(monkeypatch, out, signal_now)
+    with pytest.raises(KeyboardInterrupt, match="SIGTERM"):
+        with staging(out) as tmp:
+            (tmp / "summary.json").write_text('{"new": 1}')
+    monkeypatch.undo()
+    assert (out / "summary.json").read_text() == '{"old": 1}'
+    assert sorted(p.name for p in out.iterdir()) == [rundir.RUN_RECORD, "summary.json"]  # no owner record left
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

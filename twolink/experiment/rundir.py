@@ -669,43 +669,49 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
             write_run_record(tmp)
-            # Each directory holds an owner record at every moment a SIGKILL could strike, so a
-            # later run can tell what is left of this one (see `clean_stale`).
-            old = None
-            if os.path.lexists(out):
-                old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
-                try:
-                    _write_owner(out)
-                except OSError as err:  # FileExistsError: another run is swapping it, or a link was put there
-                    raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
-                try:
-                    os.rename(out, old)
-                except OSError as err:
-                    with contextlib.suppress(OSError):
+            # A signal during the swap is only recorded: it interrupts the run if it came before
+            # the new result was renamed in, and is ignored once it is in place (deleting the
+            # replaced run then finishes).
+            with signals_as_interrupt(deferred=True) as signalled:
+                # Each directory holds an owner record at every moment a SIGKILL could strike, so a
+                # later run can tell what is left of this one (see `clean_stale`).
+                old = None
+                if os.path.lexists(out):
+                    old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
+                    try:
+                        _write_owner(out)
+                    except OSError as err:  # FileExistsError: another run is swapping it, or a link was put there
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                    try:
+                        os.rename(out, old)
+                    except OSError as err:
+                        with contextlib.suppress(OSError):
+                            _remove_owner(out)
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                    # Checked again now that it is out of the way: something may have been put there
+                    # during the run, and nothing written into ``out`` by name from here on is lost.
+                    try:
+                        _check_target(old, out_dir)
+                    except OutputDirError:
+                        os.rename(old, out)
                         _remove_owner(out)
-                    raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
-                # Checked again now that it is out of the way: something may have been put there
-                # during the run, and nothing written into ``out`` by name from here on is lost.
+                        raise
                 try:
-                    _check_target(old, out_dir)
-                except OutputDirError:
-                    os.rename(old, out)
-                    _remove_owner(out)
+                    if signalled():  # before the point of no return: interrupted, ``out`` stays as it was
+                        raise KeyboardInterrupt(signalled())
+                    os.rename(tmp, out)
+                except BaseException as exc:
+                    if old is not None:
+                        os.rename(old, out)
+                        _remove_owner(out)
+                    if isinstance(exc, OSError):
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {exc.strerror or exc}") from None
                     raise
-            try:
-                os.rename(tmp, out)
-            except BaseException as exc:
+                _remove_owner(out)
                 if old is not None:
-                    os.rename(old, out)
-                    _remove_owner(out)
-                if isinstance(exc, OSError):
-                    raise OutputDirError(f"{out_dir}: cannot be replaced: {exc.strerror or exc}") from None
-                raise
-            _remove_owner(out)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-                if os.path.lexists(old):
-                    log.warning("%s: the replaced run directory cannot be removed; remove it by hand", old)
+                    shutil.rmtree(old, ignore_errors=True)
+                    if os.path.lexists(old):
+                        log.warning("%s: the replaced run directory cannot be removed; remove it by hand", old)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
