@@ -4,7 +4,8 @@ Every run (and every point of a sweep) is written into a temporary sibling ``<ou
 (`staging`). Only when everything has been written is ``<out>`` replaced: the old one is
 renamed to ``<out>.old-XXXXXXXX``, the new one renamed in, the old one deleted. On any
 error, KeyboardInterrupt or SIGINT/SIGTERM/SIGHUP (see `signals_as_interrupt`) the staging
-directory is removed and a previous ``<out>`` is left as it was.
+directory is removed and a previous ``<out>`` is left as it was; a signal once the new ``<out>``
+is in place is ignored (the run is done).
 
 What may be replaced: twolink removes only what it provably wrote. Every run directory it
 makes (a run, each child run of a sweep, each run of a batch) holds a run record,
