@@ -249,3 +249,30 @@ def test_a_signal_before_the_new_run_is_in_place_interrupts_it_and_keeps_the_old
     assert (out / "summary.json").read_text() == '{"old": 1}'
     assert sorted(p.name for p in out.iterdir()) == [rundir.RUN_RECORD, "summary.json"]  # no owner record left
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]
+
+
+def test_a_refused_run_that_cannot_be_put_back_is_kept_unowned(tmp_path: Path, monkeypatch) -> None:
+    """Refused once renamed away, and something took its name: it stays, and no later run removes it."""
+    from twolink.experiment import rundir
+
+    out = tmp_path / "run"
+    with staging(out) as tmp:
+        (tmp / "summary.json").write_text("{}")
+    real = rundir.replace_refusal
+
+    def racing(path):
+        path = Path(path)
+        if ".old-" in path.name:
+            (path / "notes.txt").write_text("mine")  # written (through an open directory) during the run
+            out.mkdir()
+            (out / "other.txt").write_text("someone else's")
+        return real(path)
+
+    monkeypatch.setattr(rundir, "replace_refusal", racing)
+    with pytest.raises(OutputDirError, match="cannot be put back"):
+        with staging(out) as tmp:
+            (tmp / "summary.json").write_text("{}")
+    monkeypatch.undo()
+    [old] = [p for p in leftovers(out) if ".old-" in p.name]
+    assert (old / "notes.txt").read_text() == "mine" and not (old / rundir.OWNER_FILE).exists()
+    assert len(rundir.clean_stale(out)) == 1 and (old / "notes.txt").is_file()

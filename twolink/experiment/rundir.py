@@ -694,7 +694,12 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
                     try:
                         _check_target(old, out_dir)
                     except OutputDirError:
-                        os.rename(old, out)
+                        try:
+                            os.rename(old, out)
+                        except OSError as err:  # something took its place: keep it, unowned, for the user
+                            _remove_owner(old)
+                            raise OutputDirError(f"{out_dir}: was changed during the run and cannot be put back "
+                                                 f"({err.strerror or err}); it is now {old}") from None
                         _remove_owner(out)
                         raise
                 try:
