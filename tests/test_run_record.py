@@ -197,6 +197,22 @@ def test_a_run_without_a_record_is_replaced_only_when_it_holds_nothing_but_twoli
     assert invoke("run", spec, "--out", out).exit_code == 0 and (out / RUN_RECORD).is_file()
 
 
+def test_a_directory_without_a_record_whose_summary_is_not_of_its_spec_is_refused(tmp_path: Path) -> None:
+    """A user's directory with a summary.json shaped like twolink's, any spec.yaml and their own report.md."""
+    spec = drop_spec(tmp_path, DROP_WITH_REPORT)
+    out = tmp_path / "drop"
+    assert invoke("run", spec, "--out", out).exit_code == 0
+    (out / RUN_RECORD).unlink()  # as an earlier twolink left it
+    assert replace_refusal(out) is None
+    summary = json.loads((out / "summary.json").read_text())
+    (out / "summary.json").write_text(json.dumps({**summary, "spec_hash": "0" * 64}))
+    why = "is not a twolink run directory (its summary.json's spec_hash is not that of the spec.yaml beside it)"
+    assert replace_refusal(out) == why
+    (out / "summary.json").write_text(json.dumps(summary))
+    (out / "spec.yaml").write_text("openapi: 3.0.0\n")
+    assert replace_refusal(out) == why
+
+
 # --------------------------------------------------------------------------- directories that cannot be written
 
 
@@ -325,3 +341,59 @@ def test_a_killed_reports_staging_is_twolinks_and_the_next_report_removes_it(tmp
     (alive / OWNER_FILE).write_text(json.dumps({"program": "twolink", "pid": os.getpid(), "start": None,
                                                 "boot_id": None, "host": os.uname().nodename}))
     assert replace_refusal(out).startswith("holds .twolink-files.tmp-live, a directory twolink did not write")
+
+
+def test_a_failed_report_of_a_sweep_still_records_its_rewritten_points(tmp_path: Path, made, monkeypatch) -> None:
+    """The points' reports are rewritten first; the sweep's own report failing afterwards must
+    not leave its record listing the points' old bytes (it would be refused for ever)."""
+    from twolink.experiment import runner
+
+    out = copy_of(made, "sweep", tmp_path)
+    point = out / "points" / "0-2"
+    (point / "report.md").write_text("an older twolink's report\n")
+    assert rundir.update_run_record(point, ["report.md"])
+    assert rundir.update_run_record(out, ["points/0-2/report.md", f"points/0-2/{RUN_RECORD}"])
+    real = runner._write_report
+
+    def write_report(kind, dest, *args):
+        if Path(dest).parent == out:  # the sweep's own staging directory
+            raise RuntimeError("the sweep's figure failed")
+        real(kind, dest, *args)
+
+    monkeypatch.setattr(runner, "_write_report", write_report)
+    result = invoke("report", out)
+    assert result.exit_code == 1 and "RuntimeError: the sweep's figure failed" in result.output, result.output
+    assert (point / "report.md").read_text() != "an older twolink's report\n"  # the point was rewritten
+    assert replace_refusal(point) is None and replace_refusal(out) is None
+
+
+def test_only_twolinks_own_bookkeeping_is_passed_over(tmp_path: Path, made) -> None:
+    """A file at the owner record's or run record's name that is not one, and a record listing
+    paths outside the run, make the directory a user's."""
+    out = copy_of(made, "drop", tmp_path)
+    (out / OWNER_FILE).write_text("my precious notes")
+    assert replace_refusal(out) == (f"holds {OWNER_FILE}, a file twolink did not write "
+                                    f"({RUN_RECORD} does not list it)")
+    (out / OWNER_FILE).unlink()
+    record = json.loads((out / RUN_RECORD).read_text())
+    for name in ("../victim.txt", "/etc/passwd", "report.md/../report.md", "a\\b"):
+        (out / RUN_RECORD).write_text(json.dumps({**record, "files": {**record["files"], name: "0"}}))
+        assert replace_refusal(out) == f"is not a twolink run directory (its {RUN_RECORD} is not a twolink run record)"
+    lone = tmp_path / "lone"
+    lone.mkdir()
+    (lone / RUN_RECORD).write_text("my notes, under an unlucky name")
+    assert replace_refusal(lone) is not None  # not an empty directory
+
+
+@pytest.mark.parametrize("name", ["a.tmp-b", "a.old-12345678"])
+def test_an_out_named_like_a_staging_sibling_is_refused(tmp_path: Path, name: str) -> None:
+    """``a.tmp-b`` would be taken for a staging directory of ``a`` (and removed by its runs)."""
+    spec = drop_spec(tmp_path)
+    out = tmp_path / name
+    refused(invoke("run", spec, "--out", out), out, "which twolink keeps for the temporary directories")
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["drop.yaml"]
+    link = tmp_path / "latest"
+    (tmp_path / name).mkdir()
+    link.symlink_to(tmp_path / name)
+    refused(invoke("run", spec, "--out", link), link, "which twolink keeps for the temporary directories")
+    assert list((tmp_path / name).iterdir()) == []

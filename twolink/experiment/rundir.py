@@ -4,7 +4,8 @@ Every run (and every point of a sweep) is written into a temporary sibling ``<ou
 (`staging`). Only when everything has been written is ``<out>`` replaced: the old one is
 renamed to ``<out>.old-XXXXXXXX``, the new one renamed in, the old one deleted. On any
 error, KeyboardInterrupt or SIGINT/SIGTERM/SIGHUP (see `signals_as_interrupt`) the staging
-directory is removed and a previous ``<out>`` is left as it was.
+directory is removed and a previous ``<out>`` is left as it was; a signal once the new ``<out>``
+is in place is ignored (the run is done).
 
 What may be replaced: twolink removes only what it provably wrote. Every run directory it
 makes (a run, each child run of a sweep, each run of a batch) holds a run record,
@@ -12,10 +13,10 @@ makes (a run, each child run of a sweep, each run of a batch) holds a run record
 id, and the SHA-256 of every file twolink wrote into the directory, its child runs' included),
 written last (`write_run_record`). An existing ``<out>`` is replaced only when it is empty, or
 when every entry in it is a file its record lists with the content recorded (a file may be
-missing: deleting loses nothing), checked before and again just before the swap
-(`replace_refusal`). A directory without a record, made by twolink before records existed
+missing: deleting loses nothing), checked before the run and again once it has been renamed
+away, just before the new one goes in (`replace_refusal`; refused then, it is renamed back). A directory without a record, made by twolink before records existed
 (such as the committed ``reports/*``), is replaced only when it holds twolink's
-``summary.json`` (with its ``spec_hash`` and ``provenance``), ``spec.yaml`` and nothing but
+``summary.json`` (with its ``provenance`` and the ``spec_hash`` of the ``spec.yaml`` beside it), that ``spec.yaml`` and nothing but
 files that twolink wrote then (`LEGACY_RUN_FILES`, and ``points/<point>/`` holding only such
 files). Anything else (a project that has a ``spec.yaml``, a run directory a file was added
 to or edited in, a symbolic link inside it, the current directory or one containing it, a
@@ -187,8 +188,13 @@ def _bookkeeping(rel: str, entry: os.DirEntry[str]) -> bool:
     of a `replace_files` whose process is gone."""
     if "/" in rel:
         return False
-    if rel in (RUN_RECORD, OWNER_FILE):
-        return entry.is_file(follow_symlinks=False)
+    if rel == RUN_RECORD:
+        return entry.is_file(follow_symlinks=False) and _read_record(Path(entry.path).parent) is not None
+    if rel == OWNER_FILE:
+        try:
+            return entry.is_file(follow_symlinks=False) and bool(_read_owner(Path(entry.path).parent))
+        except (OSError, ValueError):
+            return False
     return (rel.startswith(_FILES_PREFIX) and entry.is_dir(follow_symlinks=False)
             and _owner_state(Path(entry.path))[0] == "dead")
 
@@ -235,7 +241,7 @@ def _read_record(directory: Path) -> dict[str, Any] | None:
     files = rec.get("files") if isinstance(rec, dict) else None
     if (not isinstance(files, dict) or rec.get("program") != "twolink" or rec.get("format") != _RECORD_FORMAT
             or not isinstance(rec.get("version"), str) or not isinstance(rec.get("run_id"), str)
-            or not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items())):
+            or not all(_plain_relative(k) and isinstance(v, str) for k, v in files.items())):
         return None
     return rec
 
@@ -265,6 +271,16 @@ def update_run_record(directory: str | os.PathLike[str], written: Iterable[str] 
     return True
 
 
+def _spec_hash(path: Path) -> str | None:
+    """The spec_hash of the spec file ``path``, None when it is not a valid spec."""
+    from .loader import load_spec  # the spec loader (pydantic) only for a directory without a record
+
+    try:
+        return load_spec(path).spec_hash()
+    except Exception:  # noqa: BLE001 - whatever the loader makes of it, it is not a twolink spec
+        return None
+
+
 def _legacy_refusal(path: Path, entries: Sequence[os.DirEntry[str]]) -> str | None:
     """`replace_refusal` for a directory without a run record (see the module docstring)."""
     summary = path / SUMMARY_FILE
@@ -277,8 +293,12 @@ def _legacy_refusal(path: Path, entries: Sequence[os.DirEntry[str]]) -> str | No
     if not (isinstance(saved, dict) and isinstance(saved.get("spec_hash"), str)
             and isinstance(saved.get("provenance"), dict) and "twolink" in saved["provenance"]):
         return f"is not a twolink run directory (its {SUMMARY_FILE} was not written by twolink)"
-    if not (path / SPEC_FILE).is_file():
+    spec_file = path / SPEC_FILE
+    if not spec_file.is_file() or spec_file.is_symlink():
         return f"is not a twolink run directory (no {SPEC_FILE})"
+    if _spec_hash(spec_file) != saved["spec_hash"]:
+        return (f"is not a twolink run directory (its {SUMMARY_FILE}'s spec_hash is not that of the "
+                f"{SPEC_FILE} beside it)")
     for entry in entries:
         if _bookkeeping(entry.name, entry):
             continue
@@ -313,7 +333,7 @@ def replace_refusal(path: str | os.PathLike[str]) -> str | None:
             entries = sorted(it, key=lambda e: e.name)
     except OSError as err:
         return f"cannot be read ({err.strerror or err})"
-    if not entries:
+    if all(_bookkeeping(entry.name, entry) for entry in entries):  # empty (`staging` may have put its owner record in)
         return None
     if not os.path.lexists(path / RUN_RECORD):
         return _legacy_refusal(path, entries)
@@ -372,7 +392,12 @@ def _owner_record() -> dict[str, Any]:
 
 
 def _write_owner(directory: Path) -> None:
-    (directory / OWNER_FILE).write_text(json.dumps(_owner_record()), encoding="utf-8")
+    """Create ``directory``'s owner record; one already there (or a link there) is never
+    written through: FileExistsError."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(directory / OWNER_FILE, flags, 0o666)
+    with open(fd, "w", encoding="utf-8") as f:
+        f.write(json.dumps(_owner_record()))
 
 
 def _remove_owner(directory: Path) -> None:
@@ -392,13 +417,24 @@ def _pid_running(pid: int) -> bool:
     return True
 
 
+def _read_owner(directory: Path) -> dict[str, Any]:
+    """``directory``'s owner record; FileNotFoundError when there is none, ValueError (or
+    OSError) when it is not a twolink owner record (a link, not JSON, another program's)."""
+    path = directory / OWNER_FILE
+    if path.is_symlink():
+        raise ValueError(f"{OWNER_FILE} is a symbolic link")
+    rec = json.loads(path.read_text(encoding="utf-8"))
+    if not (isinstance(rec, dict) and rec.get("program") == "twolink" and isinstance(rec.get("host"), str)
+            and isinstance(rec.get("pid"), int) and not isinstance(rec.get("pid"), bool)):
+        raise ValueError("not twolink's")
+    return rec
+
+
 def _owner_state(directory: Path) -> tuple[str, str]:
     """("dead" | "alive" | "unknown", why) for a staging or replaced directory."""
     try:
-        rec = json.loads((directory / OWNER_FILE).read_text(encoding="utf-8"))
-        pid, host = int(rec["pid"]), rec["host"]
-        if rec.get("program") != "twolink":
-            raise ValueError("not twolink's")
+        rec = _read_owner(directory)
+        pid, host = rec["pid"], rec["host"]
     except FileNotFoundError:
         return "unknown", f"it has no {OWNER_FILE}"
     except (OSError, ValueError, KeyError, TypeError):
@@ -477,7 +513,7 @@ def raise_if_interrupted() -> None:
 
 
 @contextmanager
-def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], bool]]:
+def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], str | None]]:
     """Turn SIGINT, SIGTERM and SIGHUP into KeyboardInterrupt and remember that one arrived.
 
     The staging directory is then removed on any of them, and an interrupt that some
@@ -485,8 +521,14 @@ def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], boo
     at the next `raise_if_interrupted` checkpoint and before the result is moved into
     place; one raised inside a C callback (numba compiling, ctypes) is not printed as an
     "Exception ignored" traceback. A second signal does not interrupt the clean-up of the first. A signal the
-    process ignores (``nohup``, background jobs) stays ignored. Only in the main thread.
-    The interrupt's message is the signal's name, so callers can exit with 128 + its number.
+    process ignores (``nohup``, background jobs) stays ignored. Only in the main thread
+    (elsewhere it installs nothing and leaves the main thread's record alone). The interrupt's
+    message is the signal's name, so callers can exit with 128 + its number.
+
+    Yields a function returning the name of the signal that arrived (None if none did); after
+    the block, the name of one that arrived before the handlers were restored. When the
+    outermost such block ends, the record is cleared: a later run in the same process (a
+    notebook) starts uninterrupted.
 
     ``deferred``: the handler only records the signal, and the interrupt is raised at the next
     `raise_if_interrupted`. For a loop that waits on other threads or processes (the worker
@@ -507,24 +549,32 @@ def signals_as_interrupt(*, deferred: bool = False) -> Iterator[Callable[[], boo
             return  # our interrupt, raised inside a C callback (numba's compiler); re-raised at a checkpoint
         previous_hook(info)
 
+    if threading.current_thread() is not threading.main_thread():
+        # Signals are delivered to the main thread only: nothing to install, and the flag is the
+        # main thread's (a run in a thread must not clear a signal it recorded).
+        yield lambda: _INTERRUPT["signal"] if _INTERRUPT["hit"] else None
+        return
     previous = {}
     if _INTERRUPT["depth"] == 0:
         _INTERRUPT["hit"], _INTERRUPT["signal"] = False, None
     _INTERRUPT["depth"] += 1
     previous_hook = sys.unraisablehook
     sys.unraisablehook = unraisable
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
-            if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
-                previous[sig] = signal.signal(sig, handler)
+    for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+        if sig is not None and signal.getsignal(sig) is not signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, handler)
+    after: list[str | None] = []
     try:
-        yield lambda: _INTERRUPT["hit"]
+        yield lambda: after[0] if after else _INTERRUPT["signal"] if _INTERRUPT["hit"] else None
     finally:
-        _INTERRUPT["depth"] -= 1
-        sys.unraisablehook = previous_hook
         for sig, old in previous.items():
             if old is not None:  # None: installed outside Python, cannot be restored from here
                 signal.signal(sig, old)
+        sys.unraisablehook = previous_hook
+        after.append(_INTERRUPT["signal"] if _INTERRUPT["hit"] else None)
+        _INTERRUPT["depth"] -= 1
+        if _INTERRUPT["depth"] == 0:  # nothing is left to notice it: a later run starts clean
+            _INTERRUPT["hit"], _INTERRUPT["signal"] = False, None
 
 
 #: Longest file name [bytes] (Linux's NAME_MAX, that of ext4, XFS, btrfs, tmpfs ...).
@@ -545,6 +595,15 @@ def _check_name_lengths(out: Path, out_dir: str | os.PathLike[str]) -> None:
     if size > limit:
         raise OutputDirError(f"{out_dir}: the name is {size} bytes; at most {limit}, so that the staging directory "
                              f"(the name + {_STAGING_INFIX}XXXXXXXX) fits in a file name ({NAME_MAX} bytes)")
+
+
+def _check_name_infixes(out: Path, out_dir: str | os.PathLike[str]) -> None:
+    """Refuse an output directory named like a staging sibling (``a.tmp-b`` would be taken for
+    one of ``a``'s by `clean_stale` and `leftovers`)."""
+    for infix in (_STAGING_INFIX, _OLD_INFIX):
+        if infix in out.name:
+            raise OutputDirError(f"{out_dir}: the name {out.name!r} holds {infix!r}, which twolink keeps for the "
+                                 f"temporary directories it makes beside a run directory; choose another name")
 
 
 def _check_target(out: Path, out_dir: str | os.PathLike[str]) -> None:
@@ -573,7 +632,7 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
 
     The block writes the run into the directory it is given; its run record (`RUN_RECORD`) is
     written after the block. An existing ``out_dir`` is replaced only when `replace_refusal`
-    allows it, checked before the block and again before the swap; never the current directory
+    allows it, checked before the block and again once renamed away (put back if refused); never the current directory
     or one that contains it. A symbolic link ``out_dir`` is followed: the directory it points to
     is replaced (under the same conditions) and the link stays.
 
@@ -585,10 +644,12 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
     """
     out = Path(os.path.abspath(out_dir))
     _check_name_lengths(out, out_dir)
+    _check_name_infixes(out, out_dir)
     if out.is_symlink():  # a link to a run directory (reports/latest): replace what it points to
         out = Path(os.path.realpath(out))
         if not out.exists():
             raise OutputDirError(f"{out_dir}: is a symbolic link to {out}, which does not exist")
+        _check_name_infixes(out, out_dir)
     if out.parent == out:
         raise OutputDirError(f"{out_dir}: cannot write a run into the filesystem root")
     if os.path.lexists(out):
@@ -609,33 +670,54 @@ def staging(out_dir: str | os.PathLike[str]) -> Iterator[Path]:
             if interrupted():  # an interrupt swallowed inside a callback (e.g. by matplotlib)
                 raise KeyboardInterrupt("interrupted")
             write_run_record(tmp)
-            # Each directory holds an owner record at every moment a SIGKILL could strike, so a
-            # later run can tell what is left of this one (see `clean_stale`).
-            old = None
-            if os.path.lexists(out):
-                _check_target(out, out_dir)  # again: something may have been put there during the run
-                old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
-                try:
-                    _write_owner(out)
-                    os.rename(out, old)
-                except OSError as err:
-                    with contextlib.suppress(OSError):
+            # A signal during the swap is only recorded: it interrupts the run if it came before
+            # the new result was renamed in, and is ignored once it is in place (deleting the
+            # replaced run then finishes).
+            with signals_as_interrupt(deferred=True) as signalled:
+                # Each directory holds an owner record at every moment a SIGKILL could strike, so a
+                # later run can tell what is left of this one (see `clean_stale`).
+                old = None
+                if os.path.lexists(out):
+                    old = out.parent / f"{out.name}{_OLD_INFIX}{uuid.uuid4().hex[:8]}"
+                    try:
+                        _write_owner(out)
+                    except OSError as err:  # FileExistsError: another run is swapping it, or a link was put there
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                    try:
+                        os.rename(out, old)
+                    except OSError as err:
+                        with contextlib.suppress(OSError):
+                            _remove_owner(out)
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
+                    # Checked again now that it is out of the way: something may have been put there
+                    # during the run, and nothing written into ``out`` by name from here on is lost.
+                    try:
+                        _check_target(old, out_dir)
+                    except OutputDirError:
+                        try:
+                            os.rename(old, out)
+                        except OSError as err:  # something took its place: keep it, unowned, for the user
+                            _remove_owner(old)
+                            raise OutputDirError(f"{out_dir}: was changed during the run and cannot be put back "
+                                                 f"({err.strerror or err}); it is now {old}") from None
                         _remove_owner(out)
-                    raise OutputDirError(f"{out_dir}: cannot be replaced: {err.strerror or err}") from None
-            try:
-                os.rename(tmp, out)
-            except BaseException as exc:
+                        raise
+                try:
+                    if signalled():  # before the point of no return: interrupted, ``out`` stays as it was
+                        raise KeyboardInterrupt(signalled())
+                    os.rename(tmp, out)
+                except BaseException as exc:
+                    if old is not None:
+                        os.rename(old, out)
+                        _remove_owner(out)
+                    if isinstance(exc, OSError):
+                        raise OutputDirError(f"{out_dir}: cannot be replaced: {exc.strerror or exc}") from None
+                    raise
+                _remove_owner(out)
                 if old is not None:
-                    os.rename(old, out)
-                    _remove_owner(out)
-                if isinstance(exc, OSError):
-                    raise OutputDirError(f"{out_dir}: cannot be replaced: {exc.strerror or exc}") from None
-                raise
-            _remove_owner(out)
-            if old is not None:
-                shutil.rmtree(old, ignore_errors=True)
-                if os.path.lexists(old):
-                    log.warning("%s: the replaced run directory cannot be removed; remove it by hand", old)
+                    shutil.rmtree(old, ignore_errors=True)
+                    if os.path.lexists(old):
+                        log.warning("%s: the replaced run directory cannot be removed; remove it by hand", old)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
@@ -700,6 +782,16 @@ def read_run_file(run_dir: str | os.PathLike[str], name: str, reader: Callable[[
         raise RunDirError(f"{path}: cannot be read: {type(err).__name__}: {err}") from None
 
 
+def _plain_relative(entry: Any) -> bool:
+    """``entry`` is a string naming a path of plain names strictly inside a directory: not
+    empty, not absolute, no empty, ``.`` or ``..`` part, no backslash, no control character."""
+    if not isinstance(entry, str):
+        return False
+    parts = entry.split("/")
+    return not (not entry or entry.startswith("/") or "\\" in entry or not entry.isprintable()
+                or any(part in ("", ".", "..") for part in parts))
+
+
 def child_run_dir(run_dir: str | os.PathLike[str], entry: Any, file: str) -> Path:
     """``run_dir / entry`` for the directory of a child run that the saved run's ``file`` names.
 
@@ -710,13 +802,11 @@ def child_run_dir(run_dir: str | os.PathLike[str], entry: Any, file: str) -> Pat
     recursion without end): it raises `RunDirError` naming ``file`` and the entry.
     """
     where = Path(run_dir) / file
-    parts = entry.split("/") if isinstance(entry, str) else []
-    if (not parts or entry.startswith("/") or "\\" in entry or not entry.isprintable()
-            or any(part in ("", ".", "..") for part in parts)):
+    if not _plain_relative(entry):
         raise RunDirError(f"{where}: child run directory {entry!r} is not a plain relative path inside "
                           f"the run directory (such as points/0-1.5); refusing it")
     path = Path(run_dir)
-    for part in parts:
+    for part in entry.split("/"):
         path = path / part
         if path.is_symlink():
             raise RunDirError(f"{where}: child run directory {entry!r} passes through the symbolic link "
