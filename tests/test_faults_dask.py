@@ -8,7 +8,10 @@ process, TCP on 127.0.0.1; the killed worker is a ``dask worker`` process of its
 
 from __future__ import annotations
 
+import contextlib
 import http.server
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -22,7 +25,7 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from test_faults_processes import ENV, ROOT, _write_map
+from test_faults_processes import ENV, ROOT, _kill_session, _twolink, _write_map
 from twolink.cli import main
 from twolink.experiment import map_run
 from twolink.experiment.loader import validate_mapping
@@ -185,3 +188,91 @@ def test_the_only_worker_killed_mid_map_stops_it(tmp_path: Path, monkeypatch, sc
     assert killed and stopped - killed[0] < 2.0 + 10.0
     assert len(list((tmp_path / "cache").rglob("*.json"))) >= 3  # what was computed is kept
     assert not (tmp_path / "o").exists() and leftovers(tmp_path / "o") == []
+
+
+@contextmanager
+def _scheduler_and_worker(tmp_path: Path) -> Iterator[tuple[subprocess.Popen, str]]:
+    """A ``dask scheduler`` process on loopback and one ``dask worker`` of it; yields the
+    scheduler process and its address. Both are continued (SIGCONT) and killed at the end."""
+    file = tmp_path / "scheduler.json"
+    sched = subprocess.Popen(
+        [sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0",
+         "--no-dashboard", "--scheduler-file", file], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL)
+    worker = None
+    try:
+        deadline = time.monotonic() + 120
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)  # written whole
+        import json
+        address = json.loads(file.read_text())["address"]
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", address, "--no-nanny", "--nthreads", "1",
+             "--no-dashboard"], cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        with distributed.Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=120)
+        yield sched, address
+    finally:
+        for proc in (sched, worker):
+            if proc is not None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, signal.SIGCONT)
+                proc.kill()
+                proc.wait()
+
+
+def _stop_after_a_few_points(cache: Path, sched: subprocess.Popen, stopped: list[float]) -> threading.Thread:
+    def stop() -> None:
+        deadline = time.monotonic() + 120
+        while len(list(cache.rglob("*.json"))) < 3 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        os.kill(sched.pid, signal.SIGSTOP)
+        stopped.append(time.monotonic())
+
+    thread = threading.Thread(target=stop, daemon=True)
+    thread.start()
+    return thread
+
+
+@pytest.mark.timeout(300)
+def test_a_scheduler_that_stops_answering_mid_map_stops_it(tmp_path: Path, monkeypatch) -> None:
+    """Before: ``Client.scheduler_info`` (no bound) waited for ever on the stopped scheduler,
+    the signals only recorded (unkillable but by SIGKILL)."""
+    monkeypatch.setenv("TWOLINK_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.setattr(map_run, "DASK_CONNECT_TIMEOUT", "2s")
+    stopped: list[float] = []
+    with _scheduler_and_worker(tmp_path) as (sched, address):
+        _stop_after_a_few_points(tmp_path / "cache", sched, stopped)
+        result = _cli("run", _write_map(tmp_path), "--out", tmp_path / "o", "--scheduler", address)
+        ended = time.monotonic()
+    assert result.exit_code == 2, result.output
+    assert result.output.splitlines()[-1] == (f"twolink run: the Dask scheduler at {address} did not answer within "
+                                              "2 s (stopped, or the network is down); the points computed so far "
+                                              "are in the point cache")
+    assert stopped and ended - stopped[0] < 2.0 + 1.0 + 10.0
+    assert not (tmp_path / "o").exists() and leftovers(tmp_path / "o") == []
+
+
+@pytest.mark.timeout(300)
+def test_sigterm_while_the_scheduler_does_not_answer_exits_143(tmp_path: Path) -> None:
+    """The run waits on the stopped scheduler (``connect_timeout`` 10 s); a SIGTERM ends it at once."""
+    cache, out = tmp_path / "cache", tmp_path / "o"
+    stopped: list[float] = []
+    with _scheduler_and_worker(tmp_path) as (sched, address):
+        proc = _twolink("run", _write_map(tmp_path), "--out", out, "--scheduler", address, "--cache-dir", cache,
+                        new_session=True)
+        try:
+            _stop_after_a_few_points(cache, sched, stopped).join(130)
+            assert stopped, "the scheduler was not stopped"
+            time.sleep(1.5)  # the run now waits for the scheduler's answer (a look each second)
+            proc.send_signal(signal.SIGTERM)
+            sent = time.monotonic()
+            _, err = proc.communicate(timeout=60)
+            took = time.monotonic() - sent
+        finally:
+            _kill_session(proc)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert took < 5.0, took
+    assert "Traceback" not in err, err
+    assert not out.exists() and leftovers(out) == []

@@ -13,6 +13,10 @@ line; ``twolink run`` exits 2), never a hang or a raw traceback:
 * **No worker** for ``no_workers_timeout`` seconds (none at the start, or the last one died
   mid-map: the scheduler keeps the points waiting) stops the map. The points finished so far
   are in the point cache, so a re-run computes only the others.
+* **A scheduler that stops answering** but keeps its connection open (stopped, a network
+  partition) is asked nothing without a bound: every look at its worker count (`_worker_count`)
+  has ``connect_timeout`` (distributed's ``Client.scheduler_info`` has none), after which
+  the map stops; a signal is seen while it waits.
 * **A point whose workers died** (distributed's ``KilledWorker``), points cancelled because
   the scheduler went away, and a worker running other twolink code.
 
@@ -23,7 +27,9 @@ Signals are deferred while this process waits on the client's threads
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -158,8 +164,33 @@ def _client(address: str, timeout: float) -> Any:
         raise MapError(f"cannot connect to the Dask scheduler at {address}: {type(err).__name__}: {err}") from None
 
 
-def _worker_count(client: Any) -> int:
-    info = client.scheduler_info(n_workers=0)
+#: Seconds between looks at the signals while waiting for the scheduler's answer.
+_SIGNAL_LOOK = 0.25
+
+
+def _worker_count(client: Any, scheduler: str, timeout: float) -> int:
+    """How many workers the scheduler has, asked within ``timeout`` seconds (`MapError` after
+    them, or when the connection fails); the signals are looked at while it answers."""
+    ask = asyncio.wait_for(client.scheduler.identity(n_workers=0), timeout)
+    answer = asyncio.run_coroutine_threadsafe(ask, client.loop.asyncio_loop)
+    deadline = time.monotonic() + timeout + 2.0  # the event loop's own bound, and one here
+    try:
+        while True:
+            raise_if_interrupted()
+            try:
+                info = answer.result(_SIGNAL_LOOK)
+                break
+            except concurrent.futures.TimeoutError:
+                if time.monotonic() > deadline:
+                    raise TimeoutError from None
+    except (TimeoutError, asyncio.TimeoutError):
+        raise MapError(f"the Dask scheduler at {scheduler} did not answer within {timeout:g} s (stopped, or "
+                       "the network is down); the points computed so far are in the point cache") from None
+    except OSError as err:
+        raise MapError(f"lost the Dask scheduler at {scheduler}: {type(err).__name__}: {err}; the points computed "
+                       "so far are in the point cache") from None
+    finally:
+        answer.cancel()
     return int(info.get("n_workers", len(info.get("workers") or ()))) if isinstance(info, dict) else 0
 
 
@@ -180,14 +211,23 @@ def run_on_dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
     with dask.config.set({"distributed.comm.timeouts.connect": timeout}):
         client = _client(scheduler, timeout)
         try:
-            _run(client, distributed, todo, scheduler, on_result, version, no_workers_timeout)
+            _run(client, distributed, todo, scheduler, on_result, version, no_workers_timeout, timeout)
         finally:
-            with contextlib.suppress(Exception):
-                client.close(timeout=timeout)
+            # results still being fetched when the map stops fail as the client closes, and
+            # tornado logs each with its traceback: nothing the user needs to see
+            quiet = logging.getLogger("tornado.application")
+            level = quiet.level
+            quiet.setLevel(logging.CRITICAL + 1)
+            try:
+                with contextlib.suppress(Exception):
+                    client.close(timeout=timeout)
+            finally:
+                quiet.setLevel(level)
 
 
 def _run(client: Any, distributed: Any, todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
-         on_result: Callable[[int, dict[str, Any]], None], version: str, no_workers_timeout: float) -> None:
+         on_result: Callable[[int, dict[str, Any]], None], version: str, no_workers_timeout: float,
+         timeout: float) -> None:
     from distributed.scheduler import KilledWorker
 
     keys = [f"twolink-point-{point_key(spec)[:24]}-{index}" for index, spec in todo]
@@ -204,7 +244,7 @@ def _run(client: Any, distributed: Any, todo: Sequence[tuple[int, dict[str, Any]
                 last_worker = now
             elif now >= next_look:
                 next_look = now + _WORKER_LOOK
-                if _worker_count(client) > 0:
+                if _worker_count(client, scheduler, timeout) > 0:
                     last_worker = now
                 elif now - last_worker > no_workers_timeout:
                     raise MapError(f"no Dask worker at {scheduler} for {no_workers_timeout:g} s; "
