@@ -253,3 +253,64 @@ def test_sigkill_of_a_batch_leaves_no_worker_and_no_staging(tmp_path: Path) -> N
         assert sorted(p.name for p in out.iterdir()) == []
     finally:
         _kill_session(proc)
+
+
+# --------------------------------------------------------------------------- a map point that kills its worker
+
+
+def _point_that_kills_its_worker(spec: dict) -> dict:
+    """`evaluate_point`, except that a point of robot.m1 = 2 (every point when m3 = 9) kills its worker."""
+    from twolink.experiment.points import evaluate_point
+
+    if spec["robot"]["m1"] == 2.0 or spec["robot"]["m3"] == 9.0:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return evaluate_point(spec)
+
+
+def _dying_map(tmp_path: Path, m3: float) -> Path:
+    return _write_map(tmp_path, {
+        "name": "dyingmap", "kind": "map", "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
+        "controller": {"type": "zero"}, "simulation": {"t_final": 0.15}, "outputs": {"recording": False},
+        "grid": {"robot.m1": [1.0, 2.0, 3.0], "robot.m3": [m3]}})
+
+
+@pytest.mark.timeout(300)
+def test_a_map_point_whose_worker_dies_fails_alone(tmp_path: Path, monkeypatch) -> None:
+    """Before: the WorkerDied ended the whole map, an internal error (exit 1)."""
+    from click.testing import CliRunner
+
+    from twolink.cli import main
+    from twolink.experiment import map_run
+    from twolink.outputs.dataset import read_json
+
+    monkeypatch.setattr(map_run, "evaluate_point", _point_that_kills_its_worker)
+    cache, out = tmp_path / "cache", tmp_path / "o"
+    result = CliRunner().invoke(main, ["run", str(_dying_map(tmp_path, 5.0)), "--jobs", "2", "--cache-dir",
+                                       str(cache), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    rows, _ = __import__("twolink.outputs.map_table", fromlist=["read_map_rows"]).read_map_rows(out / "map.parquet")
+    died = [r for r in rows if r["robot.m1"] == 2.0]
+    assert [(r["outcome"], r["reason"]) for r in died] == [("integration_failed", "worker_process_died")]
+    assert "ended by signal SIGKILL while running this task (tried 2 times)" in died[0]["message"]
+    assert all(r["reason"] != "worker_process_died" for r in rows if r["robot.m1"] != 2.0)
+    summary = read_json(out / "summary.json")
+    assert summary["category_counts"]["integration_failed: worker_process_died"] == 1
+    assert len(list(cache.rglob("*.json"))) == 2  # the dead worker's point is not cached
+
+
+@pytest.mark.timeout(300)
+def test_a_map_whose_workers_keep_dying_is_one_line(tmp_path: Path, monkeypatch) -> None:
+    from click.testing import CliRunner
+
+    from twolink.cli import main
+    from twolink.experiment import map_run
+
+    monkeypatch.setattr(map_run, "evaluate_point", _point_that_kills_its_worker)
+    out = tmp_path / "o"
+    result = CliRunner().invoke(main, ["run", str(_dying_map(tmp_path, 9.0)), "--jobs", "2", "--cache-dir",
+                                       str(tmp_path / "cache"), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    last = result.output.splitlines()[-1]
+    assert last.startswith("twolink run: the map's worker processes keep dying (not run: ") and \
+        last.endswith("; the points computed so far are in the point cache"), result.output
+    assert not out.exists() and leftovers(out) == []

@@ -21,8 +21,10 @@
   most recently written and not written to for a day, are removed (`prune_point_cache`).
 * **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: spawned worker processes
   (`workers.run_in_workers`: stopped within a bound on a signal, gone with this process; the
-  numba code compiled once here first when its cache is cold, `warm_before_workers`); a
-  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
+  numba code compiled once here first when its cache is cold, `warm_before_workers`; a point
+  whose worker process dies twice, killed or out of memory, is a row of its own, outcome
+  ``integration_failed`` and reason ``worker_process_died``, not cached, and workers that
+  keep dying stop the map, `MapError`); a ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
   `map_dask`: a bad address, a server that is not a scheduler, no worker for
   ``no_workers_timeout`` seconds are each one line, `MapError`, within a bound).
   The rows do not depend on the executor; a Dask worker running other code (another code
@@ -53,9 +55,10 @@ from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
 from .map_dask import NO_WORKERS_TIMEOUT, MapError, check_scheduler_address, run_on_dask
 from .metrics import MAP_POINT_OUTCOMES
-from .points import MAP_COLUMNS, ROW_FIELDS, code_version, evaluate_point, point_key, prune_point_cache, row_problem
+from .points import (MAP_COLUMNS, ROW_FIELDS, WORKER_DIED, code_version, evaluate_point, point_key, prune_point_cache,
+                     row_problem, worker_died_row)
 from .spec import ExperimentSpec
-from .workers import run_in_workers
+from .workers import WorkerDied, WorkersKeepDying, run_in_workers
 
 __all__ = ["Execution", "MapError", "MapResult", "NO_WORKERS_TIMEOUT", "PointCache", "check_scheduler_address",
            "current_execution", "default_cache_dir", "execution", "map_figures", "run_grid", "run_map", "run_points",
@@ -223,7 +226,12 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
     warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
 
     def done(index: Any, row: Any, error: BaseException | None) -> None:
-        if error is not None:
+        if isinstance(error, WorkersKeepDying):
+            raise MapError(f"the map's worker processes keep dying ({error}); the points computed so far are in "
+                           "the point cache")
+        if isinstance(error, WorkerDied):  # this point's worker died twice: the point fails, the map goes on
+            row = worker_died_row(str(error))
+        elif error is not None:
             raise error
         on_result(index, row)
 
@@ -322,7 +330,7 @@ def compute_rows(
 
     def on_result(index: int, row: dict[str, Any]) -> None:
         rows[index] = row
-        if cache is not None:
+        if cache is not None and row["reason"] != WORKER_DIED:  # a transient fault: computed again next time
             cache.put(keys[index], row)
         bar.step(row["outcome"] == HOPPED)
 

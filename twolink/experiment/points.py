@@ -45,6 +45,8 @@ __all__ = [
     "code_version",
     "evaluate_point",
     "point_key",
+    "WORKER_DIED",
+    "worker_died_row",
     "row_problem",
     "row_reason",
     "ROW_FIELDS",
@@ -157,6 +159,16 @@ def _row(outcome: str, reason: str, message: str, metrics: Mapping[str, Any]) ->
     for name in MAP_COLUMNS:
         row[name] = _typed(name, metrics.get(name))
     return json.loads(json.dumps(_jsonable(row), allow_nan=False))
+
+
+#: Reason of a point whose worker process died while running it (killed, out of memory): a
+#: transient fault, never cached, so a re-run computes the point again.
+WORKER_DIED = "worker_process_died"
+
+
+def worker_died_row(message: str) -> dict[str, Any]:
+    """The row of a point whose worker process died (outcome ``integration_failed``, reason `WORKER_DIED`)."""
+    return _row("integration_failed", WORKER_DIED, message, {})
 
 
 def evaluate_point(spec_dict: Mapping[str, Any]) -> dict[str, Any]:

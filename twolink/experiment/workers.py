@@ -43,7 +43,7 @@ from typing import Any
 from ..outputs.background import die_with_parent
 from .rundir import raise_if_interrupted, signals_as_interrupt
 
-__all__ = ["POLL", "STOP_GRACE", "WorkerDied", "run_in_workers"]
+__all__ = ["POLL", "STOP_GRACE", "WorkerDied", "WorkersKeepDying", "run_in_workers"]
 
 #: Seconds between looks at the signals while waiting for the workers.
 POLL = 0.25
@@ -55,6 +55,10 @@ _TRIES = 2
 
 class WorkerDied(RuntimeError):
     """A worker process ended while it ran a task (killed, out of memory, a crash in native code)."""
+
+
+class WorkersKeepDying(WorkerDied):
+    """A task not run because the worker processes kept dying (more than two deaths per worker in a row)."""
 
 
 def _serve(conn: Connection, parent: int) -> None:
@@ -190,7 +194,7 @@ def run_in_workers(fn: Callable[..., Any], tasks: Iterable[tuple[Hashable, tuple
                         pool.remove(w)
                         if deaths > 2 * workers:  # they cannot start, or every task kills them
                             for k, _, _ in [(key, args, tries), *queue]:
-                                on_done(k, None, WorkerDied(f"not run: {deaths} worker processes died in a row, "
+                                on_done(k, None, WorkersKeepDying(f"not run: {deaths} worker processes died in a row, "
                                                             f"the last: {died}"))
                             queue.clear()
                             continue
