@@ -314,3 +314,32 @@ def test_a_map_whose_workers_keep_dying_is_one_line(tmp_path: Path, monkeypatch)
     assert last.startswith("twolink run: the map's worker processes keep dying (not run: ") and \
         last.endswith("; the points computed so far are in the point cache"), result.output
     assert not out.exists() and leftovers(out) == []
+
+
+def _task_or_hang(what: str) -> str:
+    if what == "hang":
+        while True:
+            time.sleep(60)
+    return what.upper()
+
+
+def test_a_task_that_never_returns_is_killed_after_the_task_timeout() -> None:
+    """Before: run_in_workers had no bound on a task (a hang in native code waited for ever)."""
+    from twolink.experiment.workers import WorkerDied, run_in_workers
+
+    done: dict[int, object] = {}
+    start = time.monotonic()
+    run_in_workers(_task_or_hang, [(i, (w,)) for i, w in enumerate(["a", "hang", "b", "c"])], 2,
+                   lambda key, result, error: done.setdefault(key, error if error is not None else result),
+                   task_timeout=3.0)
+    assert time.monotonic() - start < 3.0 + 30.0
+    assert [done[i] for i in (0, 2, 3)] == ["A", "B", "C"]
+    assert isinstance(done[1], WorkerDied) and str(done[1]).endswith("killed: this task ran longer than 3 s")
+
+
+def test_a_maps_point_wall_limit_follows_max_wall_time() -> None:
+    from twolink.experiment.map_run import POINT_WALL_SLACK, point_wall_limit
+
+    assert point_wall_limit([(0, {"simulation": {"max_wall_time": 5.0}}),
+                             (1, {"simulation": {"max_wall_time": 2.0}})]) == 10.0 + POINT_WALL_SLACK
+    assert point_wall_limit([(0, {"simulation": {"max_wall_time": 5.0}}), (1, {"simulation": {}})]) is None

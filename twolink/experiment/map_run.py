@@ -24,7 +24,9 @@
   numba code compiled once here first when its cache is cold, `warm_before_workers`; a point
   whose worker process dies twice, killed or out of memory, is a row of its own, outcome
   ``integration_failed`` and reason ``worker_process_died``, not cached, and workers that
-  keep dying stop the map, `MapError`); a ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
+  keep dying stop the map, `MapError`; a point that runs past twice its
+  ``simulation.max_wall_time`` plus a minute, a hang in native code, has its worker killed
+  and is such a row too, `point_wall_limit`); a ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
   `map_dask`: a bad address, a server that is not a scheduler, no worker for
   ``no_workers_timeout`` seconds are each one line, `MapError`, within a bound).
   The rows do not depend on the executor; a Dask worker running other code (another code
@@ -235,7 +237,22 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
             raise error
         on_result(index, row)
 
-    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done)
+    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done,
+                   task_timeout=point_wall_limit(todo))
+
+
+#: Seconds a map point's worker process may take beyond twice the spec's ``simulation.max_wall_time``
+#: (loading the code, building the point, measuring it) before it is killed.
+POINT_WALL_SLACK = 60.0
+
+
+def point_wall_limit(todo: Sequence[tuple[int, Mapping[str, Any]]]) -> float | None:
+    """Seconds a point may run in a worker process: twice the largest ``simulation.max_wall_time``
+    plus `POINT_WALL_SLACK`; None (no limit) when a point has none."""
+    walls = [(spec.get("simulation") or {}).get("max_wall_time") for _, spec in todo]
+    if not walls or any(w is None for w in walls):
+        return None
+    return 2.0 * max(walls) + POINT_WALL_SLACK
 
 
 def run_points(todo: Sequence[tuple[int, dict[str, Any]]], on_result: Callable[[int, dict[str, Any]], None], *,

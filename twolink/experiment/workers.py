@@ -26,6 +26,9 @@ process as each ends. It is what `concurrent.futures.ProcessPoolExecutor` was us
   new worker (a SIGTERM sent to the whole process group kills the workers a moment before the
   parent sees its own). After more than two deaths per worker in a row (workers that cannot
   start, or tasks that all kill them) the tasks left fail at once instead.
+* **A task that never returns** (a hang in native code) is bounded only when ``task_timeout``
+  is given: its worker is killed (SIGKILL) that many seconds after the task started, and the
+  task fails with `WorkerDied` without another try. None (the default): no limit.
 """
 
 from __future__ import annotations
@@ -99,9 +102,10 @@ class _Worker:
         finally:
             child.close()  # only the worker holds its end: it sees ours close when we are gone
         self.task: tuple[Hashable, tuple, int] | None = None
+        self.started = 0.0  # time.monotonic() when it was given its task
 
     def give(self, fn: Callable[..., Any], task: tuple[Hashable, tuple, int]) -> None:
-        self.task = task
+        self.task, self.started = task, time.monotonic()
         try:
             self.conn.send((fn, task[1]))
         except OSError:
@@ -155,15 +159,29 @@ def _stop(pool: Sequence[_Worker], orderly: bool) -> None:
         w.conn.close()
 
 
+def _overdue(busy: Sequence[_Worker], task_timeout: float | None) -> list[_Worker]:
+    """Those of ``busy`` whose task has run longer than ``task_timeout`` seconds, killed (SIGKILL) and reaped."""
+    if task_timeout is None:
+        return []
+    now = time.monotonic()
+    late = [w for w in busy if now - w.started > task_timeout]
+    for w in late:
+        w.process.kill()
+        w.process.join(1.0)
+    return late
+
+
 def run_in_workers(fn: Callable[..., Any], tasks: Iterable[tuple[Hashable, tuple]], workers: int,
-                   on_done: Callable[[Hashable, Any, BaseException | None], None]) -> None:
+                   on_done: Callable[[Hashable, Any, BaseException | None], None], *,
+                   task_timeout: float | None = None) -> None:
     """Run ``fn(*args)`` for each ``(key, args)`` of ``tasks`` in ``workers`` spawned processes.
 
     ``on_done(key, result, None)`` or ``on_done(key, None, error)`` is called here as each task
     ends (completion order); ``error`` is the exception ``fn`` raised (its traceback in the
     worker as a note) or `WorkerDied`. ``fn`` and the arguments must be picklable (``fn`` a
     module-level function). An exception from ``on_done``, or a signal (see the module
-    docstring), stops the workers and propagates.
+    docstring), stops the workers and propagates. ``task_timeout``: seconds a task may run
+    before its worker is killed and it fails with `WorkerDied` (None: no limit).
     """
     queue = deque((key, args, 0) for key, args in tasks)
     context = multiprocessing.get_context("spawn")
@@ -179,7 +197,19 @@ def run_in_workers(fn: Callable[..., Any], tasks: Iterable[tuple[Hashable, tuple
                 raise_if_interrupted()
                 busy = [w for w in pool if w.task is not None]
                 ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout=POLL))
+                for w in _overdue([w for w in busy if w.conn not in ready], task_timeout):
+                    key = w.task[0]
+                    w.task = None
+                    pool.remove(w)
+                    w.conn.close()
+                    on_done(key, None, WorkerDied(f"worker process {w.process.pid} killed: this task ran longer "
+                                                  f"than {task_timeout:g} s"))
+                    if queue:
+                        pool.append(w := _Worker(context))
+                        w.give(fn, queue.popleft())
                 for w in busy:
+                    if w not in pool:
+                        continue
                     if w.conn not in ready and w.process.sentinel not in ready:
                         continue
                     (key, args, tries), reply = w.task, w.reply()
