@@ -213,16 +213,19 @@ def run_on_dask(todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
         try:
             _run(client, distributed, todo, scheduler, on_result, version, no_workers_timeout, timeout)
         finally:
-            # results still being fetched when the map stops fail as the client closes, and
-            # tornado logs each with its traceback: nothing the user needs to see
-            quiet = logging.getLogger("tornado.application")
-            level = quiet.level
-            quiet.setLevel(logging.CRITICAL + 1)
+            # results still being fetched when the map stops, and the client's own stream, fail
+            # as it closes; tornado and distributed log each with its traceback: nothing the
+            # user needs to see
+            quiet = [logging.getLogger(name) for name in ("tornado.application", "distributed.batched")]
+            levels = [q.level for q in quiet]
+            for q in quiet:
+                q.setLevel(logging.CRITICAL + 1)
             try:
                 with contextlib.suppress(Exception):
                     client.close(timeout=timeout)
             finally:
-                quiet.setLevel(level)
+                for q, level in zip(quiet, levels):
+                    q.setLevel(level)
 
 
 def _run(client: Any, distributed: Any, todo: Sequence[tuple[int, dict[str, Any]]], scheduler: str,
