@@ -343,3 +343,31 @@ def test_a_maps_point_wall_limit_follows_max_wall_time() -> None:
     assert point_wall_limit([(0, {"simulation": {"max_wall_time": 5.0}}),
                              (1, {"simulation": {"max_wall_time": 2.0}})]) == 10.0 + POINT_WALL_SLACK
     assert point_wall_limit([(0, {"simulation": {"max_wall_time": 5.0}}), (1, {"simulation": {}})]) is None
+
+
+def _run_one_or_die(spec_path: str, *args: object) -> object:
+    from twolink.experiment.batch import _run_one
+
+    if Path(spec_path).stem == "die":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return _run_one(spec_path, *args)
+
+
+@pytest.mark.timeout(300)
+def test_a_batch_spec_whose_worker_dies_is_an_error_row(tmp_path: Path, monkeypatch) -> None:
+    """The batch's side of the map's dead-worker point: the spec's row, not a crash (it was so already)."""
+    from twolink.experiment import batch
+
+    monkeypatch.setattr(batch, "_run_one", _run_one_or_die)
+    specs = tmp_path / "specs"
+    specs.mkdir()
+    for name in ("die", "fine"):
+        (specs / f"{name}.yaml").write_text(yaml.safe_dump({
+            "name": name, "kind": "simulate", "initial": {"y": 0.1, "theta1": 0.81, "theta2": 1.02},
+            "controller": {"type": "zero"}, "simulation": {"t_final": 0.15}, "outputs": {"recording": False}}))
+    rows = {Path(r.spec).stem: r for r in batch.run_batch([specs], tmp_path / "out", jobs=2)}
+    assert rows["fine"].status != batch.ERROR, rows["fine"]
+    assert rows["die"].status == batch.ERROR
+    assert rows["die"].errors[0].startswith("WorkerDied: worker process ") and \
+        rows["die"].errors[0].endswith("ended by signal SIGKILL while running this task (tried 2 times)")
+    assert batch.exit_code(rows.values()) == 1
