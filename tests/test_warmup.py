@@ -69,7 +69,7 @@ def test_a_failing_warm_up_does_not_fail_the_run(tmp_path: Path, monkeypatch) ->
 
 
 def _spy_pool(order: list[str]):
-    def pool(fn, tasks, workers, on_done):
+    def pool(fn, tasks, workers, on_done, **options):
         order.append(f"pool of {workers}")
         raise _PoolStarted
 
