@@ -21,8 +21,12 @@
   most recently written and not written to for a day, are removed (`prune_point_cache`).
 * **Executors.** ``jobs == 1``: in this process; ``jobs > 1``: spawned worker processes
   (`workers.run_in_workers`: stopped within a bound on a signal, gone with this process; the
-  numba code compiled once here first when its cache is cold, `warm_before_workers`); a
-  ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
+  numba code compiled once here first when its cache is cold, `warm_before_workers`; a point
+  whose worker process dies twice, killed or out of memory, is a row of its own, outcome
+  ``integration_failed`` and reason ``worker_process_died``, not cached, and workers that
+  keep dying stop the map, `MapError`; a point that runs past twice its
+  ``simulation.max_wall_time`` plus a minute, a hang in native code, has its worker killed
+  and is such a row too, `point_wall_limit`); a ``scheduler`` address: a ``dask.distributed`` cluster (``pip install 'twolink[dask]'``;
   `map_dask`: a bad address, a server that is not a scheduler, no worker for
   ``no_workers_timeout`` seconds are each one line, `MapError`, within a bound).
   The rows do not depend on the executor; a Dask worker running other code (another code
@@ -53,9 +57,10 @@ from .grid import GridPoint, MapSpec, key_unit, reproduce_command
 from .map_analysis import HOPPED, category, map_metrics
 from .map_dask import NO_WORKERS_TIMEOUT, MapError, check_scheduler_address, run_on_dask
 from .metrics import MAP_POINT_OUTCOMES
-from .points import MAP_COLUMNS, ROW_FIELDS, code_version, evaluate_point, point_key, prune_point_cache, row_problem
+from .points import (MAP_COLUMNS, ROW_FIELDS, WORKER_DIED, code_version, evaluate_point, point_key, prune_point_cache,
+                     row_problem, worker_died_row)
 from .spec import ExperimentSpec
-from .workers import run_in_workers
+from .workers import WorkerDied, WorkersKeepDying, run_in_workers
 
 __all__ = ["Execution", "MapError", "MapResult", "NO_WORKERS_TIMEOUT", "PointCache", "check_scheduler_address",
            "current_execution", "default_cache_dir", "execution", "map_figures", "run_grid", "run_map", "run_points",
@@ -223,11 +228,31 @@ def _local(todo: Sequence[tuple[int, dict[str, Any]]], jobs: int,
     warm_before_workers(workers)  # so that the workers load the compiled code, not each compile it
 
     def done(index: Any, row: Any, error: BaseException | None) -> None:
-        if error is not None:
+        if isinstance(error, WorkersKeepDying):
+            raise MapError(f"the map's worker processes keep dying ({error}); the points computed so far are in "
+                           "the point cache")
+        if isinstance(error, WorkerDied):  # this point's worker died twice: the point fails, the map goes on
+            row = worker_died_row(str(error))
+        elif error is not None:
             raise error
         on_result(index, row)
 
-    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done)
+    run_in_workers(evaluate_point, [(index, (spec,)) for index, spec in todo], workers, done,
+                   task_timeout=point_wall_limit(todo))
+
+
+#: Seconds a map point's worker process may take beyond twice the spec's ``simulation.max_wall_time``
+#: (loading the code, building the point, measuring it) before it is killed.
+POINT_WALL_SLACK = 60.0
+
+
+def point_wall_limit(todo: Sequence[tuple[int, Mapping[str, Any]]]) -> float | None:
+    """Seconds a point may run in a worker process: twice the largest ``simulation.max_wall_time``
+    plus `POINT_WALL_SLACK`; None (no limit) when a point has none."""
+    walls = [(spec.get("simulation") or {}).get("max_wall_time") for _, spec in todo]
+    if not walls or any(w is None for w in walls):
+        return None
+    return 2.0 * max(walls) + POINT_WALL_SLACK
 
 
 def run_points(todo: Sequence[tuple[int, dict[str, Any]]], on_result: Callable[[int, dict[str, Any]], None], *,
@@ -322,7 +347,7 @@ def compute_rows(
 
     def on_result(index: int, row: dict[str, Any]) -> None:
         rows[index] = row
-        if cache is not None:
+        if cache is not None and row["reason"] != WORKER_DIED:  # a transient fault: computed again next time
             cache.put(keys[index], row)
         bar.step(row["outcome"] == HOPPED)
 
