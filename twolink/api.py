@@ -151,7 +151,8 @@ def run(
         single str is one override.
     out : path, optional
         Write the run directory here, exactly as ``twolink run SPEC --out OUT`` does
-        (replaced atomically; only an empty directory or a previous run is replaced).
+        (replaced atomically; only an empty directory or one whose every file twolink wrote,
+        as its run record shows, is replaced).
         None (the default): write nothing. A kind made of child runs (``sweep``) then
         works in a temporary directory that is removed before this returns.
     recording : rerun.RecordingStream, optional
@@ -170,7 +171,7 @@ def run(
     TypeError
         ``overrides`` are not strings (as `load_spec`).
     twolink.experiment.rundir.OutputDirError
-        ``out`` exists and is not a previous run.
+        ``out`` exists and holds something twolink did not write (the message names it).
 
     Examples
     --------
